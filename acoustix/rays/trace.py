@@ -33,6 +33,7 @@ from functools import partial
 import jax
 import jax.numpy as jnp
 
+from acoustix import parallel as _parallel
 from acoustix.environment import bathymetry as _bathy
 from acoustix.environment import boundaries as _bnd
 from acoustix.environment import ssp as _ssp
@@ -120,9 +121,24 @@ def _cubic_eval(c, h):
 
 
 def _cubic_root(c, g0, g1, iters=2):
-    """Root h in [0, 1] of the cubic c (sign change from g0 to g1), Newton from the linear guess."""
+    """Root h in [0, 1] of the cubic c, given its sign change from g0 = c(0) to g1 = c(1).
+
+    Newton from the linear guess, safeguarded by the bracket: a Newton step that leaves the current
+    bracket is replaced by bisection, so a ray turning near an event depth (the cubic then has a second
+    root just outside [0, 1], where plain Newton from the linear guess would land) still gets the
+    crossing inside the step. ``iters`` more plain Newton steps at the end carry the root's derivative.
+    """
     denom = g0 - g1
     h = jnp.clip(jnp.where(denom != 0, g0 / jnp.where(denom != 0, denom, 1.0), 1.0), 0.0, 1.0)
+    lo, hi = jnp.zeros_like(h), jnp.ones_like(h)
+    pos0 = g0 > 0
+    for _ in range(6):
+        g = c[0] + h * (c[1] + h * (c[2] + h * c[3]))
+        dg = c[1] + h * (2.0 * c[2] + 3.0 * h * c[3])
+        same = (g > 0) == pos0
+        lo, hi = jnp.where(same, h, lo), jnp.where(same, hi, h)
+        hn = h - g / jnp.where(dg != 0, dg, 1.0)
+        h = jnp.where((dg != 0) & (hn > lo) & (hn < hi), hn, 0.5 * (lo + hi))
     for _ in range(iters):
         g = c[0] + h * (c[1] + h * (c[2] + h * c[3]))
         dg = c[1] + h * (2.0 * c[2] + 3.0 * h * c[3])
@@ -178,10 +194,15 @@ def _reflect(env: Environment, st: dict, at_top, at_bot, slope):
     return out
 
 
-def _step_one(env: Environment, ds, order, min_amp, target, state: RayState) -> RayState:
+def _step_one(env: Environment, ds, order, min_amp, target, state: RayState):
     """Advance one ray by one step, or up to its next event (boundary hit, or reaching ``target``
     range, where it waits). Rays that are not ``active`` or already at the target do not move.
-    Scalar code, vmapped over rays."""
+    Scalar code, vmapped over rays.
+
+    Returns ``(new_state, zeta_end, p_end)``: the state after the step, and ``zeta`` and ``p`` at the
+    step's end *before* the reflection and node kick there (the end of the smooth segment the step
+    traced, for dense output; every other integrated variable is continuous at an event).
+    """
     st = {k: getattr(state, k) for k in RayState.__dataclass_fields__}
     xi = st["xi"]
     y0 = tuple(st[k] for k in _VARS)
@@ -246,6 +267,7 @@ def _step_one(env: Environment, ds, order, min_amp, target, state: RayState) -> 
         # just past the node, so the next step sees the segment it is entering
         past = z_node + jnp.sign(z1 - y0[1]) * 1e-9 * jnp.maximum(1.0, jnp.abs(z_node))
         new["depth_m"] = jnp.where(ev_node, past, new["depth_m"])
+    zeta_end, p_end = new["zeta"], new["p"]
     # Crossing C-linear nodes: c_zz holds delta functions there, which kick p by
     # -jump (c xi)^2 q / c^2 / |dz/ds| = -jump xi^2 q / (c |zeta|) (integral of dp/ds across the node).
     if env.ssp.kind == "c-linear":
@@ -261,7 +283,8 @@ def _step_one(env: Environment, ds, order, min_amp, target, state: RayState) -> 
     if min_amp > 0:
         keep = keep & (new["log_amp"] >= math.log(min_amp))
     new["active"] = keep
-    return RayState(**{k: jnp.where(moving, new[k], st[k]) for k in RayState.__dataclass_fields__})
+    out = RayState(**{k: jnp.where(moving, new[k], st[k]) for k in RayState.__dataclass_fields__})
+    return out, jnp.where(moving, zeta_end, st["zeta"]), jnp.where(moving, p_end, st["p"])
 
 
 def initial_state(env: Environment, source_depth_m, launch_angles_rad) -> RayState:
@@ -275,10 +298,55 @@ def initial_state(env: Environment, source_depth_m, launch_angles_rad) -> RaySta
                     jnp.ones(th.shape, bool))
 
 
-@partial(jax.jit, static_argnames=("n_steps", "mode", "order", "min_boundary_amplitude", "early_exit"))
+def _sample_knots(env: Environment, knots: RayState, zeta_end, p_end, n_rows, sample_ranges_m) -> RayState:
+    """Dense output of traced rays at exact ranges.
+
+    ``knots`` [n_rows_max, n_rays]: the state after every step (row 0 the launch state, rows at and past
+    ``n_rows`` unused, their range +inf); ``zeta_end``, ``p_end`` [n_rows_max, n_rays]: zeta and p at
+    each step's end before the reflection or node kick there. Between two knots a ray is one smooth
+    segment (every event -- boundary, sound-speed node, stop range -- ends a step), so its state at
+    range ``r`` is the cubic Hermite interpolant in arc length through both knots' values and ray-
+    equation derivatives (4th-order accurate, exact for straight rays), at the fraction where the range
+    cubic equals ``r`` (Newton). Returns [n_rays, n_ranges]; ``active`` marks samples the ray reached.
+    """
+    sr = sample_ranges_m
+    n_max = knots.range_m.shape[0]
+    # k1: the first knot at or beyond each range (knot ranges are non-decreasing along a ray, xi > 0)
+    # (a loop over the rows actually written: a [rows, rays, ranges] comparison would cost the whole budget)
+    k1 = jax.lax.fori_loop(0, n_rows, lambda r, k: k + (knots.range_m[r][:, None] < sr[None, :]),
+                           jnp.zeros(knots.range_m.shape[1:] + sr.shape, jnp.int32))  # [n_rays, n_ranges]
+    ok = (k1 >= 1) & (k1 < n_rows)
+    k1 = jnp.clip(k1, 1, n_max - 1)
+    k0 = k1 - 1
+    ray = jnp.arange(k1.shape[0])[:, None]
+    take = lambda a, k: a[k, ray]  # noqa: E731  [n_rays, n_ranges] (a gather, no transpose of the knots)
+    a = RayState(**{f: take(getattr(knots, f), k0) for f in RayState.__dataclass_fields__})
+    b_vals = {f: take(getattr(knots, f), k1) for f in _VARS}
+    b_vals["zeta"], b_vals["p"] = take(zeta_end, k1), take(p_end, k1)
+    xi = a.xi
+    ya = tuple(getattr(a, f) for f in _VARS)
+    yb = tuple(b_vals[f] for f in _VARS)
+    seg = None if env.ssp.kind == "munk" else _ssp.segment_index(env.ssp, ya[1])
+    fa, fb = _deriv(env.ssp, xi, ya, seg), _deriv(env.ssp, xi, yb, seg)
+    length = yb[6] - ya[6]
+    cubics = [_cubic(y0, d0, y1, d1, length) for y0, d0, y1, d1 in zip(ya, fa, yb, fb)]
+    c_rng = (cubics[0][0] - sr, cubics[0][1], cubics[0][2], cubics[0][3])
+    h = _cubic_root(c_rng, ya[0] - sr, yb[0] - sr, iters=3)
+    vals = {f: _cubic_eval(c, h) for f, c in zip(_VARS, cubics)}
+    vals["range_m"] = jnp.broadcast_to(sr, h.shape)
+    reached = ok & a.active & (yb[0] >= sr)
+    out = {f: getattr(a, f) for f in RayState.__dataclass_fields__}
+    out.update(vals)
+    # a caustic (q through zero) inside the segment counts from there on
+    out["n_caustic"] = a.n_caustic + (a.q * vals["q"] < 0).astype(a.n_caustic.dtype)
+    out["active"] = reached
+    return RayState(**out)
+
+
+@partial(jax.jit, static_argnames=("n_steps", "mode", "order", "min_boundary_amplitude", "early_exit", "ray_chunk", "devices"))
 def trace_fan(env: Environment, source_depth_m, launch_angles_rad, ds_m, n_steps: int, *, mode: str = "trajectories",
               stop_range_m=None, sample_ranges_m=None, min_boundary_amplitude: float = 0.0, order: int = 4,
-              early_exit: bool = False) -> RayFan:
+              early_exit: bool = False, ray_chunk: int | None = None, devices: int | None = None) -> RayFan:
     """Trace a fan of rays from a point source at range 0 and depth ``source_depth_m``.
 
     Args:
@@ -286,17 +354,23 @@ def trace_fan(env: Environment, source_depth_m, launch_angles_rad, ds_m, n_steps
         source_depth_m: scalar source depth (m, below the surface).
         launch_angles_rad: [n_rays] launch angles, radians from horizontal, positive down.
         ds_m: arc-length step (m), as in the thesis (eqs. 6.2-6.4).
-        n_steps: static step budget (each boundary hit and each sample or stop range reached also uses
+        n_steps: static step budget (each boundary hit, sound-speed node and the stop range also uses
             one step); with ``sample_ranges_m`` or ``early_exit`` it caps each ``while_loop``.
         mode: 'trajectories' (also return every step, [n_rays, n_steps+1]) or 'carry' (final state only).
         stop_range_m: scalar or [n_rays]; each ray stops exactly at this range (default: never).
         sample_ranges_m: optional increasing [n_ranges]; the state exactly at each range is recorded in
-            ``samples`` (an exact event, like a boundary hit). Traced interval by interval with while
-            loops, so forward-mode differentiable only.
+            ``samples``, by dense output between the steps (:func:`_sample_knots`), so sample ranges
+            cost no steps. Traced with a ``while_loop`` that ends once every ray is done, so forward-
+            mode differentiable only.
         min_boundary_amplitude: static; a ray ends when its product of |R| drops below this (0: never).
         order: static, 4 (RK4, default) or 2 (midpoint).
         early_exit: static; in 'carry' mode stop the loop once every ray has ended (a ``while_loop``:
             forward-mode differentiable only). Otherwise a ``scan`` (reverse-mode differentiable).
+        ray_chunk: static; with ``sample_ranges_m``, trace the fan in chunks of this many adjacent rays
+            one after another, each with its own loop that ends when its rays are done (short-lived
+            steep rays then cost little), and with knot memory ``n_steps x ray_chunk``. None: one chunk.
+        devices: static; with ``sample_ranges_m`` and several chunks, the chunks are split over this many
+            local devices (:mod:`acoustix.parallel`; default all, 1 = single-device).
 
     Returns:
         :class:`RayFan`. Differentiable w.r.t. ``env`` array leaves, source depth, launch angles and
@@ -311,43 +385,57 @@ def trace_fan(env: Environment, source_depth_m, launch_angles_rad, ds_m, n_steps
     n_rays = state.range_m.shape[0]
     ds = jnp.asarray(ds_m, dtype=dt)
     stop = jnp.broadcast_to(jnp.asarray(jnp.inf if stop_range_m is None else stop_range_m, dtype=dt), (n_rays,))
-    step = jax.vmap(lambda st, tg: _step_one(env, ds, order, min_boundary_amplitude, tg, st))
+    step3 = jax.vmap(lambda st, tg: _step_one(env, ds, order, min_boundary_amplitude, tg, st))
+    step = lambda st, tg: step3(st, tg)[0]  # noqa: E731
 
     def moving(st, tg):
         return jnp.any(st.active & (st.range_m < tg))
 
-    def run_to(st, tg, length):
-        """Step until every live ray is at ``tg`` (while loop), at most ``length`` steps."""
-        def cond(c):
-            i, s_ = c
-            return (i < length) & moving(s_, tg)
-
-        def wbody(c):
-            i, s_ = c
-            return i + 1, step(s_, tg)
-
-        return jax.lax.while_loop(cond, wbody, (jnp.asarray(0), st))[1]
-
     traj = None
     samples = None
     if sample_ranges_m is not None:
-        # One interval per sample range: a while loop takes every ray exactly to the range, and the
-        # outer scan records the state there (a contiguous [n_rays] write per range).
         sr = jnp.asarray(sample_ranges_m, dtype=dt)
+        rows = n_steps + 1
 
-        def interval(st, r_j):
-            tg = jnp.minimum(r_j, stop)
-            st = run_to(st, tg, n_steps)
-            return st, st
+        def run_chunk(args):
+            st0, tg = args
+            knots = jax.tree_util.tree_map(lambda a: jnp.zeros((rows,) + a.shape, a.dtype).at[0].set(a), st0)
+            knots = dataclasses.replace(knots, range_m=jnp.full((rows,) + st0.range_m.shape, jnp.inf, dt).at[0].set(st0.range_m))
+            zend = jnp.zeros((rows,) + st0.zeta.shape, dt).at[0].set(st0.zeta)
+            pend = jnp.zeros((rows,) + st0.p.shape, dt).at[0].set(st0.p)
 
-        final, rec = jax.lax.scan(interval, state, sr)
-        samples = jax.tree_util.tree_map(lambda a: jnp.swapaxes(a, 0, 1), rec)
-        reached = samples.active & (samples.range_m >= jnp.minimum(sr[None, :], stop[:, None]))
-        reached = reached & (sr[None, :] <= stop[:, None])
-        samples = dataclasses.replace(samples, active=reached)
-        final = run_to(final, stop, n_steps)
+            def cond(c):
+                return (c[0] < n_steps) & moving(c[1], tg)
+
+            def body(c):
+                i, st, kn, ze, pe = c
+                st, z1, p1 = step3(st, tg)
+                kn = jax.tree_util.tree_map(lambda buf, v: buf.at[i + 1].set(v), kn, st)
+                return i + 1, st, kn, ze.at[i + 1].set(z1), pe.at[i + 1].set(p1)
+
+            i, fin, kn, ze, pe = jax.lax.while_loop(cond, body, (jnp.asarray(0), st0, knots, zend, pend))
+            return fin, _sample_knots(env, kn, ze, pe, i + 1, sr)
+
+        chunk = n_rays if ray_chunk is None else max(1, min(int(ray_chunk), n_rays))
+        n_chunks = -(-n_rays // chunk)
+        n_dev = _parallel.devices_for(n_chunks, devices)
+        n_chunks = n_dev * -(-n_chunks // n_dev)
+        pad = n_chunks * chunk - n_rays
+        if n_chunks == 1:
+            final, samples = run_chunk((state, stop))
+        else:
+            split = lambda a: jnp.concatenate([a, jnp.repeat(a[-1:], pad, axis=0)]).reshape((n_chunks, chunk) + a.shape[1:])  # noqa: E731
+            fin_c, smp_c = _parallel.map_over_devices(run_chunk, jax.tree_util.tree_map(split, (state, stop)), n_dev)
+            join = lambda a: a.reshape((n_chunks * chunk,) + a.shape[2:])[:n_rays]  # noqa: E731
+            final, samples = jax.tree_util.tree_map(join, fin_c), jax.tree_util.tree_map(join, smp_c)
     elif early_exit and mode == "carry":
-        final = run_to(state, stop, n_steps)
+        def cond(c):
+            return (c[0] < n_steps) & moving(c[1], stop)
+
+        def wbody(c):
+            return c[0] + 1, step(c[1], stop)
+
+        final = jax.lax.while_loop(cond, wbody, (jnp.asarray(0), state))[1]
     else:
         def body(st, _):
             st = step(st, stop)
