@@ -26,6 +26,7 @@ back toward the source (``xi <= 0``).
 from __future__ import annotations
 
 import dataclasses
+import functools
 import math
 from dataclasses import dataclass
 from functools import partial
@@ -120,6 +121,17 @@ def _cubic_eval(c, h):
     return c[0] + h * (c[1] + h * (c[2] + h * c[3]))
 
 
+def _newton_root(c, g0, g1, iters=2):
+    """Newton's method on the cubic c from the linear guess between g0 = c(0) and g1 = c(1), kept in [0, 1]."""
+    denom = g0 - g1
+    h = jnp.clip(jnp.where(denom != 0, g0 / jnp.where(denom != 0, denom, 1.0), 1.0), 0.0, 1.0)
+    for _ in range(iters):
+        g = c[0] + h * (c[1] + h * (c[2] + h * c[3]))
+        dg = c[1] + h * (2.0 * c[2] + 3.0 * h * c[3])
+        h = jnp.clip(h - jnp.where(dg != 0, g / jnp.where(dg != 0, dg, 1.0), 0.0), 0.0, 1.0)
+    return h
+
+
 def _cubic_root(c, g0, g1, iters=2):
     """Root h in [0, 1] of the cubic c, given its sign change from g0 = c(0) to g1 = c(1).
 
@@ -139,6 +151,10 @@ def _cubic_root(c, g0, g1, iters=2):
         lo, hi = jnp.where(same, h, lo), jnp.where(same, hi, h)
         hn = h - g / jnp.where(dg != 0, dg, 1.0)
         h = jnp.where((dg != 0) & (hn > lo) & (hn < hi), hn, 0.5 * (lo + hi))
+    return _newton_polish(c, h, iters)
+
+
+def _newton_polish(c, h, iters):
     for _ in range(iters):
         g = c[0] + h * (c[1] + h * (c[2] + h * c[3]))
         dg = c[1] + h * (2.0 * c[2] + 3.0 * h * c[3])
@@ -156,6 +172,54 @@ def _first_positive_root(a, b, c):
     r1 = jnp.where(r1 > 0, r1, jnp.inf)
     r2 = jnp.where(r2 > 0, r2, jnp.inf)
     return jnp.where(disc >= 0, jnp.minimum(r1, r2), jnp.inf)
+
+
+def _first_event(events):
+    """The earliest event of a step: (h [rays], hit flags per event), ``h = 1`` if none.
+
+    ``events``: (crossing [rays], cubic coefficients, g(0), g(1)) per event kind (surface, bottom,
+    range, node). Events rarely coincide, so only one root is solved per ray: the one whose linear
+    guess comes first, by plain Newton. If, for any ray of the batch, Newton failed or another crossing
+    event has already changed sign at that root (it came first after all), the whole batch falls back
+    to solving every event's root by safeguarded Newton (:func:`_cubic_root`) and taking the smallest
+    (``lax.cond``, so the common case pays for one cheap root solve).
+    """
+    n = len(events)
+    guess = []
+    for cross, _, g0, g1 in events:
+        den = g0 - g1
+        guess.append(jnp.where(cross, jnp.where(den != 0, g0 / jnp.where(den != 0, den, 1.0), 0.0), 2.0))
+    best = guess[0]
+    pick = jnp.zeros(best.shape, jnp.int32)
+    for i in range(1, n):
+        better = guess[i] < best
+        best, pick = jnp.where(better, guess[i], best), jnp.where(better, i, pick)
+    any_cross = best <= 1.0
+    sel = lambda vals: sum(jnp.where(pick == i, v, 0.0) for i, v in enumerate(vals))  # noqa: E731
+    c_sel = tuple(sel([ev[1][j] for ev in events]) for j in range(4))
+    g0_sel, g1_sel = sel([ev[2] for ev in events]), sel([ev[3] for ev in events])
+    h_one = jnp.where(any_cross, _newton_root(c_sel, g0_sel, g1_sel, iters=3), 1.0)
+    # plain Newton failed (it left [0, 1] towards a root outside the step: a ray turning near the event)
+    tol = math.sqrt(float(jnp.finfo(h_one.dtype).eps)) * (jnp.abs(g0_sel) + jnp.abs(g1_sel))
+    conflict = any_cross & (jnp.abs(_cubic_eval(c_sel, h_one)) > tol)
+    for i, (cross, c, g0, _) in enumerate(events):
+        g = _cubic_eval(c, h_one)
+        conflict = conflict | (cross & (pick != i) & (g != 0) & ((g > 0) != (g0 > 0)))
+
+    def one(_):
+        return h_one, tuple(any_cross & (pick == i) for i in range(n))
+
+    def every(_):
+        hs = [jnp.where(cross, _cubic_root(c, g0, g1), 2.0) for cross, c, g0, g1 in events]
+        h = jnp.minimum(functools.reduce(jnp.minimum, hs), 1.0)
+        hits, taken = [], jnp.zeros(h.shape, bool)
+        for cross, hi in zip((ev[0] for ev in events), hs):
+            hit = cross & (hi <= h) & ~taken
+            hits.append(hit)
+            taken = taken | hit
+        return h, tuple(hits)
+
+    return jax.lax.cond(jnp.any(conflict), every, one, None)
 
 
 def _reflect(env: Environment, st: dict, at_top, at_bot, slope):
@@ -197,7 +261,7 @@ def _reflect(env: Environment, st: dict, at_top, at_bot, slope):
 def _step_one(env: Environment, ds, order, min_amp, target, state: RayState):
     """Advance one ray by one step, or up to its next event (boundary hit, or reaching ``target``
     range, where it waits). Rays that are not ``active`` or already at the target do not move.
-    Scalar code, vmapped over rays.
+    Elementwise over a batch of rays (any shape), so batch-level branches (``lax.cond``) work inside.
 
     Returns ``(new_state, zeta_end, p_end)``: the state after the step, and ``zeta`` and ``p`` at the
     step's end *before* the reflection and node kick there (the end of the smooth segment the step
@@ -235,25 +299,18 @@ def _step_one(env: Environment, ds, order, min_amp, target, state: RayState):
     # z(h) - D(r(h)) with the bottom linear (the segment at the step's end) is again a cubic
     c_bot = (cz[0] - d1 - slope1 * (cr[0] - r1), cz[1] - slope1 * cr[1], cz[2] - slope1 * cr[2], cz[3] - slope1 * cr[3])
     c_rng = (cr[0] - target, cr[1], cr[2], cr[3])
-    h_top = jnp.where(cross_top, _cubic_root(cz, y0[1], z1), 2.0)
-    h_bot = jnp.where(cross_bot, _cubic_root(c_bot, y0[1] - d0, z1 - d1), 2.0)
-    h_rng = jnp.where(cross_rng, _cubic_root(c_rng, y0[0] - target, r1 - target), 2.0)
-    h = jnp.minimum(jnp.minimum(h_top, h_bot), jnp.minimum(h_rng, 1.0))
+    events = [(cross_top, cz, y0[1], z1), (cross_bot, c_bot, y0[1] - d0, z1 - d1),
+              (cross_rng, c_rng, y0[0] - target, r1 - target)]
     if env.ssp.kind != "munk":
         # Sound-speed table nodes are events too (as in Bellhop): a step never straddles a kink of
         # c(z), so RK keeps its order and the C-linear p kick lands exactly on the node.
         k0 = seg
         k1 = _ssp.segment_index(env.ssp, z1)
-        cross_node = k1 != k0
         z_node = jnp.where(k1 > k0, env.ssp.depth_m[jnp.minimum(k0 + 1, env.ssp.depth_m.shape[0] - 1)], env.ssp.depth_m[k0])
-        h_node = jnp.where(cross_node, _cubic_root((cz[0] - z_node, cz[1], cz[2], cz[3]), y0[1] - z_node, z1 - z_node), 2.0)
-        ev_node = cross_node & (h_node < h)
-        h = jnp.where(ev_node, h_node, h)
-    else:
-        ev_node = jnp.zeros_like(cross_top)
-    ev_top = cross_top & (h_top <= h) & ~ev_node
-    ev_bot = cross_bot & (h_bot <= h) & ~ev_top & ~ev_node
-    ev_rng = cross_rng & (h_rng <= h) & ~ev_top & ~ev_bot & ~ev_node
+        events.append((k1 != k0, (cz[0] - z_node, cz[1], cz[2], cz[3]), y0[1] - z_node, z1 - z_node))
+    h, hits = _first_event(events)
+    ev_top, ev_bot, ev_rng = hits[0], hits[1], hits[2]
+    ev_node = hits[3] if env.ssp.kind != "munk" else jnp.zeros_like(cross_top)
 
     new = dict(st)
     cut = h < 1.0
@@ -385,7 +442,8 @@ def trace_fan(env: Environment, source_depth_m, launch_angles_rad, ds_m, n_steps
     n_rays = state.range_m.shape[0]
     ds = jnp.asarray(ds_m, dtype=dt)
     stop = jnp.broadcast_to(jnp.asarray(jnp.inf if stop_range_m is None else stop_range_m, dtype=dt), (n_rays,))
-    step3 = jax.vmap(lambda st, tg: _step_one(env, ds, order, min_boundary_amplitude, tg, st))
+    # _step_one is elementwise over rays, so it runs on the whole batch (batch-level lax.cond inside)
+    step3 = lambda st, tg: _step_one(env, ds, order, min_boundary_amplitude, tg, st)  # noqa: E731
     step = lambda st, tg: step3(st, tg)[0]  # noqa: E731
 
     def moving(st, tg):
