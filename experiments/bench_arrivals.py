@@ -2,22 +2,26 @@
 
     .venv/bin/python experiments/bench_arrivals.py [--out DIR] [--case NAME] [--list]
 
-Thesis case: 3116 receivers x 2001 rays (-89..89 deg, ds 10 m, Bellhop's default step for it), against
-Bellhop's 0.085 s (binary output, 2 cores), in float64 and float32; accuracy against the exact image
-method. Munk: 10001 rays (-80..80 deg, ds 10 m) to 100 km against Bellhop -O3's 7.7 s, accuracy against
-Bellhop's arrivals. The full Munk case takes several minutes on 2 cores, so ``make bench`` runs it only
-with ``ACOUSTIX_BENCH_FULL=1``; by default it runs a reduced Munk fan (2001 rays, +-25 deg, ds 50 m).
+Thesis case: 3116 receivers x 2001 rays (-89..89 deg) against Bellhop's 0.085 s (binary output, 2
+cores), in float64 and float32; accuracy against the exact image method. The step is 1 km: in
+isovelocity water the rays are straight, RK4 with exactly located events is exact, and receiver ranges
+cost no steps (dense output), so every step ends at a boundary or the last range.
+
+Munk: 10001 rays (-80..80 deg) to 100 km against Bellhop -O3's 7.7 s (its step 10 m). Ours: RK4 with a
+500 m step (every sound-speed node is an exact event). Accuracy against Bellhop's arrivals, and -- since
+Bellhop is not the truth -- both ours and Bellhop's against our converged solution (a 100 m step, whose
+delays differ from a 250 m step's by a median 0.002 us).
 """
 
 from __future__ import annotations
-
-import os
 
 import numpy as np
 
 from acoustix.experiments import bench
 
-FULL = os.environ.get("ACOUSTIX_BENCH_FULL", "") not in ("", "0")
+THESIS_STEP_M = 1000.0
+MUNK_STEP_M = 500.0
+MUNK_REFERENCE_STEP_M = 100.0
 
 
 def _thesis_setup(dtype):
@@ -30,15 +34,15 @@ def _thesis_setup(dtype):
         from acoustix.environment import make_environment, ssp as ssp_mod
         from acoustix.environment.boundaries import boundary
         from acoustix.rays.arrivals import grid_arrivals
-        from acoustix.rays.trace import steps_needed
+        from acoustix.rays.trace import steps_for
 
         dt = jnp.float64 if dtype == "float64" else jnp.float32
         env = make_environment(ssp_mod.isovelocity(1500.0, 100.0), 100.0, bottom=boundary("fluid", 1600.0, 1.8, 0.2), frequency_hz=25e3)
         ranges, depths = np.arange(50.0, 200.0 + 1e-9, 2.0), np.arange(10.0, 90.0 + 1e-9, 2.0)
         fan = jnp.radians(jnp.linspace(-89.0, 89.0, 2001, dtype=dt))
-        ns = steps_needed(200.0, 10.0, np.radians(89.0), 100.0, n_samples=len(ranges))
-        fn = lambda: grid_arrivals(env, 65.0, ranges, depths, launch_angles_rad=fan, ds_m=10.0, n_steps=ns, n_max=48,  # noqa: E731
-                                   min_boundary_amplitude=0.005)
+        ns = steps_for(env, 65.0, 200.0, THESIS_STEP_M, np.radians(89.0))
+        fn = lambda: grid_arrivals(env, 65.0, ranges, depths, launch_angles_rad=fan, ds_m=THESIS_STEP_M, n_steps=ns, n_max=48,  # noqa: E731
+                                   min_boundary_amplitude=0.005, ray_chunk=None)
         return {"fn": fn, "ranges": ranges, "depths": depths, "n_steps": ns}
 
     return setup
@@ -79,7 +83,7 @@ def _munk_setup(n_rays, ds, angle):
         from acoustix.environment import make_environment, ssp as ssp_mod
         from acoustix.environment.boundaries import boundary
         from acoustix.rays.arrivals import receiver_arrivals
-        from acoustix.rays.trace import steps_needed
+        from acoustix.rays.trace import steps_for
 
         ref = bench.load_bellhop_arrivals("munk_deep_fine.json")
         if ref is None:
@@ -90,53 +94,77 @@ def _munk_setup(n_rays, ds, angle):
         rng = np.array([r["range_m"] for r in ref["receivers"]])
         dep = np.array([r["depth_m"] for r in ref["receivers"]])
         fan = jnp.radians(jnp.linspace(-angle, angle, n_rays))
-        ns = steps_needed(100e3, ds, np.radians(min(angle, 30.0)), 5000.0, 1.04, n_samples=3)
-        fn = lambda: receiver_arrivals(env, 1000.0, rng, dep, launch_angles_rad=fan, ds_m=ds, n_steps=ns, n_max=96,  # noqa: E731
-                                       min_boundary_amplitude=0.005)
-        return {"fn": fn, "ref": ref, "env": env, "fan": fan, "ds": ds, "n_steps": ns}
+
+        def arrivals(step_m):
+            ns = steps_for(env, 1000.0, 100e3, step_m, np.radians(min(angle, 30.0)))
+            return lambda: receiver_arrivals(env, 1000.0, rng, dep, launch_angles_rad=fan, ds_m=step_m, n_steps=ns, n_max=96,
+                                             min_boundary_amplitude=0.005, ray_chunk=1024)
+
+        return {"fn": arrivals(ds), "reference_fn": arrivals(MUNK_REFERENCE_STEP_M), "ref": ref, "env": env, "fan": fan, "ds": ds,
+                "n_steps": steps_for(env, 1000.0, 100e3, ds, np.radians(min(angle, 30.0)))}
 
     return setup
 
 
+def _nearest_same_path(got, i, n_surface, n_bottom, launch_sign, delay_s):
+    m = got["valid"][i] & (got["n_surface"][i] == n_surface) & (got["n_bottom"][i] == n_bottom) \
+        & (np.sign(got["launch_angle_rad"][i]) == launch_sign)
+    return np.min(np.abs(got["delay_s"][i][m] - delay_s)) if m.any() else None
+
+
 def _munk_accuracy(state, out):
-    arr, _ = out
-    d = {k: np.asarray(getattr(arr, k)) for k in ("delay_s", "launch_angle_rad", "n_surface", "n_bottom", "valid")}
-    errs = []
+    import jax
+
+    fields = ("delay_s", "launch_angle_rad", "n_surface", "n_bottom", "valid")
+    ours = {k: np.asarray(getattr(out[0], k)) for k in fields}
+    conv_e = jax.block_until_ready(state["reference_fn"]())[0]
+    conv = {k: np.asarray(getattr(conv_e, k)) for k in fields}
+    vs_bellhop, bellhop_vs_conv, ours_vs_conv = [], [], []
     for i, rec in enumerate(state["ref"]["receivers"]):
         for a in rec["arrivals"]:
-            m = d["valid"][i] & (d["n_surface"][i] == a["n_top_bounces"]) & (d["n_bottom"][i] == a["n_bot_bounces"]) \
-                & (np.sign(d["launch_angle_rad"][i]) == np.sign(a["src_angle_deg"]))
-            if m.any():
-                errs.append(np.min(np.abs(d["delay_s"][i][m] - a["delay_s"])))
-    return {"vs": "Bellhop munk_deep_fine (10001 beams, 10 m step)", "n_matched": len(errs),
-            "median_delay_error_us": float(np.median(errs) * 1e6), "p90_delay_error_us": float(np.percentile(errs, 90) * 1e6)}
+            key = (a["n_top_bounces"], a["n_bot_bounces"], np.sign(a["src_angle_deg"]))
+            d = _nearest_same_path(ours, i, *key, a["delay_s"])
+            if d is not None:
+                vs_bellhop.append(d)
+            d = _nearest_same_path(conv, i, *key, a["delay_s"])
+            if d is not None:
+                bellhop_vs_conv.append(d)
+        for k in np.flatnonzero(conv["valid"][i]):
+            d = _nearest_same_path(ours, i, conv["n_surface"][i][k], conv["n_bottom"][i][k], np.sign(conv["launch_angle_rad"][i][k]),
+                                   conv["delay_s"][i][k])
+            if d is not None:
+                ours_vs_conv.append(d)
+    us = lambda x, q: float(np.percentile(x, q) * 1e6)  # noqa: E731
+    return {"vs": "Bellhop munk_deep_fine (10001 beams, 10 m step)", "n_matched": len(vs_bellhop),
+            "median_delay_error_us": us(vs_bellhop, 50), "p90_delay_error_us": us(vs_bellhop, 90),
+            "converged_reference": f"acoustix, same fan, ds {MUNK_REFERENCE_STEP_M:g} m",
+            "ours_vs_converged_median_us": us(ours_vs_conv, 50), "ours_vs_converged_p90_us": us(ours_vs_conv, 90),
+            "ours_vs_converged_max_us": us(ours_vs_conv, 100), "n_ours_vs_converged": len(ours_vs_conv),
+            "bellhop_vs_converged_median_us": us(bellhop_vs_conv, 50), "bellhop_vs_converged_p90_us": us(bellhop_vs_conv, 90)}
 
 
 def _munk_ray_steps(state, out):
-    # useful ray-steps: each ray's arc length to its end over ds (a lower bound of the work done)
+    # the steps the rays actually took (each boundary hit and sound-speed node counts one)
+    import jax.numpy as jnp
+
     from acoustix.rays.trace import trace_fan
 
-    fin = trace_fan(state["env"], 1000.0, state["fan"], state["ds"], state["n_steps"], mode="carry", stop_range_m=100e3,
-                    min_boundary_amplitude=0.005, early_exit=True).final
-    return int(np.sum(np.asarray(fin.length_m)) / state["ds"])
+    fan = trace_fan(state["env"], 1000.0, state["fan"], state["ds"], state["n_steps"], mode="carry", stop_range_m=100e3,
+                    sample_ranges_m=jnp.asarray([100e3]), min_boundary_amplitude=0.005, ray_chunk=1024)
+    return int(np.sum(np.asarray(fan.steps_taken)))
 
 
 CASES = [
-    bench.Case("thesis_rays_float64", "ray-traced arrivals, thesis case, 3116 receivers x 2001 rays, ds 10 m, float64",
+    bench.Case("thesis_rays_float64", f"ray-traced arrivals, thesis case, 3116 receivers x 2001 rays, ds {THESIS_STEP_M:g} m, float64",
                _thesis_setup("float64"), _run, accuracy=_thesis_accuracy, bellhop=("iso_bin_2001", "iso_A_2001"),
-               params={"n_rays": 2001, "n_receivers": 3116, "ds_m": 10.0, "precision": "float64"}, n_warm=3),
-    bench.Case("thesis_rays_float32", "ray-traced arrivals, thesis case, 3116 receivers x 2001 rays, ds 10 m, float32",
+               params={"n_rays": 2001, "n_receivers": 3116, "ds_m": THESIS_STEP_M, "precision": "float64"}, n_warm=3),
+    bench.Case("thesis_rays_float32", f"ray-traced arrivals, thesis case, 3116 receivers x 2001 rays, ds {THESIS_STEP_M:g} m, float32",
                _thesis_setup("float32"), _run, accuracy=_thesis_accuracy, bellhop=("iso_bin_2001", "iso_A_2001"),
-               params={"n_rays": 2001, "n_receivers": 3116, "ds_m": 10.0, "precision": "float32"}, n_warm=3),
+               params={"n_rays": 2001, "n_receivers": 3116, "ds_m": THESIS_STEP_M, "precision": "float32"}, n_warm=3),
+    bench.Case("munk_fine", f"Munk deep water, 10001 rays -80..80 deg, ds {MUNK_STEP_M:g} m, to 100 km, 12 receivers",
+               _munk_setup(10001, MUNK_STEP_M, 80.0), _run, accuracy=_munk_accuracy, ray_steps=_munk_ray_steps,
+               bellhop=("munk_A_fine",), params={"n_rays": 10001, "ds_m": MUNK_STEP_M, "range_km": 100}, n_warm=3),
 ]
-if FULL:
-    CASES.append(bench.Case("munk_fine", "Munk deep water, 10001 rays -80..80 deg, ds 10 m, to 100 km, 12 receivers",
-                            _munk_setup(10001, 10.0, 80.0), _run, accuracy=_munk_accuracy, ray_steps=_munk_ray_steps,
-                            bellhop=("munk_A_fine",), params={"n_rays": 10001, "ds_m": 10.0, "range_km": 100}, n_warm=1))
-else:
-    CASES.append(bench.Case("munk_reduced", "Munk deep water, reduced fan: 2001 rays -25..25 deg, ds 50 m, to 100 km (ACOUSTIX_BENCH_FULL=1 runs the full case)",
-                            _munk_setup(2001, 50.0, 25.0), _run, accuracy=_munk_accuracy, ray_steps=_munk_ray_steps,
-                            bellhop=("munk_A_fine", "munk_A"), params={"n_rays": 2001, "ds_m": 50.0, "range_km": 100}, n_warm=1))
 
 if __name__ == "__main__":
     raise SystemExit(bench.main(CASES, __file__))

@@ -49,16 +49,12 @@ def compute(case: dict):
     import numpy as np
 
     jax.config.update("jax_enable_x64", True)
-    from acoustix.environment import ssp as ssp_mod
     from acoustix.rays.arrivals import grid_arrivals
-    from acoustix.rays.trace import steps_needed
+    from acoustix.rays.trace import steps_for
 
     env = case["env"]
-    depth_min = float(np.min(np.asarray(env.bathymetry.depth_m)))
-    z = jnp.linspace(0.0, float(np.max(np.asarray(env.bathymetry.depth_m))), 256)
-    ratio = max(1.0, float(ssp_mod.sound_speed(env.ssp, case["source_depth_m"])) / float(jnp.min(ssp_mod.sound_speed(env.ssp, z))))
-    n_steps = case["n_steps"] or steps_needed(float(np.max(case["ranges_m"])), case["ds_m"], float(np.max(np.abs(case["fan"]))),
-                                              depth_min, ratio, len(case["ranges_m"]))
+    n_steps = case["n_steps"] or steps_for(env, case["source_depth_m"], float(np.max(case["ranges_m"])), case["ds_m"],
+                                           float(np.max(np.abs(case["fan"]))))
     return grid_arrivals(env, case["source_depth_m"], case["ranges_m"], case["depths_m"], launch_angles_rad=jnp.asarray(case["fan"]),
                          ds_m=case["ds_m"], n_steps=n_steps, n_max=case["n_max"], order=case["order"],
                          min_boundary_amplitude=case["min_amp"])

@@ -22,7 +22,7 @@ def _main(args) -> int:
     jax.config.update("jax_enable_x64", True)
     from acoustix.cli.arrivals import load_case
     from acoustix.plotting.rays import plot_rays
-    from acoustix.rays.trace import steps_needed, trace_fan
+    from acoustix.rays.trace import steps_for, trace_fan
 
     case = load_case(args.input)
     fan = case["fan"]
@@ -30,9 +30,8 @@ def _main(args) -> int:
     fan = np.linspace(fan[0], fan[-1], n)
     max_r = args.max_range_m or case.get("rbox_m") or float(np.max(case["ranges_m"]))
     env = case["env"]
-    depth_min = float(np.min(np.asarray(env.bathymetry.depth_m)))
     ds = case["ds_m"]
-    n_steps = steps_needed(max_r, ds, float(np.max(np.abs(fan))), depth_min, 1.05)
+    n_steps = steps_for(env, case["source_depth_m"], max_r, ds, float(np.max(np.abs(fan))))
     # rays end when their boundary losses pass 0.005, as in Bellhop's ray mode
     out = trace_fan(env, case["source_depth_m"], jnp.asarray(fan), ds, n_steps, mode="trajectories", stop_range_m=max_r,
                     min_boundary_amplitude=0.005)

@@ -1,16 +1,20 @@
 """Arrivals for many receivers in one batched call: one fan, sampled exactly at every receiver range.
 
-:func:`receiver_arrivals` traces a single fan with the receivers' distinct ranges as exact sample
-events (:func:`~acoustix.rays.trace.trace_fan`), then, for every receiver, finds the adjacent ray pairs
-that bracket its depth with one bounce signature and solves for each eigenray on the cubic Hermite
-interpolant in launch angle (:func:`~acoustix.rays.eigenrays.interpolate_brackets`). Every physical
-eigenray is reported once. :func:`grid_arrivals` does the same for a rectilinear grid, depth-major like
-Bellhop. For Newton refinement with IFT gradients of single receivers see
+:func:`receiver_arrivals` traces a single fan and samples every ray exactly at the receivers'
+distinct ranges (dense output between the tracer's steps, :func:`~acoustix.rays.trace.trace_fan`).
+Receivers are grouped by range into columns: in each column, every adjacent ray pair with one bounce
+signature covers the receiver depths between its two rays' depths (a binary search in the column's
+sorted depths, so the cost grows with rays x columns, not rays x receivers), and each covered
+(pair, receiver) entry is solved for its eigenray on the cubic Hermite interpolant in launch angle
+(:func:`~acoustix.rays.eigenrays.interpolate_brackets`). Every physical eigenray is reported once,
+each receiver's sorted by delay. :func:`grid_arrivals` does the same for a rectilinear grid,
+depth-major like Bellhop. For Newton refinement with IFT gradients of single receivers see
 :func:`~acoustix.rays.eigenrays.eigenrays`.
 """
 
 from __future__ import annotations
 
+import warnings
 from functools import partial
 
 import jax
@@ -140,7 +144,9 @@ def receiver_arrivals(env: Environment, source_depth_m, receiver_range_m, receiv
         receiver_range_m [n], receiver_depth_m [n]: receivers (concrete numbers: their distinct ranges
             become the columns at which the fan is sampled exactly).
         launch_angles_rad [n_rays]: the fan (from horizontal, positive down).
-        ds_m, n_steps: arc-length step and static step budget (:func:`~acoustix.rays.trace.steps_needed`).
+        ds_m, n_steps: arc-length step and static step budget (:func:`~acoustix.rays.trace.steps_for`); if
+            rays are still travelling when it runs out, the fan is traced again with twice the budget
+            (with a warning), twice at most, then an error.
             Receiver ranges cost no steps (dense output), so ``ds_m`` may be long where the sound speed is
             smooth: RK4 with exact events is exact for straight rays.
         n_max: static number of eigenray slots per receiver; the earliest ``n_max`` are kept.
@@ -161,13 +167,19 @@ def receiver_arrivals(env: Environment, source_depth_m, receiver_range_m, receiv
     dt = launch.dtype
     depths = jnp.asarray(depths, dt)
     col, slot = jnp.asarray(col, jnp.int32), jnp.asarray(slot, jnp.int32)
-    s, a, start, total, n_cover, unfinished = _fan_columns(
-        env, source_depth_m, launch, jnp.asarray(ds_m, dt), jnp.asarray(cols, dt), depths, n_steps=n_steps, order=order,
-        min_boundary_amplitude=min_boundary_amplitude, ray_chunk=ray_chunk, devices=devices)
-    if int(unfinished):
-        raise AcoustixError(f"ray tracer: n_steps={n_steps} was too small: {int(unfinished)} of {launch.shape[0]} rays had not "
-                            f"reached {float(cols[-1]):g} m when the budget ran out (each step, boundary hit and sound-speed "
-                            f"node uses one); raise n_steps (rays.max_steps in a config) or ds_m")
+    budget = int(n_steps)
+    for attempt in range(3):
+        s, a, start, total, n_cover, unfinished = _fan_columns(
+            env, source_depth_m, launch, jnp.asarray(ds_m, dt), jnp.asarray(cols, dt), depths, n_steps=budget, order=order,
+            min_boundary_amplitude=min_boundary_amplitude, ray_chunk=ray_chunk, devices=devices)
+        if not int(unfinished):
+            break
+        msg = (f"ray tracer: n_steps={budget} was too small: {int(unfinished)} of {launch.shape[0]} rays had not reached "
+               f"{float(cols[-1]):g} m when the budget ran out (each step, boundary hit and sound-speed node uses one)")
+        if attempt == 2:
+            raise AcoustixError(msg + "; raise n_steps (rays.max_steps in a config) or ds_m")
+        warnings.warn(msg + f"; tracing again with n_steps={2 * budget}", RuntimeWarning, stacklevel=2)
+        budget *= 2
     # The entry list is sized to this call's largest column (one small device-to-host read), rounded up
     # so that repeated calls compile to few shapes; beyond M * n_max entries nothing could be kept anyway.
     need = max(int(jnp.max(total)), 1)

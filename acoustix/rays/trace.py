@@ -81,13 +81,15 @@ class RayFan:
     launch_angle_rad [n_rays]; final: :class:`RayState` [n_rays] after the last step;
     trajectories: :class:`RayState` [n_rays, n_steps+1] (mode 'trajectories', else None);
     samples: :class:`RayState` [n_rays, n_ranges] at exactly ``sample_ranges_m`` (``active`` marks
-    the samples a ray reached), or None.
+    the samples a ray reached), or None. steps_taken [n_rays]: steps each ray took (every event counts
+    one), with ``sample_ranges_m`` or ``early_exit``; else None.
     """
 
     launch_angle_rad: jnp.ndarray
     final: RayState
     trajectories: RayState | None
     samples: RayState | None
+    steps_taken: jnp.ndarray | None = None
 
 
 # The integrated variables (xi is constant between boundaries).
@@ -451,6 +453,7 @@ def trace_fan(env: Environment, source_depth_m, launch_angles_rad, ds_m, n_steps
 
     traj = None
     samples = None
+    steps_taken = None
     if sample_ranges_m is not None:
         sr = jnp.asarray(sample_ranges_m, dtype=dt)
         rows = n_steps + 1
@@ -466,13 +469,15 @@ def trace_fan(env: Environment, source_depth_m, launch_angles_rad, ds_m, n_steps
                 return (c[0] < n_steps) & moving(c[1], tg)
 
             def body(c):
-                i, st, kn, ze, pe = c
+                i, st, kn, ze, pe, taken = c
+                taken = taken + (st.active & (st.range_m < tg))
                 st, z1, p1 = step3(st, tg)
                 kn = jax.tree_util.tree_map(lambda buf, v: buf.at[i + 1].set(v), kn, st)
-                return i + 1, st, kn, ze.at[i + 1].set(z1), pe.at[i + 1].set(p1)
+                return i + 1, st, kn, ze.at[i + 1].set(z1), pe.at[i + 1].set(p1), taken
 
-            i, fin, kn, ze, pe = jax.lax.while_loop(cond, body, (jnp.asarray(0), st0, knots, zend, pend))
-            return fin, _sample_knots(env, kn, ze, pe, i + 1, sr)
+            taken0 = jnp.zeros(st0.range_m.shape, jnp.int32)
+            i, fin, kn, ze, pe, taken = jax.lax.while_loop(cond, body, (jnp.asarray(0), st0, knots, zend, pend, taken0))
+            return fin, _sample_knots(env, kn, ze, pe, i + 1, sr), taken
 
         chunk = n_rays if ray_chunk is None else max(1, min(int(ray_chunk), n_rays))
         n_chunks = -(-n_rays // chunk)
@@ -480,20 +485,20 @@ def trace_fan(env: Environment, source_depth_m, launch_angles_rad, ds_m, n_steps
         n_chunks = n_dev * -(-n_chunks // n_dev)
         pad = n_chunks * chunk - n_rays
         if n_chunks == 1:
-            final, samples = run_chunk((state, stop))
+            final, samples, steps_taken = run_chunk((state, stop))
         else:
             split = lambda a: jnp.concatenate([a, jnp.repeat(a[-1:], pad, axis=0)]).reshape((n_chunks, chunk) + a.shape[1:])  # noqa: E731
-            fin_c, smp_c = _parallel.map_over_devices(run_chunk, jax.tree_util.tree_map(split, (state, stop)), n_dev)
+            fin_c, smp_c, tk_c = _parallel.map_over_devices(run_chunk, jax.tree_util.tree_map(split, (state, stop)), n_dev)
             join = lambda a: a.reshape((n_chunks * chunk,) + a.shape[2:])[:n_rays]  # noqa: E731
-            final, samples = jax.tree_util.tree_map(join, fin_c), jax.tree_util.tree_map(join, smp_c)
+            final, samples, steps_taken = jax.tree_util.tree_map(join, (fin_c, smp_c, tk_c))
     elif early_exit and mode == "carry":
         def cond(c):
             return (c[0] < n_steps) & moving(c[1], stop)
 
         def wbody(c):
-            return c[0] + 1, step(c[1], stop)
+            return c[0] + 1, step(c[1], stop), c[2] + (c[1].active & (c[1].range_m < stop))
 
-        final = jax.lax.while_loop(cond, wbody, (jnp.asarray(0), state))[1]
+        _, final, steps_taken = jax.lax.while_loop(cond, wbody, (jnp.asarray(0), state, jnp.zeros((n_rays,), jnp.int32)))
     else:
         def body(st, _):
             st = step(st, stop)
@@ -504,17 +509,41 @@ def trace_fan(env: Environment, source_depth_m, launch_angles_rad, ds_m, n_steps
             traj = jax.tree_util.tree_map(lambda a0, a: jnp.concatenate([a0[:, None], jnp.swapaxes(a, 0, 1)], axis=1), state, traj)
     # rays that reached the stop range are finished
     final = dataclasses.replace(final, active=final.active & (final.range_m < stop))
-    return RayFan(jnp.asarray(launch_angles_rad), final, traj, samples)
+    return RayFan(jnp.asarray(launch_angles_rad), final, traj, samples, steps_taken)
 
 
 def steps_needed(max_range_m: float, ds_m: float, max_angle_rad: float, water_depth_m: float, c_ratio: float = 1.0,
-                 n_samples: int = 0) -> int:
+                 n_samples: int = 0, ssp_depths_m=None) -> int:
     """A safe static step count for rays up to ``max_angle_rad`` to reach ``max_range_m``.
 
     Horizontal progress per unit arc is ``c xi >= cos(theta_max) c_min / c_source``; each boundary hit
-    and each sample range uses one extra step. ``c_ratio`` = c_source / c_min (>= 1).
+    uses one extra step, and so does each crossing of an interior node of a sound-speed table
+    (``ssp_depths_m``, the table's depths): those are estimated from the vertical distance a ray at
+    ``max_angle_rad`` travels, twice over (refracted rays turn, and a turning ray crosses the nodes
+    near its turning depth twice). Sample ranges cost no steps (dense output); ``n_samples`` only adds
+    slack. ``c_ratio`` = c_source / c_min (>= 1).
     """
     cos_min = max(math.cos(max_angle_rad), 1e-6)
     path = max_range_m * c_ratio / cos_min
-    bounces = path * math.sin(min(max_angle_rad, math.pi / 2)) / max(water_depth_m, 1e-9) + 2
-    return int(math.ceil(path / ds_m + bounces + n_samples + 2))
+    vertical = path * math.sin(min(max_angle_rad, math.pi / 2))
+    bounces = vertical / max(water_depth_m, 1e-9) + 2
+    nodes = 0.0
+    if ssp_depths_m is not None:
+        z = [float(v) for v in ssp_depths_m]
+        interior = [v for v in z[1:-1] if 0.0 < v < water_depth_m]
+        if interior:
+            nodes = 2.0 * len(interior) * (vertical / max(water_depth_m, 1e-9) + 1.0)
+    return int(math.ceil(path / ds_m + bounces + nodes + n_samples + 2))
+
+
+def steps_for(env: Environment, source_depth_m: float, max_range_m: float, ds_m: float, max_angle_rad: float) -> int:
+    """:func:`steps_needed` for an environment: its shallowest water depth, its sound-speed contrast
+    (``c_source / c_min`` over the water column) and the nodes of its sound-speed table. Host-side."""
+    import numpy as np
+
+    depth = np.asarray(env.bathymetry.depth_m, dtype=float)
+    z = jnp.linspace(0.0, float(depth.max()), 256)
+    c_min = float(jnp.min(_ssp.sound_speed(env.ssp, z)))
+    ratio = max(1.0, float(_ssp.sound_speed(env.ssp, jnp.asarray(float(source_depth_m)))) / c_min)
+    nodes = None if env.ssp.kind == "munk" else np.asarray(env.ssp.depth_m, dtype=float)
+    return steps_needed(float(max_range_m), float(ds_m), float(max_angle_rad), float(depth.min()), ratio, ssp_depths_m=nodes)

@@ -9,7 +9,7 @@ from acoustix.environment import make_environment, ssp as ssp_mod
 from acoustix.environment.boundaries import boundary, rayleigh_reflection
 from acoustix.rays.arrivals import grid_arrivals, receiver_arrivals
 from acoustix.rays.image import image_arrivals
-from acoustix.rays.trace import steps_needed
+from acoustix.rays.trace import steps_for
 from tests.conftest import load_reference
 
 
@@ -71,14 +71,17 @@ def _compare(ref, e, tol_s):
 
 
 def test_thesis_case_all_receivers_match_image_method():
-    """3116 receivers x 2001 rays: D, S, B, SB, BS delays within 0.05 us, amplitudes within 0.1 dB."""
+    """3116 receivers x 2001 rays: D, S, B, SB, BS delays within 0.05 us, amplitudes within 0.1 dB.
+
+    At the benchmark's setting: a 1 km step, so every step ends at an event (straight rays: RK4 with
+    exact events is exact, and receiver ranges are dense output)."""
     ref = load_reference("thesis_isovelocity_step1m.json.gz")
     env, e = _env_of(ref)
     ranges = np.arange(50.0, 200.0 + 1e-9, 2.0)
     depths = np.arange(10.0, 90.0 + 1e-9, 2.0)
     fan = jnp.radians(jnp.linspace(-89.0, 89.0, 2001))
-    ns = steps_needed(200.0, 10.0, np.radians(89.0), 100.0, n_samples=len(ranges))
-    arr, n_found = grid_arrivals(env, 65.0, ranges, depths, launch_angles_rad=fan, ds_m=10.0, n_steps=ns, n_max=48,
+    ns = steps_for(env, 65.0, 200.0, 1000.0, np.radians(89.0))
+    arr, n_found = grid_arrivals(env, 65.0, ranges, depths, launch_angles_rad=fan, ds_m=1000.0, n_steps=ns, n_max=48,
                                  min_boundary_amplitude=0.005)
     assert int(n_found.max()) <= 48
     d, r = np.meshgrid(depths, ranges, indexing="ij")
@@ -107,7 +110,7 @@ def test_shallow_downward_closed_form_and_bellhop():
     env, e = _env_of(ref)
     rng, dep = _receivers(ref)
     fan = jnp.radians(jnp.linspace(-89.0, 89.0, 2001))
-    ns = steps_needed(2000.0, 10.0, np.radians(89.0), 100.0, 1520.0 / 1490.0, n_samples=20)
+    ns = steps_for(env, 20.0, 2000.0, 10.0, np.radians(89.0))
     arr, _ = receiver_arrivals(env, 20.0, rng, dep, launch_angles_rad=fan, ds_m=10.0, n_steps=ns, n_max=64, min_boundary_amplitude=0.005)
     # direct path: circle arcs in c = c0 + g z (Jensen et al. 2011, sec. 3.3), within 0.1 us
     c0, g = 1520.0, -0.3
@@ -131,8 +134,8 @@ def test_munk_delays_match_bellhop():
     env, e = _env_of(ref)
     rng, dep = _receivers(ref)
     fan = jnp.radians(jnp.linspace(-25.0, 25.0, 2001))
-    ns = steps_needed(100e3, 50.0, np.radians(25.0), 5000.0, 1.04, n_samples=3)
-    arr, _ = receiver_arrivals(env, 1000.0, rng, dep, launch_angles_rad=fan, ds_m=50.0, n_steps=ns, n_max=64, min_boundary_amplitude=0.005)
+    ns = steps_for(env, 1000.0, 100e3, 500.0, np.radians(25.0))
+    arr, _ = receiver_arrivals(env, 1000.0, rng, dep, launch_angles_rad=fan, ds_m=500.0, n_steps=ns, n_max=64, min_boundary_amplitude=0.005)
     delay_err, amp_err = _compare(ref, arr, tol_s=20e-6)
     assert len(delay_err) > 80
     assert np.median(delay_err) < 20e-6

@@ -83,10 +83,11 @@ def _compute_rays(cfg, r, z, all_ranges):
     from acoustix.environment import from_config
     from acoustix.environment.config_bridge import fan_from_config
     from acoustix.rays.arrivals import receiver_arrivals
+    from acoustix.rays.trace import steps_for
     env = from_config(cfg)
     rc = cfg.rays
     fan = fan_from_config(cfg)
-    n_steps = rc.max_steps or _auto_steps(cfg, env, fan, all_ranges)
+    n_steps = rc.max_steps or steps_for(env, cfg.source.depth_m, float(np.max(all_ranges)), rc.ds_m, float(np.max(np.abs(fan))))
     arr, _ = receiver_arrivals(env, cfg.source.depth_m, r, z, launch_angles_rad=jnp.asarray(fan), ds_m=rc.ds_m, n_steps=n_steps,
                                n_max=rc.max_arrivals, order=rc.order, min_boundary_amplitude=rc.min_boundary_amplitude,
                                sample_ranges_m=all_ranges)
@@ -103,17 +104,6 @@ def _compute_rays(cfg, r, z, all_ranges):
         "phase_rad": np.asarray(arr.phase_rad),
         "valid": valid,
     }
-
-
-def _auto_steps(cfg, env, fan, all_ranges):
-    from acoustix.environment import ssp as ssp_mod
-    from acoustix.rays.trace import steps_needed
-
-    depth_min = float(np.min(np.asarray(env.bathymetry.depth_m)))
-    z = np.linspace(0.0, float(np.max(np.asarray(env.bathymetry.depth_m))), 256)
-    c = np.asarray(ssp_mod.sound_speed(env.ssp, jnp.asarray(z)))
-    ratio = float(ssp_mod.sound_speed(env.ssp, cfg.source.depth_m)) / float(c.min())
-    return steps_needed(float(np.max(all_ranges)), cfg.rays.ds_m, float(np.max(np.abs(fan))), depth_min, max(ratio, 1.0), len(all_ranges))
 
 
 _COLUMNS = ("n_surface", "n_bottom", "delay_s", "launch_angle_deg", "arrival_angle_deg", "path_length_m", "amplitude", "phase_rad")
