@@ -58,3 +58,13 @@ def depth_at(bathy: Bathymetry, range_m):
     slope = jnp.where(inside, slope, 0.0)
     depth = jnp.where(r < bathy.range_m[0], bathy.depth_m[0], jnp.where(r > bathy.range_m[-1], bathy.depth_m[-1], d0 + slope * (r - r0)))
     return depth, slope
+
+
+def kinks(bathy: Bathymetry):
+    """[n] bool: the slope changes at each point (the tracer makes those ranges step events). Beyond the
+    ends the bottom is flat, so an end point is a kink unless its segment is flat too."""
+    d = bathy.depth_m
+    seg = (d[1:] - d[:-1]) / (bathy.range_m[1:] - bathy.range_m[:-1])
+    zero = jnp.zeros((1,), seg.dtype)
+    left, right = jnp.concatenate([zero, seg]), jnp.concatenate([seg, zero])
+    return left != right

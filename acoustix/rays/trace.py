@@ -293,35 +293,45 @@ def _step_one(env: Environment, ds, order, min_amp, target, state: RayState):
     cr, cz = cubics[0], cubics[1]
 
     r1, z1 = y1[0], y1[1]
-    d1, slope1 = _bathy.depth_at(env.bathymetry, r1)
-    d0, _ = _bathy.depth_at(env.bathymetry, y0[0])
+    # The bottom within the step is the bathymetry segment the step starts on (extended): a step never
+    # straddles a bathymetry vertex where the slope changes (the vertex range is an event, below).
+    bathy = env.bathymetry
+    d0, slope0 = _bathy.depth_at(bathy, y0[0])
+    d1 = d0 + slope0 * (r1 - y0[0])
     cross_top = z1 < 0.0
     cross_bot = (z1 > d1) & (y0[1] <= d0 + 1e-9)
     cross_rng = r1 >= target
-    # z(h) - D(r(h)) with the bottom linear (the segment at the step's end) is again a cubic
-    c_bot = (cz[0] - d1 - slope1 * (cr[0] - r1), cz[1] - slope1 * cr[1], cz[2] - slope1 * cr[2], cz[3] - slope1 * cr[3])
+    # z(h) - D(r(h)) with the bottom linear is again a cubic
+    c_bot = (cz[0] - d0 - slope0 * (cr[0] - y0[0]), cz[1] - slope0 * cr[1], cz[2] - slope0 * cr[2], cz[3] - slope0 * cr[3])
     c_rng = (cr[0] - target, cr[1], cr[2], cr[3])
-    events = [(cross_top, cz, y0[1], z1), (cross_bot, c_bot, y0[1] - d0, z1 - d1),
-              (cross_rng, c_rng, y0[0] - target, r1 - target)]
+    events = {"top": (cross_top, cz, y0[1], z1), "bot": (cross_bot, c_bot, y0[1] - d0, z1 - d1),
+              "rng": (cross_rng, c_rng, y0[0] - target, r1 - target)}
     if env.ssp.kind != "munk":
         # Sound-speed table nodes are events too (as in Bellhop): a step never straddles a kink of
         # c(z), so RK keeps its order and the C-linear p kick lands exactly on the node.
         k0 = seg
         k1 = _ssp.segment_index(env.ssp, z1)
         z_node = jnp.where(k1 > k0, env.ssp.depth_m[jnp.minimum(k0 + 1, env.ssp.depth_m.shape[0] - 1)], env.ssp.depth_m[k0])
-        events.append((k1 != k0, (cz[0] - z_node, cz[1], cz[2], cz[3]), y0[1] - z_node, z1 - z_node))
-    h, hits = _first_event(events)
-    ev_top, ev_bot, ev_rng = hits[0], hits[1], hits[2]
-    ev_node = hits[3] if env.ssp.kind != "munk" else jnp.zeros_like(cross_top)
+        events["node"] = (k1 != k0, (cz[0] - z_node, cz[1], cz[2], cz[3]), y0[1] - z_node, z1 - z_node)
+    n_vtx = bathy.range_m.shape[0]
+    j = jnp.searchsorted(bathy.range_m, y0[0], side="right", method="compare_all")
+    r_vtx = bathy.range_m[jnp.minimum(j, n_vtx - 1)]
+    cross_vtx = (j < n_vtx) & _bathy.kinks(bathy)[jnp.minimum(j, n_vtx - 1)] & (r1 >= r_vtx)
+    events["vtx"] = (cross_vtx, (cr[0] - r_vtx, cr[1], cr[2], cr[3]), y0[0] - r_vtx, r1 - r_vtx)
+    names = list(events)
+    h, hits = _first_event([events[k] for k in names])
+    hit = dict(zip(names, hits))
+    ev_top, ev_bot, ev_rng, ev_vtx = hit["top"], hit["bot"], hit["rng"], hit["vtx"]
+    ev_node = hit.get("node", jnp.zeros_like(cross_top))
 
     new = dict(st)
     cut = h < 1.0
     for i, name in enumerate(_VARS):
         new[name] = jnp.where(cut, _cubic_eval(cubics[i], h), y1[i])
-    # Snap exactly onto the event: the boundary depth or the target range.
-    d_hit, slope_hit = _bathy.depth_at(env.bathymetry, new["range_m"])
-    new["depth_m"] = jnp.where(ev_top, 0.0, jnp.where(ev_bot, d_hit, new["depth_m"]))
-    new["range_m"] = jnp.where(ev_rng, target, new["range_m"])
+    # Snap exactly onto the event: the boundary depth, the target range or the bathymetry vertex.
+    new["range_m"] = jnp.where(ev_rng, target, jnp.where(ev_vtx, r_vtx, new["range_m"]))
+    slope_hit = slope0
+    new["depth_m"] = jnp.where(ev_top, 0.0, jnp.where(ev_bot, d0 + slope0 * (new["range_m"] - y0[0]), new["depth_m"]))
     if env.ssp.kind != "munk":
         # just past the node, so the next step sees the segment it is entering
         past = z_node + jnp.sign(z1 - y0[1]) * 1e-9 * jnp.maximum(1.0, jnp.abs(z_node))
@@ -538,7 +548,8 @@ def steps_needed(max_range_m: float, ds_m: float, max_angle_rad: float, water_de
 
 def steps_for(env: Environment, source_depth_m: float, max_range_m: float, ds_m: float, max_angle_rad: float) -> int:
     """:func:`steps_needed` for an environment: its shallowest water depth, its sound-speed contrast
-    (``c_source / c_min`` over the water column) and the nodes of its sound-speed table. Host-side."""
+    (``c_source / c_min`` over the water column), the nodes of its sound-speed table and its
+    bathymetry vertices (each an event). Host-side."""
     import numpy as np
 
     depth = np.asarray(env.bathymetry.depth_m, dtype=float)
@@ -546,4 +557,6 @@ def steps_for(env: Environment, source_depth_m: float, max_range_m: float, ds_m:
     c_min = float(jnp.min(_ssp.sound_speed(env.ssp, z)))
     ratio = max(1.0, float(_ssp.sound_speed(env.ssp, jnp.asarray(float(source_depth_m)))) / c_min)
     nodes = None if env.ssp.kind == "munk" else np.asarray(env.ssp.depth_m, dtype=float)
-    return steps_needed(float(max_range_m), float(ds_m), float(max_angle_rad), float(depth.min()), ratio, ssp_depths_m=nodes)
+    vertices = int(np.sum(np.asarray(env.bathymetry.range_m) < float(max_range_m)))  # each is one event per ray
+    return steps_needed(float(max_range_m), float(ds_m), float(max_angle_rad), float(depth.min()), ratio, n_samples=vertices,
+                        ssp_depths_m=nodes)

@@ -139,3 +139,40 @@ def test_munk_delays_match_bellhop():
     delay_err, amp_err = _compare(ref, arr, tol_s=20e-6)
     assert len(delay_err) > 80
     assert np.median(delay_err) < 20e-6
+
+
+def _mirror(r, z, d0, slope):
+    """Mirror (r, z) across the line z = d0 + slope r (the sloping bottom)."""
+    n = np.array([slope, -1.0]) / np.hypot(slope, 1.0)
+    dist = (slope * r - z + d0) / np.hypot(slope, 1.0)
+    return r - 2 * dist * n[0], z - 2 * dist * n[1]
+
+
+def test_sloping_bottom_bottom_paths_match_mirror_images():
+    """A wedge (isovelocity water, plane bottom sloping up from 100 m to 70 m over 300 m): the bottom-
+    reflected eigenray (B) is the straight line from the source's mirror image across the bottom plane,
+    and the bottom-then-surface one (BS) from the surface mirror of that image. Delays within 0.05 us,
+    arrival angles within 1e-6 rad, every path found exactly once."""
+    from acoustix.environment.bathymetry import piecewise_linear
+
+    c, d0, d1, r_end, zs = 1500.0, 100.0, 70.0, 300.0, 40.0
+    slope = (d1 - d0) / r_end
+    env = make_environment(ssp_mod.isovelocity(c, 200.0), piecewise_linear([0.0, r_end], [d0, d1]), bottom=boundary("rigid"))
+    rng = np.array([60.0, 120.0, 180.0, 240.0, 120.0, 200.0])
+    dep = np.array([30.0, 50.0, 20.0, 60.0, 10.0, 45.0])
+    fan = jnp.radians(jnp.linspace(-80.0, 80.0, 1601))
+    arr, _ = receiver_arrivals(env, zs, rng, dep, launch_angles_rad=fan, ds_m=1000.0,
+                               n_steps=steps_for(env, zs, 250.0, 1000.0, np.radians(80.0)), n_max=32)
+    got = {k: np.asarray(getattr(arr, k)) for k in ("delay_s", "arrival_angle_rad", "launch_angle_rad", "n_surface", "n_bottom", "valid")}
+    ri, zi = _mirror(0.0, zs, d0, slope)  # image of the source in the bottom
+    for i, (r, z) in enumerate(zip(rng, dep)):
+        for n_s, (ir, iz) in ((0, (ri, zi)), (1, (ri, -zi))):
+            # B: from the bottom image; BS: from that image mirrored in the surface (bottom first, then surface)
+            want_delay = np.hypot(r - ir, z - iz) / c
+            m = got["valid"][i] & (got["n_bottom"][i] == 1) & (got["n_surface"][i] == n_s) & (got["launch_angle_rad"][i] > 0)
+            assert m.sum() == 1, f"receiver {i}, n_surface {n_s}: found {m.sum()} B-type eigenrays"
+            k = np.flatnonzero(m)[0]
+            assert abs(got["delay_s"][i][k] - want_delay) < 0.05e-6
+            # arrival direction: along the line from the image to the receiver (the last leg is real)
+            want_angle = np.arctan2(z - iz, r - ir)
+            assert abs(got["arrival_angle_rad"][i][k] - want_angle) < 1e-6
