@@ -98,9 +98,9 @@ def _gather_receivers(eig: Eigenrays, m, n_slots: int, rx_column, rx_slot, n_max
     valid = k[None, :] < np.minimum(n_kept, n_max)[:, None]
     src = order[np.minimum(first[:, None] + k[None, :], order.size - 1)]
     out = {name: v.ravel()[src] for name, v in f.items()}
+    # padding: delay +inf, everything else zero
+    out = {name: np.where(valid, v, np.inf if name == "delay_s" else 0) for name, v in out.items()}
     out["valid"] = valid
-    out["delay_s"] = np.where(valid, out["delay_s"], np.inf)
-    out["amplitude"] = np.where(valid, out["amplitude"], 0.0)
     return Eigenrays(**{name: jnp.asarray(v) for name, v in out.items()})
 
 
