@@ -7,9 +7,9 @@ Geometry: the thesis case (100 m of 1500 m/s water, source at 65 m, fluid bottom
 compile included; peak memory its own).
 
 Engine ``rays`` (the default when :mod:`acoustix.rays.arrivals` exists): one batched
-``receiver_arrivals`` call, fan -89..89 deg as in Bellhop's case 1, step 10 m (Bellhop's automatic
-step for this case; rays are straight here and boundary hits are exact events, so the step does
-not limit accuracy), rays end when their boundary loss product falls below 0.005. Two series
+``receiver_arrivals`` call, fan -89..89 deg as in Bellhop's case 1, step 1 km (rays are straight here,
+boundary hits are exact events and receiver ranges are dense output, so the step does not limit
+accuracy: every step ends at a boundary), rays end when their boundary loss product falls below 0.005. Two series
 crossing at the thesis point: rays 201/2001/20001 at 3116 receivers, receivers 380/3116/12,464 at
 2001 rays (5 cases; the largest get one warm run, the others three, to keep ``make bench`` short).
 Accuracy: the delays of the direct, S, B, SB and BS eigenrays against the exact image method.
@@ -75,7 +75,7 @@ def _image_run(state):
 
 
 # -- ray tracer -----------------------------------------------------------------------------------
-RAY_STEP_M = 10.0
+RAY_STEP_M = 1000.0
 MIN_BOUNDARY_AMPLITUDE = 0.005
 N_MAX = 32
 
@@ -87,12 +87,12 @@ def _rays_setup(n_rays: int, n_receivers: int):
 
         from acoustix.environment import isovelocity_waveguide
         from acoustix.environment.boundaries import boundary
-        from acoustix.rays.trace import steps_needed
+        from acoustix.rays.trace import steps_for
 
         jax.config.update("jax_enable_x64", True)
         env = isovelocity_waveguide(WATER_DEPTH_M, SOUND_SPEED_M_S, bottom=boundary("fluid", 1600.0, 1.8, 0.2))
         r, z = _grid(n_receivers)
-        n_steps = steps_needed(float(r.max()), RAY_STEP_M, np.radians(89.0), WATER_DEPTH_M, n_samples=len(np.unique(r)))
+        n_steps = steps_for(env, SOURCE_DEPTH_M, float(r.max()), RAY_STEP_M, np.radians(89.0))
         return {"env": env, "r": r, "z": z, "launch": jnp.radians(jnp.linspace(-89.0, 89.0, n_rays)), "n_steps": n_steps}
 
     return setup

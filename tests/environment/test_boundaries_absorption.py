@@ -61,6 +61,14 @@ def test_thorp_published_values():
     assert float(absorption.thorp_db_per_km(10000.0)) == pytest.approx(1.187, abs=5e-3)
 
 
+def test_francois_garrison_against_fisher_simmons_measurement():
+    # Fisher & Simmons (1977), J. Acoust. Soc. Am. 62, 558, Table IV: 0.52 dB/km at 10 kHz, 35 ppt, 4 degC,
+    # 500 atm (about 4990 dbar, 4900 m). Francois & Garrison's fit to ocean measurements agrees within
+    # the ~10-15 % the two formulations differ by (NPL's comparison of seawater absorption formulae).
+    got = float(absorption.francois_garrison_db_per_km(10e3, 4.0, 35.0, 4900.0, 8.0))
+    assert got == pytest.approx(0.52, rel=0.15)
+
+
 def test_francois_garrison_close_to_thorp_in_thorps_conditions():
     # Thorp's fit is for about 4 degC, 35 ppt, ~1 km depth, pH 8: FG agrees within ~25 % at 1-50 kHz
     f = np.array([1e3, 5e3, 10e3, 25e3, 50e3])

@@ -75,3 +75,23 @@ def test_bad_tables_are_rejected():
         ssp.tabulated([0.0, 10.0, 5.0], [1500.0, 1500.0, 1500.0])
     with pytest.raises(AcoustixError, match="interpolation"):
         ssp.tabulated([0.0, 10.0], [1500.0, 1500.0], "quintic")
+
+
+def test_mackenzie_published_check_value():
+    # MBARI's Mackenzie (1981) routine documents the check value 1718.774 m/s at S = 40, T = 40 degC, D = 10 km
+    assert float(ssp.mackenzie1981(40.0, 40.0, 10000.0)) == pytest.approx(1718.774, abs=0.01)
+
+
+def test_medwin_against_teos10_published_examples():
+    # TEOS-10 gsw_sound_speed documents six profile points (SA g/kg, CT degC, p dbar -> c m/s). Medwin
+    # (1975) quotes about 0.2-0.5 m/s accuracy in its range (0-1000 m): converting approximately
+    # (practical salinity SP = SA * 35 / 35.16504, in-situ temperature ~ CT near the surface, depth ~ p),
+    # the corrected formula lands within 0.5 m/s at every point; the thesis's misprinted salinity term
+    # would be ~30 m/s off wherever S != 35.
+    sa = np.array([34.7118, 34.8915, 35.0256, 34.8472, 34.7366, 34.7324])
+    ct = np.array([28.7856, 28.4329, 22.8103, 10.2600, 6.8863, 4.4036])
+    p = np.array([10.0, 50.0, 125.0, 250.0, 600.0, 1000.0])
+    teos = np.array([1542.420534932182, 1542.561816671942, 1530.847504375638, 1494.624012692069, 1487.691791461714,
+                     1484.329368325987])
+    got = np.asarray(ssp.medwin1975(ct, sa * 35.0 / 35.16504, p))
+    assert np.max(np.abs(got - teos)) < 0.5
