@@ -62,9 +62,10 @@ def fan_steps(max_delay_s: float, ds_m: float, sound_speed_max_m_s: float, water
     return int(math.ceil(path / ds_m + bounces + 2))
 
 
+@partial(jax.jit, static_argnames=("n_steps",))
 def fan_table(env, source_depth_m, launch_angles_rad, ds_m, n_steps: int, ray_valid=None) -> FanTable:
     """Trace the fan once with :func:`acoustix.rays.trace_fan` (exact boundary hits) and keep what the
-    exhaustive search reads.
+    exhaustive search reads (one compiled call per shape).
 
     Args:
         env: :class:`acoustix.environment.environment.Environment`.

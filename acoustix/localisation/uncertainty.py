@@ -12,6 +12,8 @@ time ``t0`` (unsynchronised clocks) its column of ones joins ``J`` and the bound
 
 from __future__ import annotations
 
+from functools import partial
+
 import jax
 import jax.numpy as jnp
 
@@ -66,3 +68,15 @@ def crlb(model, range_m, depth_m, sigma_s, path_mask=None, unsynchronised: bool 
     _, valid, J = delay_jacobian(model, range_m, depth_m)
     use = valid if path_mask is None else valid & path_mask
     return position_covariance(J, use.astype(J.dtype), sigma_s, unsynchronised)
+
+
+@partial(jax.jit, static_argnames=("unsynchronised",))
+def crlb_batch(model, range_m, depth_m, sigma_s, path_mask, unsynchronised: bool = False):
+    """:func:`crlb` at many true positions in one compiled call.
+
+    Args:
+        range_m, depth_m [n]; path_mask [n, n_paths] bool.
+    Returns:
+        covariance_m2 [n, 2, 2].
+    """
+    return jax.vmap(lambda r, z, m: crlb(model, r, z, sigma_s, m, unsynchronised))(range_m, depth_m, path_mask)

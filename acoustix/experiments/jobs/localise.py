@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import math
 import time
+from functools import partial
 from pathlib import Path
 
 import jax
@@ -63,6 +64,15 @@ def noise_sigma_s(loc) -> float:
     return _NOISE_S.get(loc.scenario, loc.sigma_s)
 
 
+@partial(jax.jit, static_argnames=("max_bounces",))
+def _image_delay_s(source_depth_m, range_m, depth_m, water_depth_m, sound_speed_m_s, max_bounces: int):
+    """Exact image-method delays [n, n_paths], compiled once per shape (eager, its ~20 operations
+    would each be compiled on first use)."""
+    from acoustix.rays.image import image_arrivals
+
+    return image_arrivals(source_depth_m, range_m, depth_m, water_depth_m, sound_speed_m_s, max_bounces=max_bounces).delay_s
+
+
 def observations(cfg, idx: np.ndarray):
     """Observed delays of receivers ``idx``.
 
@@ -71,14 +81,12 @@ def observations(cfg, idx: np.ndarray):
         true_path_mask [n, n_paths] (which image paths, in signature order, are observed),
         true_delay_s [n, n_paths] (signature order).
     """
-    from acoustix.rays.image import image_arrivals
-
     loc = cfg.localise
     ranges, depths = cfg.receivers.positions()
     r = ranges[idx] - cfg.source.range_m
     z = depths[idx]
     env = cfg.environment
-    true = np.asarray(image_arrivals(cfg.source.depth_m, r, z, env.water_depth_m, env.sound_speed_m_s, max_bounces=cfg.arrivals.max_bounces).delay_s)
+    true = np.asarray(_image_delay_s(cfg.source.depth_m, r, z, env.water_depth_m, env.sound_speed_m_s, max_bounces=cfg.arrivals.max_bounces))
     n, n_paths = true.shape
     obs = np.full((n, n_paths + 1), np.inf)
     obs[:, :n_paths] = true
@@ -139,12 +147,10 @@ def _gradient_parts(cfg):
 
 def max_delay_s(cfg) -> float:
     """Latest exact eigenray delay over the receiver box (the exhaustive fan is traced this far)."""
-    from acoustix.rays.image import image_arrivals
-
     ranges, depths = cfg.receivers.positions()
     env = cfg.environment
-    d = image_arrivals(cfg.source.depth_m, ranges - cfg.source.range_m, depths, env.water_depth_m, env.sound_speed_m_s,
-                       max_bounces=cfg.arrivals.max_bounces).delay_s
+    d = _image_delay_s(cfg.source.depth_m, ranges - cfg.source.range_m, depths, env.water_depth_m, env.sound_speed_m_s,
+                       max_bounces=cfg.arrivals.max_bounces)
     return float(np.max(np.asarray(d)))
 
 
@@ -158,7 +164,7 @@ def _exhaustive_parts(cfg):
     ang, valid = ex.launch_fan(loc.exhaustive_ray_amount, span, pad_to=max(loc.exhaustive_ray_amount, loc.pad_rays_to))
     # Steps for the finer of ds and 1 m, so ds = 10 m and ds = 1 m fans share one compiled shape.
     n_steps = ex.fan_steps(max_delay_s(cfg) + 2e-3, min(loc.exhaustive_ds_m, 1.0), env.sound_speed_m_s, env.water_depth_m, max(abs(a) for a in span))
-    wave = isovelocity_waveguide(env.water_depth_m, env.sound_speed_m_s)
+    wave = jax.jit(isovelocity_waveguide)(env.water_depth_m, env.sound_speed_m_s)  # one compiled call, not ~20 eager ones
     fan = ex.fan_table(wave, jnp.asarray(cfg.source.depth_m, dtype=float), jnp.asarray(ang), jnp.asarray(loc.exhaustive_ds_m, dtype=float), n_steps, jnp.asarray(valid))
     d_t = loc.delay_threshold_s if loc.delay_threshold_s is not None else loc.exhaustive_ds_m / (2.0 * env.sound_speed_m_s)
     st = ex.ExhaustiveSettings(intersection_threshold_m=jnp.asarray(loc.intersection_threshold_m), delay_threshold_s=jnp.asarray(d_t),
@@ -174,7 +180,7 @@ def _n_items(cfg) -> int:
 def _compute(cfg, idx: np.ndarray) -> dict[str, np.ndarray]:
     from acoustix.localisation import exhaustive as ex
     from acoustix.localisation import gradient as gr
-    from acoustix.localisation.uncertainty import crlb
+    from acoustix.localisation.uncertainty import crlb_batch
 
     _check(cfg)
     loc = cfg.localise
@@ -190,8 +196,8 @@ def _compute(cfg, idx: np.ndarray) -> dict[str, np.ndarray]:
         dt = (time.perf_counter() - t0) / len(idx)
         cov = np.asarray(fix.covariance_m2[:, 0])
         conv = np.asarray(fix.converged)
-        bound = np.asarray(jax.vmap(lambda r, z, m: crlb(truth_model, r, z, st.sigma_s, m, loc.unsynchronised))(
-            jnp.asarray(ranges[idx]), jnp.asarray(depths[idx]), jnp.asarray(path_mask)))
+        bound = np.asarray(crlb_batch(truth_model, jnp.asarray(ranges[idx]), jnp.asarray(depths[idx]), st.sigma_s,
+                                      jnp.asarray(path_mask), unsynchronised=loc.unsynchronised))
         second = np.asarray(fix.valid[:, 1])
         out.update(
             gradient_converged=conv, gradient_ambiguous=np.asarray(fix.ambiguous),
@@ -294,17 +300,27 @@ def _summarise(cfg, points: list[PointResult]) -> dict:
     return {"points": out, "error_convention": "e = true - estimated (thesis ch. 7.3); mean_e_* are signed means over solved fixes"}
 
 
+def _same_fixes(a: dict, b: dict, name: str) -> bool:
+    keys = (f"{name}_converged", f"{name}_range_m", f"{name}_depth_m", "true_range_m", "true_depth_m")
+    return all(np.array_equal(a[k], b[k], equal_nan=a[k].dtype.kind == "f") for k in keys)
+
+
 def _figures(cfg, points: list[PointResult], run_dir: Path) -> list[str]:
     from acoustix.plotting.localisation import plot_error_histograms, plot_error_map, plot_scenario_comparison
 
     written = []
     grid = cfg.receivers.positions_m is None
-    label = lambda p: ", ".join(f"{k.split('.')[-1]}={v}" for k, v in p.values.items()) or cfg.name  # noqa: E731
+    # "exhaustive_ds_m=10.0" reads as "ds_m=10.0" inside a figure that names its localiser
+    short = lambda k: k.split(".")[-1].removeprefix("exhaustive_")  # noqa: E731
+    label = lambda p: ", ".join(f"{short(k)}={v}" for k, v in p.values.items()) or cfg.name  # noqa: E731
     for name in ("gradient", "exhaustive"):
         panels = [(label(p), p.arrays) for p in points
                   if f"{name}_converged" in p.arrays and (name == "gradient" or np.all(p.arrays["exhaustive_applicable"]))]
         if not panels:
             continue
+        if len(panels) > 1 and all(_same_fixes(panels[0][1], arr, name) for _, arr in panels[1:]):
+            # e.g. the gradient localiser over a sweep of exhaustive parameters: one panel says it all
+            panels = [(f"all {len(panels)} sweep points (identical fixes)", panels[0][1])]
         written.append(plot_error_histograms(panels, name, run_dir / f"hist_{name}.png"))
         if grid:
             written.append(plot_error_map(cfg.receivers.ranges_m.to_numpy(), cfg.receivers.depths_m.to_numpy(), panels, name,
