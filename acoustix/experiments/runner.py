@@ -183,12 +183,20 @@ def _csv_text(points: list[PointResult], tables: list[dict[str, np.ndarray]]) ->
         if header is None:
             header = ["point", *param_names, *names]
             w.writerow(header)
-        n = len(next(iter(cols.values()))) if cols else 0
         prefix = [str(i), *(_fmt(p.values[k]) for k in param_names)]
-        columns = [cols[k] for k in names]
-        for row in range(n):
-            w.writerow(prefix + [_fmt(c[row]) for c in columns])
+        w.writerows(prefix + list(row) for row in zip(*(_column_text(cols[k]) for k in names)))
     return buf.getvalue()
+
+
+def _column_text(col) -> list[str]:
+    """``_fmt`` of every entry of a column, converted as a whole (one ``tolist`` instead of a numpy
+    scalar per cell: the same strings, several times faster)."""
+    a = np.asarray(col)
+    if a.dtype.kind == "f":
+        return list(map(repr, a.tolist()))
+    if a.dtype.kind in "iub":
+        return list(map(str, a.tolist()))
+    return [_fmt(v) for v in a]
 
 
 def run_experiment(

@@ -125,7 +125,8 @@ class ExhaustiveSettings:
 class ExhaustiveFix(NamedTuple):
     """range_m, depth_m [2]: first complete set's mean point, then the alternative (NaN if none);
     found [2] bool; first_ray [2] int (the ``n`` that completed, -1 if none); n_complete [] int (rays
-    ``n`` with a complete set); converged [] bool (= found[0]); ambiguous [] bool (= found[1])."""
+    ``n`` with a complete set); converged [] bool (= found[0]); ambiguous [] bool (= found[1]);
+    spread_m [2]: RMS distance of the members of each set from their mean (NaN if none)."""
 
     range_m: jnp.ndarray
     depth_m: jnp.ndarray
@@ -134,6 +135,7 @@ class ExhaustiveFix(NamedTuple):
     n_complete: jnp.ndarray
     converged: jnp.ndarray
     ambiguous: jnp.ndarray
+    spread_m: jnp.ndarray
 
 
 def _points_at(fan: FanTable, delay_s, d_t):
@@ -150,8 +152,19 @@ def _points_at(fan: FanTable, delay_s, d_t):
     return r, z, ok & fan.ray_valid
 
 
+# Rows (candidate rays n) still complete after the second delay are few (the rays passing within x_t
+# of the receiver, and of the other crossings of two wavefronts): they are finished in blocks of this
+# many, in index order, by a while loop that stops after the last one.
+_BLOCK = 32
+
+
 def localise_one(fan: FanTable, st: ExhaustiveSettings, observed_s, observed_mask=None) -> ExhaustiveFix:
     """Thesis section 7.1 on one set of observed delays.
+
+    Two phases with the sequential algorithm's result: the second delay is matched for every
+    candidate ray ``n`` at once (an ``[n_rays, n_rays]`` proximity test); the remaining delays only
+    for the candidates that survived it, a block at a time. Every survivor is finished, so
+    ``n_complete`` is exact too.
 
     Args:
         fan: the traced fan (:func:`fan_table`).
@@ -170,47 +183,100 @@ def localise_one(fan: FanTable, st: ExhaustiveSettings, observed_s, observed_mas
     m = observed_mask[order]
     n_obs = d.shape[0]
     n_rays = fan.ray_valid.shape[0]
+    out_dtype = fan.range_m.dtype
 
     pr, pz, ok = jax.vmap(lambda dk: _points_at(fan, dk, st.delay_threshold_s))(d)  # [n_obs, n_rays]
-    # The n x i proximity tests dominate the cost; metres in float32 are exact enough for a 3 m test.
-    out_dtype = pr.dtype
+    # Members are accumulated as offsets from ray n's own point (small numbers), in float32: the
+    # n x i proximity tests dominate the cost, and metres in float32 are exact enough for a 3 m test.
+    xr0, xz0 = pr[0], pz[0]
     pr, pz = pr.astype(jnp.float32), pz.astype(jnp.float32)
     xr, xz = pr[0], pz[0]  # each candidate n's point at the first delay
-    idx_row = jnp.arange(n_rays, dtype=jnp.int32)[None, :]
-    visited = jnp.eye(n_rays, dtype=bool)  # ray n itself is the member for d_0
-    complete = ok[0] & m[0]
-    sum_r, sum_z, count = jnp.where(complete, xr, 0.0), jnp.where(complete, xz, 0.0), complete.astype(jnp.float32)
     x_t2 = jnp.asarray(st.intersection_threshold_m, jnp.float32) ** 2
-    for k in range(1, n_obs):
-        near = (pr[k][None, :] - xr[:, None]) ** 2 + (pz[k][None, :] - xz[:, None]) ** 2 < x_t2  # [n, i]
-        cand = near & ok[k][None, :] & ~visited
+    idx = jnp.arange(n_rays, dtype=jnp.int32)
+
+    def first_near(k, rows, taken):
+        """For candidate rows ``rows [A]``: the first ray i (index order, not in ``taken [A, *]``)
+        whose point at delay k lies within x_t of the row's point. Returns i [A] (n_rays: none)."""
+        near = (pr[k][None, :] - xr[rows][:, None]) ** 2 + (pz[k][None, :] - xz[rows][:, None]) ** 2 < x_t2
+        cand = near & ok[k][None, :]
+        for j in range(taken.shape[1]):
+            cand = cand & (idx[None, :] != taken[:, j : j + 1])
         # the first i in index order (a min-reduction vectorises better than argmax)
-        first = jnp.min(jnp.where(cand, idx_row, n_rays), axis=1)
-        hit = first < n_rays
-        first = jnp.minimum(first, n_rays - 1)
-        use = hit & m[k]
-        visited = visited | ((idx_row == first[:, None]) & use[:, None])
-        sum_r = sum_r + jnp.where(use, pr[k][first], 0.0)
-        sum_z = sum_z + jnp.where(use, pz[k][first], 0.0)
-        count = count + use
-        complete = complete & (hit | ~m[k])
-    est_r = (sum_r / jnp.maximum(count, 1.0)).astype(out_dtype)
-    est_z = (sum_z / jnp.maximum(count, 1.0)).astype(out_dtype)
-    idx = jnp.arange(n_rays)
-    n1 = jnp.argmax(complete)
-    found1 = complete[n1]
-    far = (est_r - est_r[n1]) ** 2 + (est_z - est_z[n1]) ** 2 > st.mirror_separation_m**2
-    alt = complete & far & found1
-    n2 = jnp.argmax(alt)
-    found2 = alt[n2]
-    nan = jnp.asarray(jnp.nan, dtype=d.dtype)
+        return jnp.min(jnp.where(cand, idx[None, :], n_rays), axis=1)
+
+    # Phase 1: delays 0 and 1 for every n.
+    alive = ok[0] & m[0]
+    if n_obs > 1:
+        first1 = first_near(1, idx, idx[:, None])
+        alive = alive & ((first1 < n_rays) | ~m[1])
+    else:
+        first1 = jnp.full(n_rays, n_rays, jnp.int32)
+    n_alive = jnp.sum(alive)
+    survivors = jnp.nonzero(alive, size=n_rays + _BLOCK, fill_value=n_rays)[0].astype(jnp.int32)
+
+    nan = jnp.asarray(jnp.nan, dtype=out_dtype)
+    zero = jnp.zeros((), out_dtype)
+
+    # Phase 2: the remaining delays for the survivors, a block at a time in index order.
+    def finish(rows):
+        """Complete sets of candidate rows [A]: complete [A], offsets of the mean from the row's
+        point (dr, dz) [A], spread [A]."""
+        valid_row = rows < n_rays
+        rows_c = jnp.minimum(rows, n_rays - 1)
+        f1 = first1[rows_c]
+        taken = [rows_c]
+        use1 = (f1 < n_rays) & m[1] if n_obs > 1 else jnp.zeros(rows.shape, bool)
+        f1c = jnp.minimum(f1, n_rays - 1)
+        o_r = [jnp.where(use1, pr[1][f1c] - xr[rows_c], 0.0)] if n_obs > 1 else []
+        o_z = [jnp.where(use1, pz[1][f1c] - xz[rows_c], 0.0)] if n_obs > 1 else []
+        used = [use1] if n_obs > 1 else []
+        if n_obs > 1:
+            taken.append(jnp.where(use1, f1c, n_rays))
+        complete = valid_row
+        for k in range(2, n_obs):
+            f = first_near(k, rows_c, jnp.stack(taken, axis=1))
+            hit = f < n_rays
+            use = hit & m[k]
+            fc = jnp.minimum(f, n_rays - 1)
+            o_r.append(jnp.where(use, pr[k][fc] - xr[rows_c], 0.0))
+            o_z.append(jnp.where(use, pz[k][fc] - xz[rows_c], 0.0))
+            used.append(use)
+            taken.append(jnp.where(use, fc, n_rays))
+            complete = complete & (hit | ~m[k])
+        count = 1.0 + sum(u.astype(jnp.float32) for u in used)
+        mr = sum(o_r) / count if o_r else jnp.zeros(rows.shape, jnp.float32)
+        mz = sum(o_z) / count if o_z else jnp.zeros(rows.shape, jnp.float32)
+        # RMS distance of the members (ray n's point at offset 0, and the others) from their mean
+        ss = mr**2 + mz**2 + sum(jnp.where(u, (a - mr) ** 2 + (b - mz) ** 2, 0.0) for u, a, b in zip(used, o_r, o_z))
+        return complete, mr, mz, jnp.sqrt(ss / count)
+
+    def cond(c):
+        return c[0] * _BLOCK < n_alive
+
+    def body(c):
+        b, n_done, found1, n1, r1, z1, s1, found2, n2, r2, z2, s2 = c
+        rows = jax.lax.dynamic_slice(survivors, (b * _BLOCK,), (_BLOCK,))
+        complete, mr, mz, spread = finish(rows)
+        rows_c = jnp.minimum(rows, n_rays - 1)
+        er = xr0[rows_c] + mr.astype(out_dtype)
+        ez = xz0[rows_c] + mz.astype(out_dtype)
+        j1 = jnp.argmax(complete)
+        take1 = ~found1 & complete[j1]
+        n1, r1, z1, s1 = (jnp.where(take1, a, b_) for a, b_ in ((rows[j1], n1), (er[j1], r1), (ez[j1], z1), (spread[j1].astype(out_dtype), s1)))
+        found1 = found1 | take1
+        far = complete & found1 & ((er - r1) ** 2 + (ez - z1) ** 2 > st.mirror_separation_m**2)
+        j2 = jnp.argmax(far)
+        take2 = ~found2 & far[j2]
+        n2, r2, z2, s2 = (jnp.where(take2, a, b_) for a, b_ in ((rows[j2], n2), (er[j2], r2), (ez[j2], z2), (spread[j2].astype(out_dtype), s2)))
+        return (b + 1, n_done + jnp.sum(complete).astype(jnp.int32), found1, n1, r1, z1, s1, found2 | take2, n2, r2, z2, s2)
+
+    init = (jnp.int32(0), jnp.int32(0), jnp.asarray(False), jnp.int32(-1), nan, nan, nan, jnp.asarray(False), jnp.int32(-1), nan, nan, nan)
+    _, n_complete, found1, n1, r1, z1, s1, found2, n2, r2, z2, s2 = jax.lax.while_loop(cond, body, init)
+    del zero
     return ExhaustiveFix(
-        range_m=jnp.stack([jnp.where(found1, est_r[n1], nan), jnp.where(found2, est_r[n2], nan)]),
-        depth_m=jnp.stack([jnp.where(found1, est_z[n1], nan), jnp.where(found2, est_z[n2], nan)]),
-        found=jnp.stack([found1, found2]),
-        first_ray=jnp.stack([jnp.where(found1, idx[n1], -1), jnp.where(found2, idx[n2], -1)]).astype(jnp.int32),
-        n_complete=jnp.sum(complete).astype(jnp.int32),
-        converged=found1, ambiguous=found2,
+        range_m=jnp.stack([r1, r2]), depth_m=jnp.stack([z1, z2]), found=jnp.stack([found1, found2]),
+        first_ray=jnp.stack([n1, n2]).astype(jnp.int32), n_complete=n_complete,
+        converged=found1, ambiguous=found2, spread_m=jnp.stack([s1, s2]),
     )
 
 
@@ -220,4 +286,7 @@ localise_one_jit = jax.jit(localise_one)
 @partial(jax.jit, static_argnames=("batch_size",))
 def localise_batch(fan: FanTable, st: ExhaustiveSettings, observed_s, observed_mask, batch_size: int = 32) -> ExhaustiveFix:
     """Many receivers against one traced fan: ``observed_s``, ``observed_mask`` [n_fixes, n_obs]."""
-    return jax.lax.map(lambda a: localise_one(fan, st, a[0], a[1]), (observed_s, observed_mask), batch_size=batch_size)
+    from acoustix.localisation.batching import map_in_batches
+
+    return map_in_batches(lambda o, m: localise_one(fan, st, o, m), observed_s, observed_mask, batch_size)
+

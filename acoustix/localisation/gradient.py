@@ -37,7 +37,7 @@ import jax
 import jax.numpy as jnp
 
 from acoustix.localisation.association import associate, unique_inliers
-from acoustix.localisation.uncertainty import delay_jacobian, position_covariance
+from acoustix.localisation.uncertainty import delay_jacobian, inv_small, position_covariance
 
 _static = dict(static=True)
 
@@ -198,7 +198,9 @@ def _refine(model, box: SearchBox, st: GradientSettings, observed_s, observed_ma
         g = J.T @ (w * res)
         dA = jnp.diag(A)
         A_damped = A + jnp.diag(lam * dA + 1e-12 * jnp.max(dA) + 1e-300)
-        delta = jnp.linalg.solve(A_damped, g)
+        # Jacobi-scaled closed-form solve: the columns differ by orders of magnitude (see above)
+        sc = 1.0 / jnp.sqrt(jnp.diag(A_damped))
+        delta = sc * (inv_small(A_damped * sc[:, None] * sc[None, :]) @ (sc * g))
         if not st.unsynchronised:
             delta = jnp.concatenate([delta, jnp.zeros((1,), delta.dtype)])
         new = jnp.clip(theta + delta, lo, hi)
@@ -303,5 +305,7 @@ localise_one_jit = jax.jit(localise_one)
 def localise_batch(model, box: SearchBox, st: GradientSettings, observed_s, observed_mask, batch_size: int = 64) -> GradientFix:
     """Many fixes: ``observed_s``, ``observed_mask`` [n_fixes, n_obs] -> :class:`GradientFix` with a
     leading ``n_fixes`` axis. ``lax.map`` in vmapped batches of ``batch_size`` bounds memory."""
+    from acoustix.localisation.batching import map_in_batches
+
     grid_pred = grid_predictions(model, box)
-    return jax.lax.map(lambda a: localise_one(model, box, st, a[0], a[1], grid_pred), (observed_s, observed_mask), batch_size=batch_size)
+    return map_in_batches(lambda o, m: localise_one(model, box, st, o, m, grid_pred), observed_s, observed_mask, batch_size)

@@ -19,18 +19,45 @@ import jax.numpy as jnp
 
 
 def delay_jacobian(model, range_m, depth_m):
-    """Predicted delays and their gradient with respect to position.
+    """Predicted delays and their gradient with respect to position (one forward-mode evaluation).
 
     Returns:
         delay_s [n_paths], valid [n_paths] bool, jacobian_s_per_m [n_paths, 2] (d/d range, d/d depth).
     """
 
     def delays(x):
-        return model(x[0], x[1])[0]
+        d, v = model(x[0], x[1])
+        return d, (d, v)
 
     x = jnp.stack([jnp.asarray(range_m, dtype=float), jnp.asarray(depth_m, dtype=float)])
-    delay, valid = model(x[0], x[1])
-    return delay, valid, jax.jacfwd(delays)(x)
+    jac, (delay, valid) = jax.jacfwd(delays, has_aux=True)(x)
+    return delay, valid, jac
+
+
+def inv_small(a):
+    """Inverse of a 1x1, 2x2 or 3x3 matrix by its adjugate (Cramer's rule).
+
+    The localisers invert thousands of tiny matrices per batch; a closed form is several times
+    cheaper than a batched LU and, for the unit-diagonal (Jacobi-scaled) symmetric matrices it gets
+    here, as accurate. A singular matrix gives non-finite entries.
+    """
+    n = a.shape[-1]
+    if n == 1:
+        return 1.0 / a
+    if n == 2:
+        det = a[0, 0] * a[1, 1] - a[0, 1] * a[1, 0]
+        adj = jnp.stack([jnp.stack([a[1, 1], -a[0, 1]]), jnp.stack([-a[1, 0], a[0, 0]])])
+        return adj / det
+    if n != 3:
+        raise ValueError(f"inv_small: expected a 1x1, 2x2 or 3x3 matrix, got {a.shape}")
+    (a0, a1, a2), (b0, b1, b2), (c0, c1, c2) = a[0], a[1], a[2]
+    adj = jnp.stack([
+        jnp.stack([b1 * c2 - b2 * c1, a2 * c1 - a1 * c2, a1 * b2 - a2 * b1]),
+        jnp.stack([b2 * c0 - b0 * c2, a0 * c2 - a2 * c0, a2 * b0 - a0 * b2]),
+        jnp.stack([b0 * c1 - b1 * c0, a1 * c0 - a0 * c1, a0 * b1 - a1 * b0]),
+    ])
+    det = a0 * adj[0, 0] + a1 * adj[1, 0] + a2 * adj[2, 0]
+    return adj / det
 
 
 def position_covariance(jacobian_s_per_m, weight, sigma_s, unsynchronised: bool = False):
@@ -52,7 +79,7 @@ def position_covariance(jacobian_s_per_m, weight, sigma_s, unsynchronised: bool 
     # Scale to unit diagonal before inverting: the emission column (1) and the position columns
     # (~1/c ~ 7e-4 s/m) differ by orders of magnitude.
     d = jnp.sqrt(jnp.maximum(jnp.diag(info), 1e-300))
-    cov = jnp.linalg.inv(info / d[:, None] / d[None, :]) / d[:, None] / d[None, :]
+    cov = inv_small(info / d[:, None] / d[None, :]) / d[:, None] / d[None, :]
     enough = jnp.sum(weight > 0) >= n_params
     return jnp.where(enough, cov[:2, :2], jnp.nan)
 

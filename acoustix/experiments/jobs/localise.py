@@ -178,62 +178,88 @@ def _n_items(cfg) -> int:
 
 
 def _compute(cfg, idx: np.ndarray) -> dict[str, np.ndarray]:
-    from acoustix.localisation import exhaustive as ex
-    from acoustix.localisation import gradient as gr
-    from acoustix.localisation.uncertainty import crlb_batch
-
     _check(cfg)
     loc = cfg.localise
     ranges, depths = cfg.receivers.positions()
     obs, mask, path_mask, _ = observations(cfg, idx)
+    if loc.scenario != "spurious_peak":
+        # the slot for a spurious peak is padding in every other scenario: both localisers would
+        # still do its work
+        obs, mask = obs[:, :-1], mask[:, :-1]
     out = {"true_range_m": ranges[idx], "true_depth_m": depths[idx]}
-    nan = np.full(len(idx), np.nan)
-    bs = min(loc.batch_size, len(idx))
-    if loc.method in ("gradient", "both"):
-        model, box, st, truth_model = _gradient_parts(cfg)
-        t0 = time.perf_counter()
-        fix = jax.block_until_ready(gr.localise_batch(model, box, st, jnp.asarray(obs), jnp.asarray(mask), batch_size=bs))
-        dt = (time.perf_counter() - t0) / len(idx)
-        cov = np.asarray(fix.covariance_m2[:, 0])
-        conv = np.asarray(fix.converged)
-        bound = np.asarray(crlb_batch(truth_model, jnp.asarray(ranges[idx]), jnp.asarray(depths[idx]), st.sigma_s,
-                                      jnp.asarray(path_mask), unsynchronised=loc.unsynchronised))
-        second = np.asarray(fix.valid[:, 1])
-        out.update(
-            gradient_converged=conv, gradient_ambiguous=np.asarray(fix.ambiguous),
-            gradient_range_m=np.where(conv, np.asarray(fix.range_m[:, 0]), np.nan),
-            gradient_depth_m=np.where(conv, np.asarray(fix.depth_m[:, 0]), np.nan),
-            gradient_emission_s=np.where(conv, np.asarray(fix.emission_s[:, 0]), np.nan),
-            gradient_cost=np.asarray(fix.cost[:, 0]),
-            gradient_std_range_m=np.where(conv, np.sqrt(cov[:, 0, 0]), np.nan),
-            gradient_std_depth_m=np.where(conv, np.sqrt(cov[:, 1, 1]), np.nan),
-            gradient_alt_range_m=np.where(second, np.asarray(fix.range_m[:, 1]), np.nan),
-            gradient_alt_depth_m=np.where(second, np.asarray(fix.depth_m[:, 1]), np.nan),
-            gradient_n_inliers=np.asarray(fix.n_inliers[:, 0]),
-            crlb_std_range_m=np.sqrt(bound[:, 0, 0]), crlb_std_depth_m=np.sqrt(bound[:, 1, 1]),
-            gradient_time_s=np.full(len(idx), dt),
-        )
-    if loc.method in ("exhaustive", "both"):
-        if loc.unsynchronised:
-            # The thesis algorithm reads ray points at absolute delays; without the emission time it
-            # is not defined (see acoustix.localisation.exhaustive). Recorded as not applicable.
-            out.update(exhaustive_converged=np.zeros(len(idx), bool), exhaustive_applicable=np.zeros(len(idx), bool),
-                       exhaustive_range_m=nan, exhaustive_depth_m=nan, exhaustive_ambiguous=np.zeros(len(idx), bool),
-                       exhaustive_alt_range_m=nan, exhaustive_alt_depth_m=nan, exhaustive_n_complete=np.zeros(len(idx), np.int32),
-                       exhaustive_time_s=nan)
-        else:
-            fan, st = _exhaustive_parts(cfg)
-            t0 = time.perf_counter()
-            fix = jax.block_until_ready(ex.localise_batch(fan, st, jnp.asarray(obs), jnp.asarray(mask), batch_size=bs))
-            dt = (time.perf_counter() - t0) / len(idx)
-            out.update(
-                exhaustive_converged=np.asarray(fix.converged), exhaustive_applicable=np.ones(len(idx), bool),
-                exhaustive_range_m=np.asarray(fix.range_m[:, 0]), exhaustive_depth_m=np.asarray(fix.depth_m[:, 0]),
-                exhaustive_ambiguous=np.asarray(fix.ambiguous),
-                exhaustive_alt_range_m=np.asarray(fix.range_m[:, 1]), exhaustive_alt_depth_m=np.asarray(fix.depth_m[:, 1]),
-                exhaustive_n_complete=np.asarray(fix.n_complete), exhaustive_time_s=np.full(len(idx), dt),
-            )
+    obs, mask = jnp.asarray(obs), jnp.asarray(mask)
+    if loc.method == "both":
+        # The two localisers are independent: the exhaustive one runs in a second thread (XLA
+        # compiles and executes without holding the GIL), so compilation and execution of one overlap
+        # those of the other on a two-core machine. Each localiser's time per fix is its own wall time.
+        from concurrent.futures import ThreadPoolExecutor
+
+        with ThreadPoolExecutor(max_workers=1) as pool:
+            exhaustive = pool.submit(_exhaustive_fixes, cfg, obs, mask, len(idx))
+            out.update(_gradient_fixes(cfg, idx, obs, mask, path_mask))
+            out.update(exhaustive.result())
+    else:
+        if loc.method in ("gradient", "both"):
+            out.update(_gradient_fixes(cfg, idx, obs, mask, path_mask))
+        if loc.method in ("exhaustive", "both"):
+            out.update(_exhaustive_fixes(cfg, obs, mask, len(idx)))
     return out
+
+
+def _gradient_fixes(cfg, idx, obs, mask, path_mask) -> dict[str, np.ndarray]:
+    from acoustix.localisation import gradient as gr
+    from acoustix.localisation.uncertainty import crlb_batch
+
+    loc = cfg.localise
+    ranges, depths = cfg.receivers.positions()
+    model, box, st, truth_model = _gradient_parts(cfg)
+    t0 = time.perf_counter()
+    fix = jax.block_until_ready(gr.localise_batch(model, box, st, obs, mask, batch_size=min(loc.batch_size, len(idx))))
+    dt = (time.perf_counter() - t0) / len(idx)
+    cov = np.asarray(fix.covariance_m2[:, 0])
+    conv = np.asarray(fix.converged)
+    bound = np.asarray(crlb_batch(truth_model, jnp.asarray(ranges[idx]), jnp.asarray(depths[idx]), st.sigma_s,
+                                  jnp.asarray(path_mask), unsynchronised=loc.unsynchronised))
+    second = np.asarray(fix.valid[:, 1])
+    return dict(
+        gradient_converged=conv, gradient_ambiguous=np.asarray(fix.ambiguous),
+        gradient_range_m=np.where(conv, np.asarray(fix.range_m[:, 0]), np.nan),
+        gradient_depth_m=np.where(conv, np.asarray(fix.depth_m[:, 0]), np.nan),
+        gradient_emission_s=np.where(conv, np.asarray(fix.emission_s[:, 0]), np.nan),
+        gradient_cost=np.asarray(fix.cost[:, 0]),
+        gradient_std_range_m=np.where(conv, np.sqrt(cov[:, 0, 0]), np.nan),
+        gradient_std_depth_m=np.where(conv, np.sqrt(cov[:, 1, 1]), np.nan),
+        gradient_alt_range_m=np.where(second, np.asarray(fix.range_m[:, 1]), np.nan),
+        gradient_alt_depth_m=np.where(second, np.asarray(fix.depth_m[:, 1]), np.nan),
+        gradient_n_inliers=np.asarray(fix.n_inliers[:, 0]),
+        crlb_std_range_m=np.sqrt(bound[:, 0, 0]), crlb_std_depth_m=np.sqrt(bound[:, 1, 1]),
+        gradient_time_s=np.full(len(idx), dt),
+    )
+
+
+def _exhaustive_fixes(cfg, obs, mask, n: int) -> dict[str, np.ndarray]:
+    from acoustix.localisation import exhaustive as ex
+
+    loc = cfg.localise
+    if loc.unsynchronised:
+        # The thesis algorithm reads ray points at absolute delays; without the emission time it
+        # is not defined (see acoustix.localisation.exhaustive). Recorded as not applicable.
+        nan = np.full(n, np.nan)
+        return dict(exhaustive_converged=np.zeros(n, bool), exhaustive_applicable=np.zeros(n, bool),
+                    exhaustive_range_m=nan, exhaustive_depth_m=nan, exhaustive_ambiguous=np.zeros(n, bool),
+                    exhaustive_alt_range_m=nan, exhaustive_alt_depth_m=nan, exhaustive_n_complete=np.zeros(n, np.int32),
+                    exhaustive_time_s=nan)
+    fan, st = _exhaustive_parts(cfg)
+    t0 = time.perf_counter()
+    fix = jax.block_until_ready(ex.localise_batch(fan, st, obs, mask, batch_size=min(loc.batch_size, n)))
+    dt = (time.perf_counter() - t0) / n
+    return dict(
+        exhaustive_converged=np.asarray(fix.converged), exhaustive_applicable=np.ones(n, bool),
+        exhaustive_range_m=np.asarray(fix.range_m[:, 0]), exhaustive_depth_m=np.asarray(fix.depth_m[:, 0]),
+        exhaustive_ambiguous=np.asarray(fix.ambiguous),
+        exhaustive_alt_range_m=np.asarray(fix.range_m[:, 1]), exhaustive_alt_depth_m=np.asarray(fix.depth_m[:, 1]),
+        exhaustive_n_complete=np.asarray(fix.n_complete), exhaustive_time_s=np.full(n, dt),
+    )
 
 
 def _table(cfg, arrays: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
