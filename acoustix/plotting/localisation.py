@@ -71,8 +71,7 @@ def plot_error_map(ranges_m, depths_m, panels: list[tuple[str, dict]], name: str
     n_row = -(-len(panels) // n_col)
     height = 2.9 * n_row + 0.5
     fig, axes = plt.subplots(n_row, n_col, figsize=(4.6 * n_col, height), squeeze=False)
-    cmap = plt.get_cmap("viridis").copy()
-    cmap.set_bad("0.6")
+    cmap = plt.get_cmap("viridis").with_extremes(bad="0.6")
     for k, (label, arrays) in enumerate(panels):
         ax = axes[k // n_col][k % n_col]
         ok = arrays[f"{name}_converged"].astype(bool)
