@@ -130,9 +130,27 @@ class GradientFix(NamedTuple):
 
 
 def grid_predictions(model, box: SearchBox):
-    """The model on the coarse grid (shared by every fix). Returns delay_s, valid [n_grid, n_paths]."""
+    """The model on the coarse grid (shared by every fix), traceable. Returns delay_s, valid
+    [n_grid, n_paths]."""
     gr, gz = box.grid()
     return jax.vmap(model)(gr, gz)
+
+
+def coarse_grid_predictions(model, box: SearchBox):
+    """:func:`grid_predictions` for a concrete box, outside ``jit``: one batched call of the model's
+    ``grid_delays`` when it has one (a ray-traced model then traces one fan for the whole grid
+    rather than an eigenray search per grid point), else the vmapped model.
+
+    Returns:
+        delay_s, valid [n_depth * n_range, n_paths] (depth-major, as :meth:`SearchBox.grid`).
+    """
+    import numpy as np
+
+    if hasattr(model, "grid_delays"):
+        r = np.linspace(float(box.range_min_m), float(box.range_max_m), box.n_range)
+        z = np.linspace(float(box.depth_min_m), float(box.depth_max_m), box.n_depth)
+        return model.grid_delays(r, z)
+    return jax.jit(grid_predictions)(model, box)
 
 
 def _coarse_starts(model, box: SearchBox, st: GradientSettings, observed_s, observed_mask, grid_pred=None):
@@ -170,8 +188,17 @@ def _coarse_starts(model, box: SearchBox, st: GradientSettings, observed_s, obse
 
 
 def _refine(model, box: SearchBox, st: GradientSettings, observed_s, observed_mask, theta0):
-    """Robust LM from ``theta0 = (range, depth, emission)``; returns the refined theta [3]."""
-    n_params = 3 if st.unsynchronised else 2
+    """Robust LM from ``theta0 = (range, depth, emission)``.
+
+    Each iteration evaluates the model (delays and Jacobian) once, at the trial point: the trial is
+    accepted if its robust cost is no worse than the current point's (both at the same Cauchy scale),
+    and the next trial is the damped Gauss-Newton step from whichever point was kept. Iteration 0
+    evaluates the start, so ``n_iterations`` steps take ``n_iterations + 1`` evaluations (one model
+    instance in the compiled loop, where a separate cost evaluation would add a second).
+
+    Returns:
+        theta [3] and the model at it: delay_s, valid [n_paths], jacobian [n_paths, 2].
+    """
     gate_s = st.gate_sigmas * st.sigma_s
     lo = jnp.stack([box.range_min_m, box.depth_min_m, -jnp.inf])
     hi = jnp.stack([box.range_max_m, box.depth_max_m, jnp.inf])
@@ -180,20 +207,31 @@ def _refine(model, box: SearchBox, st: GradientSettings, observed_s, observed_ma
     ratio = jnp.maximum(gate_s, 1e-12) / st.anneal_start_s
     steps = jnp.minimum(jnp.arange(st.n_iterations) / n_anneal, 1.0)
     scales = jnp.maximum(st.anneal_start_s * ratio**steps, gate_s)
+    # step i is proposed with weights at scales[i] and judged at scales[i] one iteration later
+    judge = jnp.concatenate([scales[:1], scales])
+    propose = jnp.concatenate([scales, scales[-1:]])
 
-    def robust_cost(theta, s):
-        pred, valid = model(theta[0], theta[1])
-        _, res = associate(observed_s, pred, valid, theta[2])
+    def robust_cost(res, s):
         return jnp.sum(jnp.where(observed_mask, s**2 * jnp.log1p((res / s) ** 2), 0.0))
 
-    def step(carry, s):
-        theta, lam = carry
-        pred, valid, jac = delay_jacobian(model, theta[0], theta[1])
+    def step(carry, scale):
+        (theta, pred, valid, jac), trial, lam, first = carry
+        s_judge, s_step = scale
+        t_pred, t_valid, t_jac = delay_jacobian(model, trial[0], trial[1])
+        _, t_res = associate(observed_s, t_pred, t_valid, trial[2])
+        _, res = associate(observed_s, pred, valid, theta[2])
+        c_new = robust_cost(t_res, s_judge)
+        c_old = jnp.where(first, jnp.inf, robust_cost(res, s_judge))
+        accept = jnp.isfinite(c_new) & (c_new <= c_old) & jnp.all(jnp.isfinite(trial))
+        keep = lambda a, b: jnp.where(accept, a, b)  # noqa: E731
+        theta, pred, valid, jac = keep(trial, theta), keep(t_pred, pred), keep(t_valid, valid), keep(t_jac, jac)
+        lam = jnp.where(first, lam, jnp.clip(jnp.where(accept, lam / 3.0, lam * 4.0), 1e-9, 1e9))
+        # the damped Gauss-Newton step from the kept point
         path, res = associate(observed_s, pred, valid, theta[2])
         J = jac[path]  # [n_obs, 2]: d tau / d (r, z) of the matched path
         if st.unsynchronised:
             J = jnp.concatenate([J, jnp.ones_like(J[:, :1])], axis=1)
-        w = jnp.where(observed_mask, 1.0 / (1.0 + (res / s) ** 2), 0.0)
+        w = jnp.where(observed_mask, 1.0 / (1.0 + (res / s_step) ** 2), 0.0)
         A = J.T @ (w[:, None] * J)
         g = J.T @ (w * res)
         dA = jnp.diag(A)
@@ -203,23 +241,21 @@ def _refine(model, box: SearchBox, st: GradientSettings, observed_s, observed_ma
         delta = sc * (inv_small(A_damped * sc[:, None] * sc[None, :]) @ (sc * g))
         if not st.unsynchronised:
             delta = jnp.concatenate([delta, jnp.zeros((1,), delta.dtype)])
-        new = jnp.clip(theta + delta, lo, hi)
-        c_old = jnp.sum(jnp.where(observed_mask, s**2 * jnp.log1p((res / s) ** 2), 0.0))
-        c_new = robust_cost(new, s)
-        accept = jnp.isfinite(c_new) & (c_new <= c_old) & jnp.all(jnp.isfinite(new))
-        theta = jnp.where(accept, new, theta)
-        lam = jnp.clip(jnp.where(accept, lam / 3.0, lam * 4.0), 1e-9, 1e9)
-        return (theta, lam), None
+        trial = jnp.clip(theta + delta, lo, hi)
+        return ((theta, pred, valid, jac), trial, lam, jnp.asarray(False)), None
 
-    del n_params
-    (theta, _), _ = jax.lax.scan(step, (theta0, jnp.asarray(1e-3, dtype=theta0.dtype)), scales)
-    return theta
+    n_paths = model.n_paths
+    dt = theta0.dtype
+    init_point = (theta0, jnp.zeros(n_paths, dt), jnp.zeros(n_paths, bool), jnp.zeros((n_paths, 2), dt))
+    init = (init_point, theta0, jnp.asarray(1e-3, dtype=dt), jnp.asarray(True))
+    (point, _, _, _), _ = jax.lax.scan(step, init, (judge, propose))
+    return point
 
 
-def _assess(model, st: GradientSettings, observed_s, observed_mask, theta):
-    """Cost, inlier count, covariance and convergence of one refined candidate."""
+def _assess_at(st: GradientSettings, observed_s, observed_mask, theta, pred, valid, jac):
+    """Cost, inlier count, covariance and convergence of one refined candidate, from the model's
+    delays and Jacobian there."""
     gate_s = st.gate_sigmas * st.sigma_s
-    pred, valid, jac = delay_jacobian(model, theta[0], theta[1])
     path, res = associate(observed_s, pred, valid, theta[2])
     inlier = unique_inliers(path, res, observed_mask, gate_s)
     z2 = (res / st.sigma_s) ** 2
@@ -230,6 +266,12 @@ def _assess(model, st: GradientSettings, observed_s, observed_mask, theta):
     n_params = 3 if st.unsynchronised else 2
     ok = (n_in >= n_params + 1) & (n_in >= n_obs - st.max_outliers) & jnp.all(jnp.isfinite(cov)) & jnp.all(jnp.isfinite(theta))
     return cost, n_in, cov, ok
+
+
+def _assess(model, st: GradientSettings, observed_s, observed_mask, theta):
+    """:func:`_assess_at` with the model evaluated at ``theta``."""
+    pred, valid, jac = delay_jacobian(model, theta[0], theta[1])
+    return _assess_at(st, observed_s, observed_mask, theta, pred, valid, jac)
 
 
 def localise_one(model, box: SearchBox, st: GradientSettings, observed_s, observed_mask=None, grid_pred=None) -> GradientFix:
@@ -253,7 +295,7 @@ def localise_one(model, box: SearchBox, st: GradientSettings, observed_s, observ
     r0, z0, e0 = _coarse_starts(model, box, st, observed_s, observed_mask, grid_pred)
     theta0 = jnp.stack([r0, z0, e0], axis=1)
     refine = jax.vmap(lambda t: _refine(model, box, st, observed_s, observed_mask, t))
-    assess = jax.vmap(lambda t: _assess(model, st, observed_s, observed_mask, t))
+    assess = jax.vmap(lambda t, p, v, j: _assess_at(st, observed_s, observed_mask, t, p, v, j))
     # Stage 2 (polish) restarts around stage 1's best candidate: two basins can share one coarse cell,
     # e.g. a receiver near the source depth zs, where (r, z) and (r, 2 zs - z) share the direct path
     # and swap the SB and BS paths, so the reflected point is a local minimum explaining all but one
@@ -266,8 +308,8 @@ def localise_one(model, box: SearchBox, st: GradientSettings, observed_s, observ
         theta_prev, cost_prev, n_in_prev, ok_prev = carry
         best = jnp.argmin(jnp.where(ok_prev, cost_prev, jnp.inf) + jnp.where(ok_prev, 0.0, 1e6 - n_in_prev))
         starts = jnp.where(i == 0, theta0, theta_prev[best][None, :] + ring)
-        theta = refine(starts)
-        cost, n_in, cov, ok = assess(theta)
+        theta, pred, valid, jac = refine(starts)
+        cost, n_in, cov, ok = assess(theta, pred, valid, jac)
         return (theta, cost, n_in, ok), (theta, cost, n_in, cov, ok)
 
     init = (theta0, jnp.zeros(st.n_starts, theta0.dtype), jnp.zeros(st.n_starts, jnp.int32), jnp.zeros(st.n_starts, bool))
@@ -302,10 +344,13 @@ localise_one_jit = jax.jit(localise_one)
 
 
 @partial(jax.jit, static_argnames=("batch_size",))
-def localise_batch(model, box: SearchBox, st: GradientSettings, observed_s, observed_mask, batch_size: int = 64) -> GradientFix:
+def localise_batch(model, box: SearchBox, st: GradientSettings, observed_s, observed_mask, batch_size: int = 64,
+                   grid_pred=None) -> GradientFix:
     """Many fixes: ``observed_s``, ``observed_mask`` [n_fixes, n_obs] -> :class:`GradientFix` with a
-    leading ``n_fixes`` axis. ``lax.map`` in vmapped batches of ``batch_size`` bounds memory."""
+    leading ``n_fixes`` axis. ``lax.map`` in vmapped batches of ``batch_size`` bounds memory.
+    ``grid_pred``: optional :func:`coarse_grid_predictions` (computed here when absent)."""
     from acoustix.localisation.batching import map_in_batches
 
-    grid_pred = grid_predictions(model, box)
+    if grid_pred is None:
+        grid_pred = grid_predictions(model, box)
     return map_in_batches(lambda o, m: localise_one(model, box, st, o, m, grid_pred), observed_s, observed_mask, batch_size)

@@ -6,9 +6,11 @@ A localiser only needs a pure, differentiable map
 
 (delays since emission at the transmitter; ``valid`` marks the paths that exist at that position,
 so models with a variable eigenray count can pad to a fixed size). Any frozen dataclass pytree with
-that ``__call__`` plugs in. :class:`ImageDelayModel` is exact and fast for isovelocity water between
-flat boundaries (the thesis's chapter-7 scenario); an eigenray-search model for other environments
-wraps :func:`acoustix.rays.eigenrays` once the ray engine provides it.
+that ``__call__`` plugs in; a model may also offer ``grid_delays(ranges_m, depths_m)``, a batched
+evaluation on a whole grid that the gradient localiser's coarse search then uses
+(:func:`acoustix.localisation.gradient.coarse_grid_predictions`). :class:`ImageDelayModel` is exact
+and fast for isovelocity water between flat boundaries (the thesis's chapter-7 scenario);
+:class:`EigenrayDelayModel` wraps :func:`acoustix.rays.eigenrays` for other environments.
 """
 
 from __future__ import annotations
@@ -78,14 +80,24 @@ def image_model_from_config(cfg, max_bounces: int | None = None) -> ImageDelayMo
 @dataclass(frozen=True)
 class EigenrayDelayModel:
     """Eigenray delays by the ray tracer (:func:`acoustix.rays.eigenrays`: fan, bracketing, root
-    refinement with implicit-function-theorem gradients), for environments the image method cannot
-    describe (sound-speed profiles, sloping bottoms). Slower than :class:`ImageDelayModel` (one fan
-    per evaluation); for isovelocity water with flat boundaries prefer that one.
+    refinement), for environments the image method cannot describe (sound-speed profiles, sloping
+    bottoms). Slower than :class:`ImageDelayModel` (one fan per evaluation); for isovelocity water with
+    flat boundaries prefer that one.
 
     Attributes:
         env: :class:`acoustix.environment.Environment`; source_depth_m: scalar.
         launch_angles_rad [n_rays]: the search fan; ds_m: tracer step.
         n_steps, n_max (padded eigenray slots), max_bounces (paths kept), source_range_m: static.
+        refine: static; Newton-refine each eigenray by re-tracing (True), or take the root of the
+            fan's cubic Hermite interpolant between the two bracketing rays (False: one trace per
+            evaluation, several times cheaper to compile and run).
+        jacobian: static; how the model differentiates with respect to the receiver position.
+            ``"autodiff"``: through the tracer (implicit-function theorem on the refined root), so
+            environment and source parameters are differentiable too. ``"slowness"``: the ray
+            slowness at the receiver, ``d tau / d(r, z) = (cos theta, sin theta) / c(z)`` with
+            ``theta`` the arrival angle (Fermat's principle: the travel-time gradient of an
+            eigenray is its slowness vector, e.g. Cerveny 2001, eq. 3.1.3); exact for the eigenray,
+            no derivative of the tracer is compiled, and only (range, depth) carry gradients.
     """
 
     env: object
@@ -96,18 +108,75 @@ class EigenrayDelayModel:
     n_max: int = dataclasses.field(default=16, metadata=dict(static=True))
     max_bounces: int = dataclasses.field(default=2, metadata=dict(static=True))
     source_range_m: float = dataclasses.field(default=0.0, metadata=dict(static=True))
+    refine: bool = dataclasses.field(default=True, metadata=dict(static=True))
+    jacobian: str = dataclasses.field(default="autodiff", metadata=dict(static=True))
+
+    def __post_init__(self):
+        if self.jacobian not in ("autodiff", "slowness"):
+            raise ValueError(f"EigenrayDelayModel.jacobian: expected 'autodiff' or 'slowness', got {self.jacobian!r}")
 
     @property
     def n_paths(self) -> int:
         return self.n_max
 
-    def __call__(self, range_m, depth_m):
-        from acoustix.rays.eigenrays import eigenrays
-
-        e = eigenrays(self.env, self.source_depth_m, jnp.asarray(range_m) - self.source_range_m, depth_m,
-                      launch_angles_rad=self.launch_angles_rad, ds_m=self.ds_m, n_steps=self.n_steps, n_max=self.n_max)
+    def _keep(self, e):
         valid = e.valid & (e.n_surface + e.n_bottom <= self.max_bounces)
         return jnp.where(valid, e.delay_s, 0.0), valid
+
+    def _eigenrays(self, model, r, z):
+        from acoustix.rays.eigenrays import eigenrays
+
+        return eigenrays(model.env, model.source_depth_m, r - self.source_range_m, z, launch_angles_rad=model.launch_angles_rad,
+                         ds_m=model.ds_m, n_steps=self.n_steps, n_max=self.n_max, refine=self.refine)
+
+    def __call__(self, range_m, depth_m):
+        r, z = jnp.asarray(range_m), jnp.asarray(depth_m)
+        if self.jacobian == "autodiff":
+            return self._keep(self._eigenrays(self, r, z))
+        delay, valid, jac = self._slowness(r, z)
+        r0, z0 = jax.lax.stop_gradient(r), jax.lax.stop_gradient(z)
+        # the value is the traced delay; the derivative is the slowness (see class docstring)
+        delay = delay + jac[:, 0] * (r - r0) + jac[:, 1] * (z - z0)
+        return jnp.where(valid, delay, 0.0), valid
+
+    def _slowness(self, r, z):
+        from acoustix.environment.ssp import sound_speed
+
+        m = jax.tree_util.tree_map(jax.lax.stop_gradient, self)
+        r0, z0 = jax.lax.stop_gradient(r), jax.lax.stop_gradient(z)
+        e = self._eigenrays(m, r0, z0)
+        delay, valid = self._keep(e)
+        th = jnp.where(valid, e.arrival_angle_rad, 0.0)
+        jac = jnp.stack([jnp.cos(th), jnp.sin(th)], axis=-1) / sound_speed(m.env.ssp, z0)
+        return delay, valid, jnp.where(valid[:, None], jac, 0.0)
+
+    def delays_and_jacobian(self, range_m, depth_m):
+        """``(delay_s, valid [n_paths], jacobian_s_per_m [n_paths, 2])`` at a position; with
+        ``jacobian="slowness"`` without differentiating (or tracing a derivative of) the tracer."""
+        from acoustix.localisation.uncertainty import autodiff_delay_jacobian
+
+        if self.jacobian == "autodiff":
+            return autodiff_delay_jacobian(self, range_m, depth_m)
+        return self._slowness(jnp.asarray(range_m, dtype=float), jnp.asarray(depth_m, dtype=float))
+
+    def grid_delays(self, ranges_m, depths_m):
+        """The model on the grid ``depths_m [n_z] x ranges_m [n_r]`` (concrete numbers), depth-major
+        like :meth:`SearchBox.grid <acoustix.localisation.gradient.SearchBox.grid>`, from ONE fan
+        sampled exactly at every range (:func:`acoustix.rays.arrivals.grid_arrivals`) instead of an
+        eigenray search per point. The delays are the bracket interpolants' (``refine=False``).
+
+        Returns:
+            delay_s, valid [n_z * n_r, n_max].
+        """
+        import numpy as np
+
+        from acoustix.rays.arrivals import grid_arrivals
+
+        ranges = np.asarray(ranges_m, dtype=float) - self.source_range_m
+        e, _ = grid_arrivals(self.env, self.source_depth_m, ranges, np.asarray(depths_m, dtype=float),
+                             launch_angles_rad=self.launch_angles_rad, ds_m=self.ds_m, n_steps=self.n_steps + len(ranges),
+                             n_max=self.n_max)
+        return self._keep(e)
 
 
 def tracer_environment(cfg):
@@ -129,7 +198,8 @@ def image_model_applies(cfg) -> bool:
 def eigenray_model_from_config(cfg, max_bounces: int | None = None, n_rays: int = 181, ds_m: float = 2.0,
                                max_range_m: float | None = None) -> EigenrayDelayModel:
     """A ray-traced delay model for a config: ``n_rays`` over +-80 deg, step ``ds_m``, steps for
-    ``max_range_m`` (default: the upper end of ``localise.search_ranges_m``)."""
+    ``max_range_m`` (default: the upper end of ``localise.search_ranges_m``); bracket-interpolated
+    eigenrays with the slowness Jacobian (what a localiser needs, at a fraction of the compile time)."""
     import math
 
     from acoustix.rays.trace import steps_needed
@@ -141,4 +211,5 @@ def eigenray_model_from_config(cfg, max_bounces: int | None = None, n_rays: int 
         launch_angles_rad=jnp.linspace(-span, span, n_rays), ds_m=jnp.asarray(ds_m, dtype=float),
         n_steps=steps_needed(reach, ds_m, span, cfg.environment.water_depth_m), n_max=16,
         max_bounces=cfg.arrivals.max_bounces if max_bounces is None else max_bounces, source_range_m=float(cfg.source.range_m),
+        refine=False, jacobian="slowness",
     )

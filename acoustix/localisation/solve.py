@@ -3,8 +3,9 @@
 :func:`localise_delays` runs either localiser on one delay list for a configured scenario and returns
 the stable JSON layout: ``solutions`` (best first, each ``{range_m, depth_m, cost, std_range_m,
 std_depth_m, ...}``), ``ambiguous``, ``converged``, ``runtime_s`` (the fix itself; ``compile_s`` is the one-off JAX
-compilation) and, when nothing explains the
-delays, ``message`` instead of a made-up position.
+compilation; with a ray-traced delay model ``coarse_grid_s`` is the batched coarse-grid evaluation,
+compilation included) and, when nothing explains the delays, ``message`` instead of a made-up
+position.
 """
 
 from __future__ import annotations
@@ -55,6 +56,7 @@ def localise_delays(cfg, delays_s, *, method: str = "gradient", unsynchronised: 
     """
     import dataclasses
 
+    import jax
     import jax.numpy as jnp
 
     from acoustix.experiments.jobs import localise as job
@@ -81,8 +83,31 @@ def localise_delays(cfg, delays_s, *, method: str = "gradient", unsynchronised: 
         model, box = _bellhop_model(bellhop_case, cfg)
     obs = jnp.asarray(d)
     mask = jnp.ones(d.shape, bool)
+    extra = {}
     if method == "gradient":
-        compile_s, runtime, fix = _timed(gr.localise_one_jit, model, box, st, obs, mask)
+        if hasattr(model, "grid_delays"):
+            # One batched fan over the whole coarse grid (compilation included), in a second thread
+            # while the localiser compiles: the compiled program needs only the grid's shape.
+            from concurrent.futures import ThreadPoolExecutor
+
+            def grid():
+                t0 = time.perf_counter()
+                out = jax.block_until_ready(gr.coarse_grid_predictions(model, box))
+                return out, time.perf_counter() - t0
+
+            with ThreadPoolExecutor(max_workers=1) as pool:
+                pending = pool.submit(grid)
+                shape = (box.n_range * box.n_depth, model.n_paths)
+                spec = (jax.ShapeDtypeStruct(shape, obs.dtype), jax.ShapeDtypeStruct(shape, jnp.bool_))
+                t0 = time.perf_counter()
+                compiled = gr.localise_one_jit.lower(model, box, st, obs, mask, spec).compile()
+                compile_s = time.perf_counter() - t0
+                grid_pred, extra["coarse_grid_s"] = pending.result()
+            t1 = time.perf_counter()
+            fix = jax.block_until_ready(compiled(model, box, st, obs, mask, grid_pred))
+            runtime = time.perf_counter() - t1
+        else:
+            compile_s, runtime, fix = _timed(gr.localise_one_jit, model, box, st, obs, mask)
         solutions = []
         for k in np.nonzero(np.asarray(fix.valid))[0]:
             cov = np.asarray(fix.covariance_m2[k])
@@ -113,7 +138,7 @@ def localise_delays(cfg, delays_s, *, method: str = "gradient", unsynchronised: 
         best_inliers = None
     out = {"method": method, "unsynchronised": unsynchronised, "sigma_s": sigma, "n_delays": int(len(d)),
            "solutions": solutions, "ambiguous": ambiguous, "converged": converged, "runtime_s": runtime,
-           "compile_s": compile_s}
+           "compile_s": compile_s, **extra}
     if not converged:
         if method == "gradient":
             out["message"] = (f"no position in the search box explains the delays: the best candidate matches {best_inliers} of {len(d)} "
@@ -137,13 +162,19 @@ def _bellhop_model(case, cfg):
 
     env = case.environment
     depth_max = float(np.max(np.asarray(env.bathymetry.depth_m)))
+    depth_min = float(np.min(np.asarray(env.bathymetry.depth_m)))
     r_max = float(np.max(case.receiver_ranges_m))
     span = math.radians(min(80.0, max(abs(case.angle_min_deg), abs(case.angle_max_deg))))
-    ds = float(case.step_m) if case.step_m > 0 else 2.0
-    model = EigenrayDelayModel(env=env, source_depth_m=jnp.asarray(float(case.source_depths_m[0])),
-                               launch_angles_rad=jnp.linspace(-span, span, 181), ds_m=jnp.asarray(ds),
-                               n_steps=steps_needed(1.2 * r_max, ds, span, depth_max), n_max=16,
-                               max_bounces=cfg.arrivals.max_bounces)
+    ds = float(case.step_m)  # Bellhop's STEP (read_env fills in its default, depth / 10, for 0)
+    zs = float(case.source_depths_m[0])
+    c = _sound_speeds(env, np.append(np.linspace(0.0, depth_max, 256), zs))
+    ratio = max(1.0, float(c[-1]) / float(c[:-1].min()))
+    # Bracket-interpolated eigenrays with the slowness Jacobian: one trace per evaluation and no
+    # derivative of the tracer to compile (see EigenrayDelayModel); the coarse grid is one batched
+    # grid_arrivals call (EigenrayDelayModel.grid_delays).
+    model = EigenrayDelayModel(env=env, source_depth_m=jnp.asarray(zs), launch_angles_rad=jnp.linspace(-span, span, 181),
+                               ds_m=jnp.asarray(ds), n_steps=steps_needed(1.2 * r_max, ds, span, depth_min, ratio), n_max=16,
+                               max_bounces=cfg.arrivals.max_bounces, refine=False, jacobian="slowness")
     box = search_box((max(1.0, float(np.min(case.receiver_ranges_m))), r_max),
                      (float(np.min(case.receiver_depths_m)), float(np.max(case.receiver_depths_m))), cfg.localise.grid_step_m)
     return model, box
@@ -162,15 +193,23 @@ def _bellhop_fan(case, cfg, max_delay_s: float):
     loc = cfg.localise
     span = tuple(math.radians(a) for a in loc.angle_span_deg)
     ang, valid = ex.launch_fan(loc.exhaustive_ray_amount, span)
-    from acoustix.environment import ssp as ssp_mod
-
     depth_max = float(np.max(np.asarray(env.bathymetry.depth_m)))
-    c = np.asarray(ssp_mod.sound_speed(env.ssp, jnp.linspace(0.0, depth_max, 256)))
+    c = _sound_speeds(env, np.linspace(0.0, depth_max, 256))
     c_max, c_ref = float(c.max()), float(c.min())
     n_steps = ex.fan_steps(max_delay_s + 2e-3, loc.exhaustive_ds_m, c_max, depth_max, max(abs(a) for a in span))
     fan = ex.fan_table(env, jnp.asarray(float(case.source_depths_m[0])), jnp.asarray(ang), jnp.asarray(loc.exhaustive_ds_m), n_steps, jnp.asarray(valid))
     d_t = loc.delay_threshold_s if loc.delay_threshold_s is not None else loc.exhaustive_ds_m / (2.0 * c_ref)
     return fan, ex.ExhaustiveSettings(jnp.asarray(loc.intersection_threshold_m), jnp.asarray(d_t), jnp.asarray(10.0))
+
+
+def _sound_speeds(env, depths_m) -> np.ndarray:
+    """c(z) of an environment at concrete depths, in one compiled call (eagerly, each of the
+    profile's operations would be compiled on its own)."""
+    import jax
+
+    from acoustix.environment.ssp import sound_speed
+
+    return np.asarray(jax.jit(sound_speed)(env.ssp, np.asarray(depths_m, dtype=float)))
 
 
 def _timed(jitted, *args):

@@ -19,11 +19,20 @@ import jax.numpy as jnp
 
 
 def delay_jacobian(model, range_m, depth_m):
-    """Predicted delays and their gradient with respect to position (one forward-mode evaluation).
+    """Predicted delays and their gradient with respect to position: the model's own
+    ``delays_and_jacobian`` when it has one (e.g. a closed form), else one forward-mode evaluation.
 
     Returns:
         delay_s [n_paths], valid [n_paths] bool, jacobian_s_per_m [n_paths, 2] (d/d range, d/d depth).
     """
+    own = getattr(model, "delays_and_jacobian", None)
+    if own is not None:
+        return own(range_m, depth_m)
+    return autodiff_delay_jacobian(model, range_m, depth_m)
+
+
+def autodiff_delay_jacobian(model, range_m, depth_m):
+    """:func:`delay_jacobian` by ``jax.jacfwd`` through the model."""
 
     def delays(x):
         d, v = model(x[0], x[1])

@@ -113,3 +113,48 @@ def test_wav_recording_to_position(tmp_path, cli):
     best = data["solutions"][0]
     assert abs(best["range_m"] - 120.0) < 0.05 and abs(best["depth_m"] - 45.0) < 0.05
     assert len(data["peaks"]) >= 3
+
+
+# Bellhop 2-D .env: 100 m of isovelocity water, source at 65 m, receivers 100-150 m x 20-80 m (the
+# search box), STEP 0 (Bellhop's default, depth / 10).
+ISO_ENV = """'localise iso'
+25000.0
+1
+'CVW'
+0  0.0  100.0
+    0.0  1500.0 /
+  100.0  1500.0 /
+'R' 0.0
+1
+65.0 /
+3
+20.0 80.0 /
+3
+0.1 0.15 /
+'A'
+181
+-80.0 80.0 /
+0.0  110.0  0.21
+"""
+
+
+def test_bellhop_env_gradient_fix_to_centimetres(tmp_path, cli):
+    """A Bellhop .env in, the ray-traced model (one batched fan for the coarse grid, then LM), and
+    delays from the image method (independent truth) for a receiver off the coarse grid."""
+    from acoustix.rays.image import image_arrivals
+
+    (tmp_path / "iso.env").write_text(ISO_ENV)
+    r, z = 127.3, 43.6
+    d = np.sort(np.asarray(image_arrivals(65.0, r, z, 100.0, 1500.0, max_bounces=2).delay_s)).tolist()
+    delays = write(tmp_path, "d.json", {"delays_s": d})
+    out = tmp_path / "out.json"
+    res = cli("localise", str(tmp_path / "iso.env"), "--delays", str(delays), "--json", str(out), cwd=tmp_path)
+    assert res.returncode == 0, res.stderr
+    data = json.loads(out.read_text())
+    assert {"solutions", "ambiguous", "converged", "runtime_s"} <= set(data)
+    assert data["converged"] is True and data["ambiguous"] is False
+    best = data["solutions"][0]
+    assert {"range_m", "depth_m", "cost", "std_range_m", "std_depth_m"} <= set(best)
+    assert abs(best["range_m"] - r) < 0.01 and abs(best["depth_m"] - z) < 0.01
+    assert 0 < best["std_range_m"] < 0.01 and 0 < best["std_depth_m"] < 0.01
+    assert data["runtime_s"] > 0 and data["coarse_grid_s"] > 0

@@ -145,6 +145,16 @@ def _gradient_parts(cfg):
     return model, box, st, truth_model
 
 
+@_cached
+def _coarse_grid(cfg):
+    """The ray-traced model on the coarse grid: one batched fan (see
+    :func:`acoustix.localisation.gradient.coarse_grid_predictions`), shared by every chunk."""
+    from acoustix.localisation.gradient import coarse_grid_predictions
+
+    model, box, _, _ = _gradient_parts(cfg)
+    return coarse_grid_predictions(model, box)
+
+
 def max_delay_s(cfg) -> float:
     """Latest exact eigenray delay over the receiver box (the exhaustive fan is traced this far)."""
     ranges, depths = cfg.receivers.positions()
@@ -213,8 +223,9 @@ def _gradient_fixes(cfg, idx, obs, mask, path_mask) -> dict[str, np.ndarray]:
     loc = cfg.localise
     ranges, depths = cfg.receivers.positions()
     model, box, st, truth_model = _gradient_parts(cfg)
+    grid_pred = _coarse_grid(cfg) if hasattr(model, "grid_delays") else None
     t0 = time.perf_counter()
-    fix = jax.block_until_ready(gr.localise_batch(model, box, st, obs, mask, batch_size=min(loc.batch_size, len(idx))))
+    fix = jax.block_until_ready(gr.localise_batch(model, box, st, obs, mask, batch_size=min(loc.batch_size, len(idx)), grid_pred=grid_pred))
     dt = (time.perf_counter() - t0) / len(idx)
     cov = np.asarray(fix.covariance_m2[:, 0])
     conv = np.asarray(fix.converged)
