@@ -221,7 +221,7 @@ class LocaliseConfig:
     """Localisation experiments (jobs ``localise``): observed delays, the two localisers, perturbations."""
 
     method: Literal["gradient", "exhaustive", "both"] = setting("both", doc="Which localiser(s) to run")
-    unsynchronised: bool = setting(False, doc="Unknown emission time: the delays carry a random common offset (gradient estimates it; exhaustive needs synchronised delays)")
+    unsynchronised: bool = setting(False, doc="Unknown emission time: the delays carry a random common offset (both localisers estimate it)")
     scenario: Literal["exact", "noise_1us", "noise_10us", "noise_100us", "drop_path", "spurious_peak"] = setting(
         "exact", doc="Observed delays: exact, with Gaussian noise of 1/10/100 us, with one random path dropped, or with one random spurious peak added")
     seed: int = setting(0, ge=0, doc="Random seed of noise, dropped paths, spurious peaks and emission offsets (per receiver)")

@@ -15,9 +15,15 @@ so every ``n`` is tried at once and the first complete one is chosen, which is e
 result. Beyond the thesis, the first complete set whose estimate lies farther than ``mirror_separation_m``
 from the first is returned too, and the fix is flagged ambiguous (the mirror case of fig. 7.5).
 
-Only synchronised delays (since emission) are supported: with an unknown emission time the ray
-points "at delay d" are undefined, and searching the offset as well multiplies the work by the
-number of trajectory samples; the gradient localiser handles that case.
+**Unsynchronised** (unknown emission time, beyond the thesis): the ray points "at delay d" need the
+delays since emission, so :func:`localise_one_unsynchronised` searches the emission time too. The
+observed delays become differences to the first arrival, ``d_k - d_0``; every candidate travel time
+``tau`` of the first arrival on a grid of ``offset_step_s`` (default one trajectory step, ``2 d_t``)
+turns them into delays since emission ``tau + d_k - d_0``, and the synchronised search runs on each.
+Neighbouring candidates around the true one all complete (their points move by at most a step along
+each ray), so the candidate whose set E' is *tightest* (smallest RMS distance of its members from
+their mean) is kept; its emission time is ``d_0 - tau``. The work is the synchronised search times
+the number of candidates.
 """
 
 from __future__ import annotations
@@ -42,7 +48,8 @@ class FanTable:
     range_m, depth_m, time_s [n_rays, n_points]: trajectory samples (time non-decreasing along a ray);
     active [n_rays, n_points] bool: the sample was reached; ray_valid [n_rays] bool: False for
     padding rays (fans are padded to one shape so a parameter sweep compiles once);
-    launch_angle_rad [n_rays].
+    launch_angle_rad [n_rays]; velocity_r_m_s, velocity_z_m_s [n_rays, n_points]: the ray's velocity
+    ``d(r, z)/dt = c^2 (xi, zeta)`` there (unsynchronised mode).
     """
 
     range_m: jnp.ndarray
@@ -51,6 +58,8 @@ class FanTable:
     active: jnp.ndarray
     ray_valid: jnp.ndarray
     launch_angle_rad: jnp.ndarray
+    velocity_r_m_s: jnp.ndarray
+    velocity_z_m_s: jnp.ndarray
 
 
 def fan_steps(max_delay_s: float, ds_m: float, sound_speed_max_m_s: float, water_depth_m: float,
@@ -85,11 +94,16 @@ def fan_table(env, source_depth_m, launch_angles_rad, ds_m, n_steps: int, ray_va
     cat = lambda a, b: jnp.concatenate([a, b], axis=1)  # noqa: E731
     n = fan.launch_angle_rad.shape[0]
     valid = jnp.ones(n, bool) if ray_valid is None else jnp.asarray(ray_valid)
+    from acoustix.environment.ssp import sound_speed
+
+    depth = cat(first.depth_m, tr.depth_m)
+    c2 = sound_speed(env.ssp, depth) ** 2
     return FanTable(
-        range_m=cat(first.range_m, tr.range_m), depth_m=cat(first.depth_m, tr.depth_m),
+        range_m=cat(first.range_m, tr.range_m), depth_m=depth,
         time_s=cat(first.time_s, tr.time_s),
         active=cat(jnp.ones((n, 1), bool), tr.active),
         ray_valid=valid, launch_angle_rad=fan.launch_angle_rad,
+        velocity_r_m_s=c2 * cat(first.xi, tr.xi), velocity_z_m_s=c2 * cat(first.zeta, tr.zeta),
     )
 
 
@@ -115,18 +129,22 @@ def launch_fan(ray_amount: int, angle_span_rad: tuple[float, float], pad_to: int
 @dataclass(frozen=True)
 class ExhaustiveSettings:
     """intersection_threshold_m: the thesis's ``x_t``; delay_threshold_s: its ``d_t``;
-    mirror_separation_m: a second complete set this far from the first is reported as an alternative."""
+    mirror_separation_m: a second complete set this far from the first is reported as an alternative;
+    offset_step_s: spacing of the candidate emission times in unsynchronised mode (None: ``2 d_t``)."""
 
     intersection_threshold_m: jnp.ndarray = 3.0
     delay_threshold_s: jnp.ndarray = 1e-3 / 3.0
     mirror_separation_m: jnp.ndarray = 10.0
+    offset_step_s: jnp.ndarray | None = None
 
 
 class ExhaustiveFix(NamedTuple):
     """range_m, depth_m [2]: first complete set's mean point, then the alternative (NaN if none);
     found [2] bool; first_ray [2] int (the ``n`` that completed, -1 if none); n_complete [] int (rays
-    ``n`` with a complete set); converged [] bool (= found[0]); ambiguous [] bool (= found[1]);
-    spread_m [2]: RMS distance of the members of each set from their mean (NaN if none)."""
+    ``n`` with a complete set; unsynchronised: candidate emission times with one); converged [] bool
+    (= found[0]); ambiguous [] bool (= found[1]); spread_m [2]: RMS distance of the members of each
+    set from their mean (NaN if none); emission_s [2]: the emission time of each (0 when
+    synchronised, NaN if none)."""
 
     range_m: jnp.ndarray
     depth_m: jnp.ndarray
@@ -136,20 +154,22 @@ class ExhaustiveFix(NamedTuple):
     converged: jnp.ndarray
     ambiguous: jnp.ndarray
     spread_m: jnp.ndarray
+    emission_s: jnp.ndarray
 
 
 def _points_at(fan: FanTable, delay_s, d_t):
-    """Each ray's first sample within ``d_t`` of ``delay_s``: range, depth [n_rays], ok [n_rays]."""
+    """Each ray's first sample within ``d_t`` of ``delay_s``: range, depth [n_rays], ok [n_rays],
+    velocity (r, z) [n_rays]."""
 
-    def one(t, r, z, act):
+    def one(t, r, z, act, vr, vz):
         # first index with t >= d - d_t; it is the stop of "trace until |t - d| < d_t" if t < d + d_t
         i = jnp.searchsorted(t, delay_s - d_t, side="right")
         i = jnp.clip(i, 0, t.shape[0] - 1)
         ok = act[i] & (jnp.abs(t[i] - delay_s) < d_t)
-        return r[i], z[i], ok
+        return r[i], z[i], ok, vr[i], vz[i]
 
-    r, z, ok = jax.vmap(one)(fan.time_s, fan.range_m, fan.depth_m, fan.active)
-    return r, z, ok & fan.ray_valid
+    r, z, ok, vr, vz = jax.vmap(one)(fan.time_s, fan.range_m, fan.depth_m, fan.active, fan.velocity_r_m_s, fan.velocity_z_m_s)
+    return r, z, ok & fan.ray_valid, vr, vz
 
 
 # Rows (candidate rays n) still complete after the second delay are few (the rays passing within x_t
@@ -174,6 +194,14 @@ def localise_one(fan: FanTable, st: ExhaustiveSettings, observed_s, observed_mas
     Returns:
         :class:`ExhaustiveFix`.
     """
+    return _search(fan, st, observed_s, observed_mask, shift=False)
+
+
+def _search(fan: FanTable, st: ExhaustiveSettings, observed_s, observed_mask, shift: bool) -> ExhaustiveFix:
+    """:func:`localise_one`; with ``shift`` (static) each complete set's estimate is corrected for a
+    common time shift ``e`` of its members: member ``j`` lies near ``x + e v_j`` (``v_j`` its ray's
+    velocity) when the delays are ``e`` late, so ``(x, e)`` are fitted by least squares, the spread is
+    the fit's RMS residual, and ``emission_s`` holds ``e``."""
     observed_s = jnp.asarray(observed_s, dtype=fan.time_s.dtype)
     if observed_mask is None:
         observed_mask = jnp.ones(observed_s.shape, bool)
@@ -185,7 +213,8 @@ def localise_one(fan: FanTable, st: ExhaustiveSettings, observed_s, observed_mas
     n_rays = fan.ray_valid.shape[0]
     out_dtype = fan.range_m.dtype
 
-    pr, pz, ok = jax.vmap(lambda dk: _points_at(fan, dk, st.delay_threshold_s))(d)  # [n_obs, n_rays]
+    pr, pz, ok, vr, vz = jax.vmap(lambda dk: _points_at(fan, dk, st.delay_threshold_s))(d)  # [n_obs, n_rays]
+    vr, vz = vr.astype(jnp.float32), vz.astype(jnp.float32)
     # Members are accumulated as offsets from ray n's own point (small numbers), in float32: the
     # n x i proximity tests dominate the cost, and metres in float32 are exact enough for a 3 m test.
     xr0, xz0 = pr[0], pz[0]
@@ -230,6 +259,7 @@ def localise_one(fan: FanTable, st: ExhaustiveSettings, observed_s, observed_mas
         o_r = [jnp.where(use1, pr[1][f1c] - xr[rows_c], 0.0)] if n_obs > 1 else []
         o_z = [jnp.where(use1, pz[1][f1c] - xz[rows_c], 0.0)] if n_obs > 1 else []
         used = [use1] if n_obs > 1 else []
+        chosen = [f1c] if n_obs > 1 else []
         if n_obs > 1:
             taken.append(jnp.where(use1, f1c, n_rays))
         complete = valid_row
@@ -241,52 +271,139 @@ def localise_one(fan: FanTable, st: ExhaustiveSettings, observed_s, observed_mas
             o_r.append(jnp.where(use, pr[k][fc] - xr[rows_c], 0.0))
             o_z.append(jnp.where(use, pz[k][fc] - xz[rows_c], 0.0))
             used.append(use)
+            chosen.append(fc)
             taken.append(jnp.where(use, fc, n_rays))
             complete = complete & (hit | ~m[k])
         count = 1.0 + sum(u.astype(jnp.float32) for u in used)
-        mr = sum(o_r) / count if o_r else jnp.zeros(rows.shape, jnp.float32)
-        mz = sum(o_z) / count if o_z else jnp.zeros(rows.shape, jnp.float32)
-        # RMS distance of the members (ray n's point at offset 0, and the others) from their mean
-        ss = mr**2 + mz**2 + sum(jnp.where(u, (a - mr) ** 2 + (b - mz) ** 2, 0.0) for u, a, b in zip(used, o_r, o_z))
-        return complete, mr, mz, jnp.sqrt(ss / count)
+        zero = jnp.zeros(rows.shape, jnp.float32)
+        mr = sum(o_r) / count if o_r else zero
+        mz = sum(o_z) / count if o_z else zero
+        # members: ray n's own point (offset 0) and the chosen ones
+        members = [(jnp.ones(rows.shape, bool), zero, zero, vr[0][rows_c], vz[0][rows_c])]
+        members += [(u, a, b, vr[k + 1][c], vz[k + 1][c]) for k, (u, a, b, c) in enumerate(zip(used, o_r, o_z, chosen))]
+        e = zero
+        if shift:
+            wr = sum(jnp.where(u, v, 0.0) for u, _, _, v, _ in members) / count
+            wz = sum(jnp.where(u, w, 0.0) for u, _, _, _, w in members) / count
+            num = sum(jnp.where(u, (a - mr) * (v - wr) + (b - mz) * (w - wz), 0.0) for u, a, b, v, w in members)
+            den = sum(jnp.where(u, (v - wr) ** 2 + (w - wz) ** 2, 0.0) for u, _, _, v, w in members)
+            e = jnp.where(den > 0, num / jnp.where(den > 0, den, 1.0), 0.0)
+            mr, mz = mr - e * wr, mz - e * wz
+        else:
+            wr = wz = zero
+        # RMS distance of the members from the estimate (minus the fitted shift)
+        ss = sum(jnp.where(u, (a - e * (v - wr) - mr) ** 2 + (b - e * (w - wz) - mz) ** 2, 0.0) for u, a, b, v, w in members) \
+            if shift else sum(jnp.where(u, (a - mr) ** 2 + (b - mz) ** 2, 0.0) for u, a, b, _, _ in members)
+        return complete, mr, mz, jnp.sqrt(ss / count), e
 
     def cond(c):
         return c[0] * _BLOCK < n_alive
 
     def body(c):
-        b, n_done, found1, n1, r1, z1, s1, found2, n2, r2, z2, s2 = c
+        b, n_done, found1, best1, found2, best2 = c
         rows = jax.lax.dynamic_slice(survivors, (b * _BLOCK,), (_BLOCK,))
-        complete, mr, mz, spread = finish(rows)
+        complete, mr, mz, spread, e = finish(rows)
         rows_c = jnp.minimum(rows, n_rays - 1)
         er = xr0[rows_c] + mr.astype(out_dtype)
         ez = xz0[rows_c] + mz.astype(out_dtype)
+        cand = (rows, er, ez, spread.astype(out_dtype), e.astype(out_dtype))
         j1 = jnp.argmax(complete)
         take1 = ~found1 & complete[j1]
-        n1, r1, z1, s1 = (jnp.where(take1, a, b_) for a, b_ in ((rows[j1], n1), (er[j1], r1), (ez[j1], z1), (spread[j1].astype(out_dtype), s1)))
+        best1 = tuple(jnp.where(take1, a[j1], b_) for a, b_ in zip(cand, best1))
         found1 = found1 | take1
-        far = complete & found1 & ((er - r1) ** 2 + (ez - z1) ** 2 > st.mirror_separation_m**2)
+        far = complete & found1 & ((er - best1[1]) ** 2 + (ez - best1[2]) ** 2 > st.mirror_separation_m**2)
         j2 = jnp.argmax(far)
         take2 = ~found2 & far[j2]
-        n2, r2, z2, s2 = (jnp.where(take2, a, b_) for a, b_ in ((rows[j2], n2), (er[j2], r2), (ez[j2], z2), (spread[j2].astype(out_dtype), s2)))
-        return (b + 1, n_done + jnp.sum(complete).astype(jnp.int32), found1, n1, r1, z1, s1, found2 | take2, n2, r2, z2, s2)
+        best2 = tuple(jnp.where(take2, a[j2], b_) for a, b_ in zip(cand, best2))
+        return (b + 1, n_done + jnp.sum(complete).astype(jnp.int32), found1, best1, found2 | take2, best2)
 
-    init = (jnp.int32(0), jnp.int32(0), jnp.asarray(False), jnp.int32(-1), nan, nan, nan, jnp.asarray(False), jnp.int32(-1), nan, nan, nan)
-    _, n_complete, found1, n1, r1, z1, s1, found2, n2, r2, z2, s2 = jax.lax.while_loop(cond, body, init)
+    none = (jnp.int32(-1), nan, nan, nan, nan)
+    init = (jnp.int32(0), jnp.int32(0), jnp.asarray(False), none, jnp.asarray(False), none)
+    _, n_complete, found1, best1, found2, best2 = jax.lax.while_loop(cond, body, init)
     del zero
+    two = lambda i: jnp.stack([best1[i], best2[i]])  # noqa: E731
+    found = jnp.stack([found1, found2])
     return ExhaustiveFix(
-        range_m=jnp.stack([r1, r2]), depth_m=jnp.stack([z1, z2]), found=jnp.stack([found1, found2]),
-        first_ray=jnp.stack([n1, n2]).astype(jnp.int32), n_complete=n_complete,
-        converged=found1, ambiguous=found2, spread_m=jnp.stack([s1, s2]),
+        range_m=two(1), depth_m=two(2), found=found, first_ray=two(0).astype(jnp.int32), n_complete=n_complete,
+        converged=found1, ambiguous=found2, spread_m=two(3), emission_s=jnp.where(found, two(4), nan),
+    )
+
+
+_ALT_SUPPORT_FRACTION = 0.5
+
+
+def offset_candidates(max_delay_s: float, offset_step_s: float) -> int:
+    """Static number of candidate emission times: first-arrival travel times ``0 .. max_delay_s``
+    (how far the fan is traced) in steps of ``offset_step_s``."""
+    return int(math.ceil(max_delay_s / offset_step_s)) + 1
+
+
+def localise_one_unsynchronised(fan: FanTable, st: ExhaustiveSettings, observed_s, observed_mask=None, *, n_offsets: int,
+                                offset_batch: int = 16) -> ExhaustiveFix:
+    """The exhaustive search with an unknown emission time (see the module docstring).
+
+    Args:
+        fan, st: as :func:`localise_one`; ``st.offset_step_s`` spaces the candidates.
+        observed_s [n_obs]: delays with an unknown common offset; observed_mask [n_obs] bool.
+        n_offsets: static number of candidates (:func:`offset_candidates`).
+        offset_batch: static; candidates searched together (memory vs speed).
+    Returns:
+        :class:`ExhaustiveFix`: the tightest complete set over all candidates, then the tightest one
+        farther than ``mirror_separation_m`` from it; ``emission_s`` is each one's emission time.
+    """
+    observed_s = jnp.asarray(observed_s, dtype=fan.time_s.dtype)
+    if observed_mask is None:
+        observed_mask = jnp.ones(observed_s.shape, bool)
+    observed_mask = observed_mask & jnp.isfinite(observed_s)
+    d0 = jnp.min(jnp.where(observed_mask, observed_s, jnp.inf))
+    rel = jnp.where(observed_mask, observed_s - d0, 0.0)
+    step = 2.0 * st.delay_threshold_s if st.offset_step_s is None else st.offset_step_s
+    taus = jnp.arange(n_offsets, dtype=rel.dtype) * step
+    fixes = jax.lax.map(lambda tau: _search(fan, st, rel + tau, observed_mask, shift=True), taus, batch_size=min(offset_batch, n_offsets))
+    # every complete set of every candidate (each candidate's first one and its alternative)
+    found = fixes.found.reshape(-1)
+    r, z = fixes.range_m.reshape(-1), fixes.depth_m.reshape(-1)
+    spread = jnp.where(found, fixes.spread_m.reshape(-1), jnp.inf)
+    ray = fixes.first_ray.reshape(-1)
+    # the set's fitted shift e says the delays since emission were tau + e late: t0 = d_0 - tau + e
+    emission = d0 - jnp.repeat(taus, 2) + fixes.emission_s.reshape(-1)
+    # Support of a set: how many candidates' sets agree with it within x_t. Around the true emission
+    # time a run of neighbouring candidates complete and agree; a loose set that completes by chance
+    # at a wrong candidate stands nearly alone. The best has the most support (then the tightest fit);
+    # an alternative farther than mirror_separation_m needs comparable support (a true mirror image,
+    # fig. 7.5, explains the same delays just as well).
+    close = ((r[:, None] - r[None, :]) ** 2 + (z[:, None] - z[None, :]) ** 2 < st.intersection_threshold_m**2) & found[None, :]
+    support = jnp.where(found, jnp.sum(close, axis=1), 0)
+    score = jnp.where(found, support - spread / (1.0 + spread), -1.0)  # support first, then the tighter fit
+    k1 = jnp.argmax(score)
+    found1 = found[k1]
+    far = found & found1 & ((r - r[k1]) ** 2 + (z - z[k1]) ** 2 > st.mirror_separation_m**2)
+    far = far & (support >= _ALT_SUPPORT_FRACTION * support[k1])
+    k2 = jnp.argmax(jnp.where(far, score, -1.0))
+    found2 = far[k2]
+    nan = jnp.asarray(jnp.nan, dtype=r.dtype)
+    pick = lambda a, fill: jnp.stack([jnp.where(found1, a[k1], fill), jnp.where(found2, a[k2], fill)])  # noqa: E731
+    return ExhaustiveFix(
+        range_m=pick(r, nan), depth_m=pick(z, nan), found=jnp.stack([found1, found2]), first_ray=pick(ray, -1).astype(jnp.int32),
+        n_complete=jnp.sum(fixes.found[:, 0]).astype(jnp.int32), converged=found1, ambiguous=found2,
+        spread_m=pick(jnp.where(found, spread, nan), nan), emission_s=pick(emission, nan),
     )
 
 
 localise_one_jit = jax.jit(localise_one)
+localise_one_unsynchronised_jit = jax.jit(localise_one_unsynchronised, static_argnames=("n_offsets", "offset_batch"))
 
 
-@partial(jax.jit, static_argnames=("batch_size",))
-def localise_batch(fan: FanTable, st: ExhaustiveSettings, observed_s, observed_mask, batch_size: int = 32) -> ExhaustiveFix:
-    """Many receivers against one traced fan: ``observed_s``, ``observed_mask`` [n_fixes, n_obs]."""
+@partial(jax.jit, static_argnames=("batch_size", "n_offsets"))
+def localise_batch(fan: FanTable, st: ExhaustiveSettings, observed_s, observed_mask, batch_size: int = 32,
+                   n_offsets: int | None = None) -> ExhaustiveFix:
+    """Many receivers against one traced fan: ``observed_s``, ``observed_mask`` [n_fixes, n_obs].
+    With ``n_offsets`` the delays are unsynchronised (:func:`localise_one_unsynchronised`; each fix
+    then batches its candidates, so the fixes go one at a time)."""
     from acoustix.localisation.batching import map_in_batches
 
+    if n_offsets is not None:
+        return map_in_batches(lambda o, m: localise_one_unsynchronised(fan, st, o, m, n_offsets=n_offsets), observed_s,
+                              observed_mask, 1)
     return map_in_batches(lambda o, m: localise_one(fan, st, o, m), observed_s, observed_mask, batch_size)
 

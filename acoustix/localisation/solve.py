@@ -65,9 +65,6 @@ def localise_delays(cfg, delays_s, *, method: str = "gradient", unsynchronised: 
 
     if method not in ("gradient", "exhaustive"):
         raise AcoustixError(f"--method: expected 'gradient' or 'exhaustive', got {method!r}")
-    if method == "exhaustive" and unsynchronised:
-        raise AcoustixError("--method exhaustive needs delays since emission (the thesis algorithm reads ray points at absolute delays); "
-                            "use --method gradient with --unsynchronised")
     d = _validate(delays_s, unsynchronised, where)
     sigma = float(sigma_s if sigma_s is not None else cfg.localise.sigma_s)
     if not sigma > 0:
@@ -120,20 +117,31 @@ def localise_delays(cfg, delays_s, *, method: str = "gradient", unsynchronised: 
         converged, ambiguous = bool(fix.converged), bool(fix.ambiguous)
         best_inliers = int(np.max(np.asarray(fix.n_inliers)))
     else:
+        # The fan is traced as far as the latest delay since emission; unsynchronised, that is the
+        # longest first-arrival travel time in the search region plus the observed spread.
+        first_max_s = _first_arrival_reach_s(cfg, bellhop_case)
+        reach_s = float(d.max() - d.min()) + first_max_s if unsynchronised else float(d.max())
         if bellhop_case is not None:
-            fan, xst = _bellhop_fan(bellhop_case, cfg, float(d.max()))
+            fan, xst = _bellhop_fan(bellhop_case, cfg, reach_s)
         else:
-            fan, xst = job._exhaustive_parts(dataclasses.replace(cfg, receivers=_receivers_reaching(cfg, float(d.max()))))
-        compile_s, runtime, fix = _timed(ex.localise_one_jit, fan, xst, obs, mask)
+            fan, xst = job._exhaustive_parts(dataclasses.replace(cfg, receivers=_receivers_reaching(cfg, reach_s)))
+        if unsynchronised:
+            n_offsets = ex.offset_candidates(first_max_s, 2.0 * float(xst.delay_threshold_s))
+            compile_s, runtime, fix = _timed(ex.localise_one_unsynchronised_jit, fan, xst, obs, mask, n_offsets=n_offsets)
+        else:
+            compile_s, runtime, fix = _timed(ex.localise_one_jit, fan, xst, obs, mask)
         solutions = []
         for k in range(2):
             if bool(fix.found[k]):
-                r, z = float(fix.range_m[k]), float(fix.depth_m[k])
-                cost = _cost_at(model, st, obs, mask, r, z)
+                r, z, t0 = float(fix.range_m[k]), float(fix.depth_m[k]), float(fix.emission_s[k])
+                cost = _cost_at(model, st, obs, mask, r, z, t0)
                 # The exhaustive estimate has no noise model of its own: its error is set by x_t and the
                 # ray spacing, so no standard deviation is claimed.
-                solutions.append({"range_m": r, "depth_m": z, "cost": cost, "std_range_m": None, "std_depth_m": None,
-                                  "first_ray": int(fix.first_ray[k])})
+                sol = {"range_m": r, "depth_m": z, "cost": cost, "std_range_m": None, "std_depth_m": None,
+                       "first_ray": int(fix.first_ray[k])}
+                if unsynchronised:
+                    sol["emission_offset_s"] = t0
+                solutions.append(sol)
         converged, ambiguous = bool(fix.converged), bool(fix.ambiguous)
         best_inliers = None
     out = {"method": method, "unsynchronised": unsynchronised, "sigma_s": sigma, "n_delays": int(len(d)),
@@ -212,23 +220,45 @@ def _sound_speeds(env, depths_m) -> np.ndarray:
     return np.asarray(jax.jit(sound_speed)(env.ssp, np.asarray(depths_m, dtype=float)))
 
 
-def _timed(jitted, *args):
+def _timed(jitted, *args, **static):
     """Compile ahead of time, then time the call alone. Returns (compile_s, runtime_s, result)."""
     import jax
 
     t0 = time.perf_counter()
-    compiled = jitted.lower(*args).compile()
+    compiled = jitted.lower(*args, **static).compile()
     t1 = time.perf_counter()
     out = jax.block_until_ready(compiled(*args))
     return t1 - t0, time.perf_counter() - t1, out
 
 
-def _cost_at(model, st, obs, mask, r, z) -> float:
+def _first_arrival_reach_s(cfg, case) -> float:
+    """Longest first-arrival travel time to the search region: the straight line to its far corner
+    at the slowest sound speed (a bound for the direct path in any profile)."""
+    import math
+
+    if case is None:
+        loc = cfg.localise
+        depth = cfg.environment.water_depth_m
+        r_max, c_min = loc.search_ranges_m[1] - cfg.source.range_m, cfg.environment.sound_speed_m_s
+        if not (cfg.environment.ssp is None or cfg.environment.ssp.kind == "isovelocity"):
+            from acoustix.environment import from_config
+
+            env = from_config(cfg)
+            c_min = float(np.min(_sound_speeds(env, np.linspace(0.0, float(np.max(np.asarray(env.bathymetry.depth_m))), 256))))
+    else:
+        env = case.environment
+        depth = float(np.max(np.asarray(env.bathymetry.depth_m)))
+        r_max = float(np.max(case.receiver_ranges_m))
+        c_min = float(np.min(_sound_speeds(env, np.linspace(0.0, depth, 256))))
+    return math.hypot(r_max, depth) / c_min
+
+
+def _cost_at(model, st, obs, mask, r, z, emission_s=0.0) -> float:
     import jax.numpy as jnp
 
     from acoustix.localisation.gradient import _assess
 
-    cost, _, _, _ = _assess(model, st, obs, mask, jnp.asarray([r, z, 0.0]))
+    cost, _, _, _ = _assess(model, st, obs, mask, jnp.asarray([r, z, emission_s]))
     return float(cost)
 
 

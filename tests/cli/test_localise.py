@@ -55,6 +55,14 @@ def test_unsynchronised_and_exhaustive(tmp_path, cli, config):
     data = json.loads(res.stdout)
     assert data["converged"] is True
     assert abs(data["solutions"][0]["range_m"] - 90.0) < 5 and abs(data["solutions"][0]["depth_m"] - 70.0) < 5
+    # the exhaustive search with the emission time unknown as well
+    res = cli("localise", str(config), "--delays", str(rel), "--method", "exhaustive", "--unsynchronised", cwd=tmp_path)
+    assert res.returncode == 0, res.stderr
+    data = json.loads(res.stdout)
+    assert data["converged"] is True, data
+    best = data["solutions"][0]
+    assert abs(best["range_m"] - 90.0) < 5 and abs(best["depth_m"] - 70.0) < 5
+    assert abs(best["emission_offset_s"] - (12.5 - d[0])) < 5 / 1500.0
 
 
 def test_impossible_delays_report_non_convergence(tmp_path, cli, config):
@@ -72,7 +80,7 @@ def test_impossible_delays_report_non_convergence(tmp_path, cli, config):
         ({"delay": [0.1]}, [], "expected an object"),
         ({"delays_s": [0.1, "x", 0.2]}, [], "delays_s[1]"),
         ({"delays_s": [0.1, 0.2]}, [], "at least 3"),
-        ({"delays_s": [0.1, 0.12, 0.13, 0.2]}, ["--method", "exhaustive", "--unsynchronised"], "needs delays since emission"),
+        ({"delays_s": [0.1, -0.12, 0.13, 0.2]}, ["--method", "exhaustive"], "delay since emission >= 0"),
     ],
 )
 def test_bad_input_is_one_line_and_exit_2(tmp_path, cli, config, payload, flags, expect):

@@ -131,3 +131,38 @@ def test_spurious_delay_means_no_complete_set(thesis_fan):
     fix = ex.localise_batch(thesis_fan, st, obs, jnp.ones(obs.shape, bool), batch_size=2)
     assert bool(fix.converged[0]) and not bool(fix.converged[1])
     assert np.isnan(float(fix.range_m[1, 0]))
+
+
+def test_unsynchronised_search_recovers_position_and_emission_time(thesis_fan):
+    """An arbitrary unknown emission offset: position within the method's resolution (x_t), the
+    emission time within a few trajectory steps, the same receivers as the synchronised search."""
+    st = ex.ExhaustiveSettings(jnp.asarray(3.0), jnp.asarray(1.0 / 3000.0), jnp.asarray(10.0))
+    truth = np.array([[60.0, 20.0], [100.0, 50.0], [150.0, 80.0], [120.0, 30.0]])
+    offset = np.array([0.37, 12.5, 3.3, 0.0])
+    obs = jnp.asarray([image_delays(r, z) + o for (r, z), o in zip(truth, offset)])
+    n_offsets = ex.offset_candidates(0.14, 2.0 / 3000.0)
+    fix = ex.localise_batch(thesis_fan, st, obs, jnp.ones(obs.shape, bool), n_offsets=n_offsets)
+    assert np.all(np.asarray(fix.converged))
+    err = np.hypot(np.asarray(fix.range_m[:, 0]) - truth[:, 0], np.asarray(fix.depth_m[:, 0]) - truth[:, 1])
+    assert np.all(err < 3.0), err
+    # a metre of path is 1/1500 s; the emission estimate is as good as the position
+    np.testing.assert_allclose(np.asarray(fix.emission_s[:, 0]), offset, atol=3.0 / 1500.0)
+    assert not np.any(np.asarray(fix.ambiguous))
+
+
+def test_unsynchronised_mirror_case_returns_both(x64_module):
+    """Thesis fig. 7.5: transmitter at mid-depth, receiver at (r, z) and its mirror (r, 100 - z)
+    explain the same delays; with the emission time unknown too, both come back."""
+    from acoustix.environment.environment import isovelocity_waveguide
+
+    env = isovelocity_waveguide(100.0, 1500.0)
+    ang, valid = ex.launch_fan(200, (-math.radians(89), math.radians(89)))
+    fan = ex.fan_table(env, jnp.asarray(50.0), jnp.asarray(ang), jnp.asarray(1.0), ex.fan_steps(0.2, 1.0, 1500.0, 100.0, math.radians(89)),
+                       jnp.asarray(valid))
+    st = ex.ExhaustiveSettings(jnp.asarray(3.0), jnp.asarray(1.0 / 3000.0), jnp.asarray(10.0))
+    d = image_delays(120.0, 30.0, zs=50.0) + 0.3
+    fix = ex.localise_one_unsynchronised_jit(fan, st, jnp.asarray(d), jnp.ones(5, bool), n_offsets=ex.offset_candidates(0.14, 2.0 / 3000.0))
+    assert bool(fix.converged) and bool(fix.ambiguous)
+    got = sorted(zip(np.asarray(fix.depth_m).tolist(), np.asarray(fix.range_m).tolist()))
+    assert abs(got[0][0] - 30.0) < 3 and abs(got[1][0] - 70.0) < 3
+    assert abs(got[0][1] - 120.0) < 3 and abs(got[1][1] - 120.0) < 3

@@ -6,7 +6,9 @@ one spurious peak) and, when ``localise.unsynchronised``, shifted by a random em
 [0, 1) s. Each perturbation is drawn from a generator seeded by ``(localise.seed, receiver index)``, so a
 resumed run draws the same numbers. The gradient localiser uses the image delay model; the exhaustive
 localiser traces its fan once per sweep point with :func:`acoustix.rays.trace_fan` (exact boundary
-hits) and reuses it for every receiver. Errors follow the thesis: ``e = true - estimated``.
+hits) and reuses it for every receiver; unsynchronised, both localisers estimate the emission time.
+With ``method = "both"`` the two run in parallel threads. Errors follow the thesis:
+``e = true - estimated``.
 """
 
 from __future__ import annotations
@@ -155,13 +157,14 @@ def _coarse_grid(cfg):
     return coarse_grid_predictions(model, box)
 
 
-def max_delay_s(cfg) -> float:
-    """Latest exact eigenray delay over the receiver box (the exhaustive fan is traced this far)."""
+def max_delay_s(cfg, first: bool = False) -> float:
+    """Latest exact eigenray delay over the receiver box (the exhaustive fan is traced this far); with
+    ``first``, the latest first arrival."""
     ranges, depths = cfg.receivers.positions()
     env = cfg.environment
-    d = _image_delay_s(cfg.source.depth_m, ranges - cfg.source.range_m, depths, env.water_depth_m, env.sound_speed_m_s,
-                       max_bounces=cfg.arrivals.max_bounces)
-    return float(np.max(np.asarray(d)))
+    d = np.asarray(_image_delay_s(cfg.source.depth_m, ranges - cfg.source.range_m, depths, env.water_depth_m, env.sound_speed_m_s,
+                                  max_bounces=cfg.arrivals.max_bounces))
+    return float(np.max(d.min(axis=1) if first else d))
 
 
 @_cached
@@ -252,21 +255,18 @@ def _exhaustive_fixes(cfg, obs, mask, n: int) -> dict[str, np.ndarray]:
     from acoustix.localisation import exhaustive as ex
 
     loc = cfg.localise
-    if loc.unsynchronised:
-        # The thesis algorithm reads ray points at absolute delays; without the emission time it
-        # is not defined (see acoustix.localisation.exhaustive). Recorded as not applicable.
-        nan = np.full(n, np.nan)
-        return dict(exhaustive_converged=np.zeros(n, bool), exhaustive_applicable=np.zeros(n, bool),
-                    exhaustive_range_m=nan, exhaustive_depth_m=nan, exhaustive_ambiguous=np.zeros(n, bool),
-                    exhaustive_alt_range_m=nan, exhaustive_alt_depth_m=nan, exhaustive_n_complete=np.zeros(n, np.int32),
-                    exhaustive_time_s=nan)
     fan, st = _exhaustive_parts(cfg)
+    # Unsynchronised: candidate emission times for first-arrival travel times up to the box's latest
+    # (see acoustix.localisation.exhaustive.localise_one_unsynchronised).
+    n_offsets = ex.offset_candidates(max_delay_s(cfg, first=True) + 2e-3, 2.0 * float(st.delay_threshold_s)) if loc.unsynchronised else None
     t0 = time.perf_counter()
-    fix = jax.block_until_ready(ex.localise_batch(fan, st, obs, mask, batch_size=min(loc.batch_size, n)))
+    fix = jax.block_until_ready(ex.localise_batch(fan, st, obs, mask, batch_size=min(loc.batch_size, n), n_offsets=n_offsets))
     dt = (time.perf_counter() - t0) / n
+    conv = np.asarray(fix.converged)
     return dict(
-        exhaustive_converged=np.asarray(fix.converged), exhaustive_applicable=np.ones(n, bool),
+        exhaustive_converged=conv, exhaustive_applicable=np.ones(n, bool),
         exhaustive_range_m=np.asarray(fix.range_m[:, 0]), exhaustive_depth_m=np.asarray(fix.depth_m[:, 0]),
+        exhaustive_emission_s=np.asarray(fix.emission_s[:, 0]),
         exhaustive_ambiguous=np.asarray(fix.ambiguous),
         exhaustive_alt_range_m=np.asarray(fix.range_m[:, 1]), exhaustive_alt_depth_m=np.asarray(fix.depth_m[:, 1]),
         exhaustive_n_complete=np.asarray(fix.n_complete), exhaustive_time_s=np.full(n, dt),
@@ -283,6 +283,7 @@ def localiser_stats(arrays: dict[str, np.ndarray], name: str) -> dict | None:
     if f"{name}_converged" not in arrays:
         return None
     if name == "exhaustive" and not bool(np.all(arrays["exhaustive_applicable"])):
+        # (runs made before the exhaustive localiser had an unsynchronised mode)
         return {"applicable": False, "reason": "the thesis algorithm needs delays since emission (synchronised clocks)"}
     ok = arrays[f"{name}_converged"].astype(bool)
     r, z = arrays["true_range_m"], arrays["true_depth_m"]
