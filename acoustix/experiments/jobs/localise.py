@@ -230,8 +230,9 @@ def _gradient_fixes(cfg, idx, obs, mask, path_mask) -> dict[str, np.ndarray]:
     t0 = time.perf_counter()
     fix = jax.block_until_ready(gr.localise_batch(model, box, st, obs, mask, batch_size=min(loc.batch_size, len(idx)), grid_pred=grid_pred))
     dt = (time.perf_counter() - t0) / len(idx)
-    cov = np.asarray(fix.covariance_m2[:, 0])
-    conv = np.asarray(fix.converged)
+    fix = jax.tree_util.tree_map(np.asarray, fix)  # (slicing device arrays would compile each slice)
+    cov = fix.covariance_m2[:, 0]
+    conv = fix.converged
     bound = np.asarray(crlb_batch(truth_model, jnp.asarray(ranges[idx]), jnp.asarray(depths[idx]), st.sigma_s,
                                   jnp.asarray(path_mask), unsynchronised=loc.unsynchronised))
     second = np.asarray(fix.valid[:, 1])
@@ -262,7 +263,8 @@ def _exhaustive_fixes(cfg, obs, mask, n: int) -> dict[str, np.ndarray]:
     t0 = time.perf_counter()
     fix = jax.block_until_ready(ex.localise_batch(fan, st, obs, mask, batch_size=min(loc.batch_size, n), n_offsets=n_offsets))
     dt = (time.perf_counter() - t0) / n
-    conv = np.asarray(fix.converged)
+    fix = jax.tree_util.tree_map(np.asarray, fix)
+    conv = fix.converged
     return dict(
         exhaustive_converged=conv, exhaustive_applicable=np.ones(n, bool),
         exhaustive_range_m=np.asarray(fix.range_m[:, 0]), exhaustive_depth_m=np.asarray(fix.depth_m[:, 0]),
