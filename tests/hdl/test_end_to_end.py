@@ -7,8 +7,8 @@ cycle by cycle. That pin waveform is then: sampled at the thesis's 101,562 Hz
 (acoustix.signals.channel.synthesize, eq. 6.1) with the eigenrays of the thesis geometry
 (acoustix.rays.image.image_arrivals: transmitter at 65 m in 100 m of isovelocity water), noise added,
 and correlated with the receiver's *ideal* sinusoidal template (acoustix.signals.modulation); the
-detected peaks (acoustix.signals.receiver.detect) must sit at the eigenray delays. Localisation is not
-part of this branch, so the position itself is not checked here.
+detected peaks (acoustix.signals.receiver.detect) must sit at the eigenray delays, and the gradient
+localiser, told neither the position nor the emission time, must put the receiver back where it is.
 """
 
 import numpy as np
@@ -88,3 +88,20 @@ def test_hdl_output_through_channel_gives_the_eigenray_delays(hdl_pin):
     assert found_s.size == want_s.size, (found_s, want_s)
     print("delay errors (us):", np.round((found_s - want_s) * 1e6, 2))
     np.testing.assert_allclose(found_s, want_s, atol=1.0 / SAMPLE_RATE_HZ)
+
+    # Position fix from the peak times alone (since the recording's start: the emission time is
+    # unknown to the receiver), over the thesis's box with the exact image delay model.
+    from acoustix.localisation.gradient import GradientSettings, localise_one_jit, search_box
+    from acoustix.localisation.models import ImageDelayModel
+
+    model = ImageDelayModel(jnp.asarray(SOURCE_DEPTH_M), jnp.asarray(WATER_DEPTH_M), jnp.asarray(SOUND_SPEED_M_S), max_bounces=2)
+    # one-sample timing: a uniform error of one sample has a std of 1 / (fs sqrt 12)
+    st = GradientSettings(sigma_s=1.0 / (SAMPLE_RATE_HZ * np.sqrt(12.0)), unsynchronised=True)
+    raw_s = strongest / SAMPLE_RATE_HZ + 0.5 / SAMPLE_RATE_HZ
+    fix = localise_one_jit(model, search_box((50.0, 200.0), (10.0, 90.0)), st, jnp.asarray(raw_s), jnp.ones(raw_s.size, bool))
+    assert bool(fix.converged)
+    err_m = np.hypot(float(fix.range_m[0]) - RECEIVER[0], float(fix.depth_m[0]) - RECEIVER[1])
+    print(f"position error {err_m:.3f} m, emission time {float(fix.emission_s[0]) * 1e3:.4f} ms")
+    # a sample of delay is 1.5 cm of path; with the emission time estimated too, a few of those
+    assert err_m < 0.1
+    assert abs(float(fix.emission_s[0]) - offset_s) < 2.0 / SAMPLE_RATE_HZ

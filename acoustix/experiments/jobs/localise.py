@@ -172,14 +172,24 @@ def _exhaustive_parts(cfg):
     from acoustix.environment.environment import isovelocity_waveguide
     from acoustix.localisation import exhaustive as ex
 
+    from acoustix.localisation.models import image_model_applies, tracer_environment
+
     loc, env = cfg.localise, cfg.environment
     span = tuple(math.radians(a) for a in loc.angle_span_deg)
     ang, valid = ex.launch_fan(loc.exhaustive_ray_amount, span, pad_to=max(loc.exhaustive_ray_amount, loc.pad_rays_to))
+    if image_model_applies(cfg):
+        wave = jax.jit(isovelocity_waveguide)(env.water_depth_m, env.sound_speed_m_s)  # one compiled call, not ~20 eager ones
+        c_max = c_ref = env.sound_speed_m_s
+    else:  # (acoustix localise with a config's sound-speed profile or bathymetry)
+        from acoustix.environment.ssp import sound_speed
+
+        wave = tracer_environment(cfg)
+        c = np.asarray(jax.jit(sound_speed)(wave.ssp, np.linspace(0.0, float(np.max(np.asarray(wave.bathymetry.depth_m))), 256)))
+        c_max, c_ref = float(c.max()), float(c.min())
     # Steps for the finer of ds and 1 m, so ds = 10 m and ds = 1 m fans share one compiled shape.
-    n_steps = ex.fan_steps(max_delay_s(cfg) + 2e-3, min(loc.exhaustive_ds_m, 1.0), env.sound_speed_m_s, env.water_depth_m, max(abs(a) for a in span))
-    wave = jax.jit(isovelocity_waveguide)(env.water_depth_m, env.sound_speed_m_s)  # one compiled call, not ~20 eager ones
+    n_steps = ex.fan_steps(max_delay_s(cfg) + 2e-3, min(loc.exhaustive_ds_m, 1.0), c_max, env.water_depth_m, max(abs(a) for a in span))
     fan = ex.fan_table(wave, jnp.asarray(cfg.source.depth_m, dtype=float), jnp.asarray(ang), jnp.asarray(loc.exhaustive_ds_m, dtype=float), n_steps, jnp.asarray(valid))
-    d_t = loc.delay_threshold_s if loc.delay_threshold_s is not None else loc.exhaustive_ds_m / (2.0 * env.sound_speed_m_s)
+    d_t = loc.delay_threshold_s if loc.delay_threshold_s is not None else loc.exhaustive_ds_m / (2.0 * c_ref)
     st = ex.ExhaustiveSettings(intersection_threshold_m=jnp.asarray(loc.intersection_threshold_m), delay_threshold_s=jnp.asarray(d_t),
                                mirror_separation_m=jnp.asarray(10.0))
     return fan, st
