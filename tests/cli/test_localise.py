@@ -55,6 +55,14 @@ def test_unsynchronised_and_exhaustive(tmp_path, cli, config):
     data = json.loads(res.stdout)
     assert data["converged"] is True
     assert abs(data["solutions"][0]["range_m"] - 90.0) < 5 and abs(data["solutions"][0]["depth_m"] - 70.0) < 5
+    # the exhaustive search with the emission time unknown as well
+    res = cli("localise", str(config), "--delays", str(rel), "--method", "exhaustive", "--unsynchronised", cwd=tmp_path)
+    assert res.returncode == 0, res.stderr
+    data = json.loads(res.stdout)
+    assert data["converged"] is True, data
+    best = data["solutions"][0]
+    assert abs(best["range_m"] - 90.0) < 5 and abs(best["depth_m"] - 70.0) < 5
+    assert abs(best["emission_offset_s"] - (12.5 - d[0])) < 5 / 1500.0
 
 
 def test_impossible_delays_report_non_convergence(tmp_path, cli, config):
@@ -72,7 +80,7 @@ def test_impossible_delays_report_non_convergence(tmp_path, cli, config):
         ({"delay": [0.1]}, [], "expected an object"),
         ({"delays_s": [0.1, "x", 0.2]}, [], "delays_s[1]"),
         ({"delays_s": [0.1, 0.2]}, [], "at least 3"),
-        ({"delays_s": [0.1, 0.12, 0.13, 0.2]}, ["--method", "exhaustive", "--unsynchronised"], "needs delays since emission"),
+        ({"delays_s": [0.1, -0.12, 0.13, 0.2]}, ["--method", "exhaustive"], "delay since emission >= 0"),
     ],
 )
 def test_bad_input_is_one_line_and_exit_2(tmp_path, cli, config, payload, flags, expect):
@@ -113,3 +121,48 @@ def test_wav_recording_to_position(tmp_path, cli):
     best = data["solutions"][0]
     assert abs(best["range_m"] - 120.0) < 0.05 and abs(best["depth_m"] - 45.0) < 0.05
     assert len(data["peaks"]) >= 3
+
+
+# Bellhop 2-D .env: 100 m of isovelocity water, source at 65 m, receivers 100-150 m x 20-80 m (the
+# search box), STEP 0 (Bellhop's default, depth / 10).
+ISO_ENV = """'localise iso'
+25000.0
+1
+'CVW'
+0  0.0  100.0
+    0.0  1500.0 /
+  100.0  1500.0 /
+'R' 0.0
+1
+65.0 /
+3
+20.0 80.0 /
+3
+0.1 0.15 /
+'A'
+181
+-80.0 80.0 /
+0.0  110.0  0.21
+"""
+
+
+def test_bellhop_env_gradient_fix_to_centimetres(tmp_path, cli):
+    """A Bellhop .env in, the ray-traced model (one batched fan for the coarse grid, then LM), and
+    delays from the image method (independent truth) for a receiver off the coarse grid."""
+    from acoustix.rays.image import image_arrivals
+
+    (tmp_path / "iso.env").write_text(ISO_ENV)
+    r, z = 127.3, 43.6
+    d = np.sort(np.asarray(image_arrivals(65.0, r, z, 100.0, 1500.0, max_bounces=2).delay_s)).tolist()
+    delays = write(tmp_path, "d.json", {"delays_s": d})
+    out = tmp_path / "out.json"
+    res = cli("localise", str(tmp_path / "iso.env"), "--delays", str(delays), "--json", str(out), cwd=tmp_path)
+    assert res.returncode == 0, res.stderr
+    data = json.loads(out.read_text())
+    assert {"solutions", "ambiguous", "converged", "runtime_s"} <= set(data)
+    assert data["converged"] is True and data["ambiguous"] is False
+    best = data["solutions"][0]
+    assert {"range_m", "depth_m", "cost", "std_range_m", "std_depth_m"} <= set(best)
+    assert abs(best["range_m"] - r) < 0.01 and abs(best["depth_m"] - z) < 0.01
+    assert 0 < best["std_range_m"] < 0.01 and 0 < best["std_depth_m"] < 0.01
+    assert data["runtime_s"] > 0 and data["coarse_grid_s"] > 0

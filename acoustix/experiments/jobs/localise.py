@@ -6,13 +6,16 @@ one spurious peak) and, when ``localise.unsynchronised``, shifted by a random em
 [0, 1) s. Each perturbation is drawn from a generator seeded by ``(localise.seed, receiver index)``, so a
 resumed run draws the same numbers. The gradient localiser uses the image delay model; the exhaustive
 localiser traces its fan once per sweep point with :func:`acoustix.rays.trace_fan` (exact boundary
-hits) and reuses it for every receiver. Errors follow the thesis: ``e = true - estimated``.
+hits) and reuses it for every receiver; unsynchronised, both localisers estimate the emission time.
+With ``method = "both"`` the two run in parallel threads. Errors follow the thesis:
+``e = true - estimated``.
 """
 
 from __future__ import annotations
 
 import math
 import time
+from functools import partial
 from pathlib import Path
 
 import jax
@@ -63,6 +66,15 @@ def noise_sigma_s(loc) -> float:
     return _NOISE_S.get(loc.scenario, loc.sigma_s)
 
 
+@partial(jax.jit, static_argnames=("max_bounces",))
+def _image_delay_s(source_depth_m, range_m, depth_m, water_depth_m, sound_speed_m_s, max_bounces: int):
+    """Exact image-method delays [n, n_paths], compiled once per shape (eager, its ~20 operations
+    would each be compiled on first use)."""
+    from acoustix.rays.image import image_arrivals
+
+    return image_arrivals(source_depth_m, range_m, depth_m, water_depth_m, sound_speed_m_s, max_bounces=max_bounces).delay_s
+
+
 def observations(cfg, idx: np.ndarray):
     """Observed delays of receivers ``idx``.
 
@@ -71,14 +83,12 @@ def observations(cfg, idx: np.ndarray):
         true_path_mask [n, n_paths] (which image paths, in signature order, are observed),
         true_delay_s [n, n_paths] (signature order).
     """
-    from acoustix.rays.image import image_arrivals
-
     loc = cfg.localise
     ranges, depths = cfg.receivers.positions()
     r = ranges[idx] - cfg.source.range_m
     z = depths[idx]
     env = cfg.environment
-    true = np.asarray(image_arrivals(cfg.source.depth_m, r, z, env.water_depth_m, env.sound_speed_m_s, max_bounces=cfg.arrivals.max_bounces).delay_s)
+    true = np.asarray(_image_delay_s(cfg.source.depth_m, r, z, env.water_depth_m, env.sound_speed_m_s, max_bounces=cfg.arrivals.max_bounces))
     n, n_paths = true.shape
     obs = np.full((n, n_paths + 1), np.inf)
     obs[:, :n_paths] = true
@@ -137,15 +147,24 @@ def _gradient_parts(cfg):
     return model, box, st, truth_model
 
 
-def max_delay_s(cfg) -> float:
-    """Latest exact eigenray delay over the receiver box (the exhaustive fan is traced this far)."""
-    from acoustix.rays.image import image_arrivals
+@_cached
+def _coarse_grid(cfg):
+    """The ray-traced model on the coarse grid: one batched fan (see
+    :func:`acoustix.localisation.gradient.coarse_grid_predictions`), shared by every chunk."""
+    from acoustix.localisation.gradient import coarse_grid_predictions
 
+    model, box, _, _ = _gradient_parts(cfg)
+    return coarse_grid_predictions(model, box)
+
+
+def max_delay_s(cfg, first: bool = False) -> float:
+    """Latest exact eigenray delay over the receiver box (the exhaustive fan is traced this far); with
+    ``first``, the latest first arrival."""
     ranges, depths = cfg.receivers.positions()
     env = cfg.environment
-    d = image_arrivals(cfg.source.depth_m, ranges - cfg.source.range_m, depths, env.water_depth_m, env.sound_speed_m_s,
-                       max_bounces=cfg.arrivals.max_bounces).delay_s
-    return float(np.max(np.asarray(d)))
+    d = np.asarray(_image_delay_s(cfg.source.depth_m, ranges - cfg.source.range_m, depths, env.water_depth_m, env.sound_speed_m_s,
+                                  max_bounces=cfg.arrivals.max_bounces))
+    return float(np.max(d.min(axis=1) if first else d))
 
 
 @_cached
@@ -153,14 +172,24 @@ def _exhaustive_parts(cfg):
     from acoustix.environment.environment import isovelocity_waveguide
     from acoustix.localisation import exhaustive as ex
 
+    from acoustix.localisation.models import image_model_applies, tracer_environment
+
     loc, env = cfg.localise, cfg.environment
     span = tuple(math.radians(a) for a in loc.angle_span_deg)
     ang, valid = ex.launch_fan(loc.exhaustive_ray_amount, span, pad_to=max(loc.exhaustive_ray_amount, loc.pad_rays_to))
+    if image_model_applies(cfg):
+        wave = jax.jit(isovelocity_waveguide)(env.water_depth_m, env.sound_speed_m_s)  # one compiled call, not ~20 eager ones
+        c_max = c_ref = env.sound_speed_m_s
+    else:  # (acoustix localise with a config's sound-speed profile or bathymetry)
+        from acoustix.environment.ssp import sound_speed
+
+        wave = tracer_environment(cfg)
+        c = np.asarray(jax.jit(sound_speed)(wave.ssp, np.linspace(0.0, float(np.max(np.asarray(wave.bathymetry.depth_m))), 256)))
+        c_max, c_ref = float(c.max()), float(c.min())
     # Steps for the finer of ds and 1 m, so ds = 10 m and ds = 1 m fans share one compiled shape.
-    n_steps = ex.fan_steps(max_delay_s(cfg) + 2e-3, min(loc.exhaustive_ds_m, 1.0), env.sound_speed_m_s, env.water_depth_m, max(abs(a) for a in span))
-    wave = isovelocity_waveguide(env.water_depth_m, env.sound_speed_m_s)
+    n_steps = ex.fan_steps(max_delay_s(cfg) + 2e-3, min(loc.exhaustive_ds_m, 1.0), c_max, env.water_depth_m, max(abs(a) for a in span))
     fan = ex.fan_table(wave, jnp.asarray(cfg.source.depth_m, dtype=float), jnp.asarray(ang), jnp.asarray(loc.exhaustive_ds_m, dtype=float), n_steps, jnp.asarray(valid))
-    d_t = loc.delay_threshold_s if loc.delay_threshold_s is not None else loc.exhaustive_ds_m / (2.0 * env.sound_speed_m_s)
+    d_t = loc.delay_threshold_s if loc.delay_threshold_s is not None else loc.exhaustive_ds_m / (2.0 * c_ref)
     st = ex.ExhaustiveSettings(intersection_threshold_m=jnp.asarray(loc.intersection_threshold_m), delay_threshold_s=jnp.asarray(d_t),
                                mirror_separation_m=jnp.asarray(10.0))
     return fan, st
@@ -172,62 +201,88 @@ def _n_items(cfg) -> int:
 
 
 def _compute(cfg, idx: np.ndarray) -> dict[str, np.ndarray]:
-    from acoustix.localisation import exhaustive as ex
-    from acoustix.localisation import gradient as gr
-    from acoustix.localisation.uncertainty import crlb
-
     _check(cfg)
     loc = cfg.localise
     ranges, depths = cfg.receivers.positions()
     obs, mask, path_mask, _ = observations(cfg, idx)
+    if loc.scenario != "spurious_peak":
+        # the slot for a spurious peak is padding in every other scenario: both localisers would
+        # still do its work
+        obs, mask = obs[:, :-1], mask[:, :-1]
     out = {"true_range_m": ranges[idx], "true_depth_m": depths[idx]}
-    nan = np.full(len(idx), np.nan)
-    bs = min(loc.batch_size, len(idx))
-    if loc.method in ("gradient", "both"):
-        model, box, st, truth_model = _gradient_parts(cfg)
-        t0 = time.perf_counter()
-        fix = jax.block_until_ready(gr.localise_batch(model, box, st, jnp.asarray(obs), jnp.asarray(mask), batch_size=bs))
-        dt = (time.perf_counter() - t0) / len(idx)
-        cov = np.asarray(fix.covariance_m2[:, 0])
-        conv = np.asarray(fix.converged)
-        bound = np.asarray(jax.vmap(lambda r, z, m: crlb(truth_model, r, z, st.sigma_s, m, loc.unsynchronised))(
-            jnp.asarray(ranges[idx]), jnp.asarray(depths[idx]), jnp.asarray(path_mask)))
-        second = np.asarray(fix.valid[:, 1])
-        out.update(
-            gradient_converged=conv, gradient_ambiguous=np.asarray(fix.ambiguous),
-            gradient_range_m=np.where(conv, np.asarray(fix.range_m[:, 0]), np.nan),
-            gradient_depth_m=np.where(conv, np.asarray(fix.depth_m[:, 0]), np.nan),
-            gradient_emission_s=np.where(conv, np.asarray(fix.emission_s[:, 0]), np.nan),
-            gradient_cost=np.asarray(fix.cost[:, 0]),
-            gradient_std_range_m=np.where(conv, np.sqrt(cov[:, 0, 0]), np.nan),
-            gradient_std_depth_m=np.where(conv, np.sqrt(cov[:, 1, 1]), np.nan),
-            gradient_alt_range_m=np.where(second, np.asarray(fix.range_m[:, 1]), np.nan),
-            gradient_alt_depth_m=np.where(second, np.asarray(fix.depth_m[:, 1]), np.nan),
-            gradient_n_inliers=np.asarray(fix.n_inliers[:, 0]),
-            crlb_std_range_m=np.sqrt(bound[:, 0, 0]), crlb_std_depth_m=np.sqrt(bound[:, 1, 1]),
-            gradient_time_s=np.full(len(idx), dt),
-        )
-    if loc.method in ("exhaustive", "both"):
-        if loc.unsynchronised:
-            # The thesis algorithm reads ray points at absolute delays; without the emission time it
-            # is not defined (see acoustix.localisation.exhaustive). Recorded as not applicable.
-            out.update(exhaustive_converged=np.zeros(len(idx), bool), exhaustive_applicable=np.zeros(len(idx), bool),
-                       exhaustive_range_m=nan, exhaustive_depth_m=nan, exhaustive_ambiguous=np.zeros(len(idx), bool),
-                       exhaustive_alt_range_m=nan, exhaustive_alt_depth_m=nan, exhaustive_n_complete=np.zeros(len(idx), np.int32),
-                       exhaustive_time_s=nan)
-        else:
-            fan, st = _exhaustive_parts(cfg)
-            t0 = time.perf_counter()
-            fix = jax.block_until_ready(ex.localise_batch(fan, st, jnp.asarray(obs), jnp.asarray(mask), batch_size=bs))
-            dt = (time.perf_counter() - t0) / len(idx)
-            out.update(
-                exhaustive_converged=np.asarray(fix.converged), exhaustive_applicable=np.ones(len(idx), bool),
-                exhaustive_range_m=np.asarray(fix.range_m[:, 0]), exhaustive_depth_m=np.asarray(fix.depth_m[:, 0]),
-                exhaustive_ambiguous=np.asarray(fix.ambiguous),
-                exhaustive_alt_range_m=np.asarray(fix.range_m[:, 1]), exhaustive_alt_depth_m=np.asarray(fix.depth_m[:, 1]),
-                exhaustive_n_complete=np.asarray(fix.n_complete), exhaustive_time_s=np.full(len(idx), dt),
-            )
+    obs, mask = jnp.asarray(obs), jnp.asarray(mask)
+    if loc.method == "both":
+        # The two localisers are independent: the exhaustive one runs in a second thread (XLA
+        # compiles and executes without holding the GIL), so compilation and execution of one overlap
+        # those of the other on a two-core machine. Each localiser's time per fix is its own wall time.
+        from concurrent.futures import ThreadPoolExecutor
+
+        with ThreadPoolExecutor(max_workers=1) as pool:
+            exhaustive = pool.submit(_exhaustive_fixes, cfg, obs, mask, len(idx))
+            out.update(_gradient_fixes(cfg, idx, obs, mask, path_mask))
+            out.update(exhaustive.result())
+    else:
+        if loc.method in ("gradient", "both"):
+            out.update(_gradient_fixes(cfg, idx, obs, mask, path_mask))
+        if loc.method in ("exhaustive", "both"):
+            out.update(_exhaustive_fixes(cfg, obs, mask, len(idx)))
     return out
+
+
+def _gradient_fixes(cfg, idx, obs, mask, path_mask) -> dict[str, np.ndarray]:
+    from acoustix.localisation import gradient as gr
+    from acoustix.localisation.uncertainty import crlb_batch
+
+    loc = cfg.localise
+    ranges, depths = cfg.receivers.positions()
+    model, box, st, truth_model = _gradient_parts(cfg)
+    grid_pred = _coarse_grid(cfg) if hasattr(model, "grid_delays") else None
+    t0 = time.perf_counter()
+    fix = jax.block_until_ready(gr.localise_batch(model, box, st, obs, mask, batch_size=min(loc.batch_size, len(idx)), grid_pred=grid_pred))
+    dt = (time.perf_counter() - t0) / len(idx)
+    fix = jax.tree_util.tree_map(np.asarray, fix)  # (slicing device arrays would compile each slice)
+    cov = fix.covariance_m2[:, 0]
+    conv = fix.converged
+    bound = np.asarray(crlb_batch(truth_model, jnp.asarray(ranges[idx]), jnp.asarray(depths[idx]), st.sigma_s,
+                                  jnp.asarray(path_mask), unsynchronised=loc.unsynchronised))
+    second = np.asarray(fix.valid[:, 1])
+    return dict(
+        gradient_converged=conv, gradient_ambiguous=np.asarray(fix.ambiguous),
+        gradient_range_m=np.where(conv, np.asarray(fix.range_m[:, 0]), np.nan),
+        gradient_depth_m=np.where(conv, np.asarray(fix.depth_m[:, 0]), np.nan),
+        gradient_emission_s=np.where(conv, np.asarray(fix.emission_s[:, 0]), np.nan),
+        gradient_cost=np.asarray(fix.cost[:, 0]),
+        gradient_std_range_m=np.where(conv, np.sqrt(cov[:, 0, 0]), np.nan),
+        gradient_std_depth_m=np.where(conv, np.sqrt(cov[:, 1, 1]), np.nan),
+        gradient_alt_range_m=np.where(second, np.asarray(fix.range_m[:, 1]), np.nan),
+        gradient_alt_depth_m=np.where(second, np.asarray(fix.depth_m[:, 1]), np.nan),
+        gradient_n_inliers=np.asarray(fix.n_inliers[:, 0]),
+        crlb_std_range_m=np.sqrt(bound[:, 0, 0]), crlb_std_depth_m=np.sqrt(bound[:, 1, 1]),
+        gradient_time_s=np.full(len(idx), dt),
+    )
+
+
+def _exhaustive_fixes(cfg, obs, mask, n: int) -> dict[str, np.ndarray]:
+    from acoustix.localisation import exhaustive as ex
+
+    loc = cfg.localise
+    fan, st = _exhaustive_parts(cfg)
+    # Unsynchronised: candidate emission times for first-arrival travel times up to the box's latest
+    # (see acoustix.localisation.exhaustive.localise_one_unsynchronised).
+    n_offsets = ex.offset_candidates(max_delay_s(cfg, first=True) + 2e-3, 2.0 * float(st.delay_threshold_s)) if loc.unsynchronised else None
+    t0 = time.perf_counter()
+    fix = jax.block_until_ready(ex.localise_batch(fan, st, obs, mask, batch_size=min(loc.batch_size, n), n_offsets=n_offsets))
+    dt = (time.perf_counter() - t0) / n
+    fix = jax.tree_util.tree_map(np.asarray, fix)
+    conv = fix.converged
+    return dict(
+        exhaustive_converged=conv, exhaustive_applicable=np.ones(n, bool),
+        exhaustive_range_m=np.asarray(fix.range_m[:, 0]), exhaustive_depth_m=np.asarray(fix.depth_m[:, 0]),
+        exhaustive_emission_s=np.asarray(fix.emission_s[:, 0]),
+        exhaustive_ambiguous=np.asarray(fix.ambiguous),
+        exhaustive_alt_range_m=np.asarray(fix.range_m[:, 1]), exhaustive_alt_depth_m=np.asarray(fix.depth_m[:, 1]),
+        exhaustive_n_complete=np.asarray(fix.n_complete), exhaustive_time_s=np.full(n, dt),
+    )
 
 
 def _table(cfg, arrays: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
@@ -240,6 +295,7 @@ def localiser_stats(arrays: dict[str, np.ndarray], name: str) -> dict | None:
     if f"{name}_converged" not in arrays:
         return None
     if name == "exhaustive" and not bool(np.all(arrays["exhaustive_applicable"])):
+        # (runs made before the exhaustive localiser had an unsynchronised mode)
         return {"applicable": False, "reason": "the thesis algorithm needs delays since emission (synchronised clocks)"}
     ok = arrays[f"{name}_converged"].astype(bool)
     r, z = arrays["true_range_m"], arrays["true_depth_m"]
@@ -294,17 +350,27 @@ def _summarise(cfg, points: list[PointResult]) -> dict:
     return {"points": out, "error_convention": "e = true - estimated (thesis ch. 7.3); mean_e_* are signed means over solved fixes"}
 
 
+def _same_fixes(a: dict, b: dict, name: str) -> bool:
+    keys = (f"{name}_converged", f"{name}_range_m", f"{name}_depth_m", "true_range_m", "true_depth_m")
+    return all(np.array_equal(a[k], b[k], equal_nan=a[k].dtype.kind == "f") for k in keys)
+
+
 def _figures(cfg, points: list[PointResult], run_dir: Path) -> list[str]:
     from acoustix.plotting.localisation import plot_error_histograms, plot_error_map, plot_scenario_comparison
 
     written = []
     grid = cfg.receivers.positions_m is None
-    label = lambda p: ", ".join(f"{k.split('.')[-1]}={v}" for k, v in p.values.items()) or cfg.name  # noqa: E731
+    # "exhaustive_ds_m=10.0" reads as "ds_m=10.0" inside a figure that names its localiser
+    short = lambda k: k.split(".")[-1].removeprefix("exhaustive_")  # noqa: E731
+    label = lambda p: ", ".join(f"{short(k)}={v}" for k, v in p.values.items()) or cfg.name  # noqa: E731
     for name in ("gradient", "exhaustive"):
         panels = [(label(p), p.arrays) for p in points
                   if f"{name}_converged" in p.arrays and (name == "gradient" or np.all(p.arrays["exhaustive_applicable"]))]
         if not panels:
             continue
+        if len(panels) > 1 and all(_same_fixes(panels[0][1], arr, name) for _, arr in panels[1:]):
+            # e.g. the gradient localiser over a sweep of exhaustive parameters: one panel says it all
+            panels = [(f"all {len(panels)} sweep points (identical fixes)", panels[0][1])]
         written.append(plot_error_histograms(panels, name, run_dir / f"hist_{name}.png"))
         if grid:
             written.append(plot_error_map(cfg.receivers.ranges_m.to_numpy(), cfg.receivers.depths_m.to_numpy(), panels, name,
