@@ -8,7 +8,8 @@ isovelocity water the rays are straight, RK4 with exactly located events is exac
 cost no steps (dense output), so every step ends at a boundary or the last range.
 
 Munk: 10001 rays (-80..80 deg) to 100 km against Bellhop -O3's 7.7 s (its step 10 m). Ours: RK4 with a
-500 m step (every sound-speed node is an exact event). Accuracy against Bellhop's arrivals, and -- since
+500 m step (every sound-speed node is an exact event), the ray chunks split over one JAX CPU device per
+core (``munk_fine``; ``munk_fine_one_device`` is the same on one device). Accuracy against Bellhop's arrivals, and -- since
 Bellhop is not the truth -- both ours and Bellhop's against our converged solution (a 100 m step, whose
 delays differ from a 250 m step's by a median 0.002 us).
 """
@@ -41,7 +42,7 @@ def _thesis_setup(dtype):
         ranges, depths = np.arange(50.0, 200.0 + 1e-9, 2.0), np.arange(10.0, 90.0 + 1e-9, 2.0)
         fan = jnp.radians(jnp.linspace(-89.0, 89.0, 2001, dtype=dt))
         ns = steps_for(env, 65.0, 200.0, THESIS_STEP_M, np.radians(89.0))
-        fn = lambda: grid_arrivals(env, 65.0, ranges, depths, launch_angles_rad=fan, ds_m=THESIS_STEP_M, n_steps=ns, n_max=48,  # noqa: E731
+        fn = lambda: grid_arrivals(env, 65.0, ranges, depths, launch_angles_rad=fan, ds_m=THESIS_STEP_M, n_steps=ns, n_max=32,  # noqa: E731
                                    min_boundary_amplitude=0.005, ray_chunk=None)
         return {"fn": fn, "ranges": ranges, "depths": depths, "n_steps": ns}
 
@@ -57,7 +58,7 @@ def _run(state):
 def _thesis_accuracy(state, out):
     from acoustix.rays.image import image_arrivals
 
-    arr, _ = out
+    arr, n_found = out
     d, r = np.meshgrid(state["depths"], state["ranges"], indexing="ij")
     img = image_arrivals(65.0, r.ravel(), d.ravel(), 100.0, 1500.0, max_bounces=2)
     got_d, got_ns, got_nb, got_la, v = (np.asarray(x) for x in (arr.delay_s, arr.n_surface, arr.n_bottom, arr.launch_angle_rad, arr.valid))
@@ -70,10 +71,11 @@ def _thesis_accuracy(state, out):
         errs.append(np.abs(np.take_along_axis(got_d, j[:, None], 1)[:, 0] - np.asarray(img.delay_s[:, k], float))[m.any(axis=1)])
     errs = np.concatenate(errs)
     return {"vs": "exact image method, direct/S/B/SB/BS at 3116 receivers", "max_delay_error_us": float(errs.max() * 1e6),
-            "median_delay_error_us": float(np.median(errs) * 1e6), "missing_paths": missing, "n_steps_budget": int(state["n_steps"])}
+            "median_delay_error_us": float(np.median(errs) * 1e6), "missing_paths": missing, "n_steps_budget": int(state["n_steps"]),
+            "receivers_with_more_eigenrays_than_slots": int((np.asarray(n_found) > arr.delay_s.shape[1]).sum())}
 
 
-def _munk_setup(n_rays, ds, angle):
+def _munk_setup(n_rays, ds, angle, devices=None):
     def setup():
         import jax
 
@@ -98,7 +100,7 @@ def _munk_setup(n_rays, ds, angle):
         def arrivals(step_m):
             ns = steps_for(env, 1000.0, 100e3, step_m, np.radians(min(angle, 30.0)))
             return lambda: receiver_arrivals(env, 1000.0, rng, dep, launch_angles_rad=fan, ds_m=step_m, n_steps=ns, n_max=96,
-                                             min_boundary_amplitude=0.005, ray_chunk=1024)
+                                             min_boundary_amplitude=0.005, ray_chunk=1024, devices=devices)
 
         return {"fn": arrivals(ds), "reference_fn": arrivals(MUNK_REFERENCE_STEP_M), "ref": ref, "env": env, "fan": fan, "ds": ds,
                 "n_steps": steps_for(env, 1000.0, 100e3, ds, np.radians(min(angle, 30.0)))}
@@ -157,13 +159,17 @@ def _munk_ray_steps(state, out):
 CASES = [
     bench.Case("thesis_rays_float64", f"ray-traced arrivals, thesis case, 3116 receivers x 2001 rays, ds {THESIS_STEP_M:g} m, float64",
                _thesis_setup("float64"), _run, accuracy=_thesis_accuracy, bellhop=("iso_bin_2001", "iso_A_2001"),
-               params={"n_rays": 2001, "n_receivers": 3116, "ds_m": THESIS_STEP_M, "precision": "float64"}, n_warm=3),
+               params={"n_rays": 2001, "n_receivers": 3116, "ds_m": THESIS_STEP_M, "precision": "float64"}, n_warm=7),
     bench.Case("thesis_rays_float32", f"ray-traced arrivals, thesis case, 3116 receivers x 2001 rays, ds {THESIS_STEP_M:g} m, float32",
                _thesis_setup("float32"), _run, accuracy=_thesis_accuracy, bellhop=("iso_bin_2001", "iso_A_2001"),
-               params={"n_rays": 2001, "n_receivers": 3116, "ds_m": THESIS_STEP_M, "precision": "float32"}, n_warm=3),
+               params={"n_rays": 2001, "n_receivers": 3116, "ds_m": THESIS_STEP_M, "precision": "float32"}, n_warm=7),
     bench.Case("munk_fine", f"Munk deep water, 10001 rays -80..80 deg, ds {MUNK_STEP_M:g} m, to 100 km, 12 receivers",
                _munk_setup(10001, MUNK_STEP_M, 80.0), _run, accuracy=_munk_accuracy, ray_steps=_munk_ray_steps,
-               bellhop=("munk_A_fine",), params={"n_rays": 10001, "ds_m": MUNK_STEP_M, "range_km": 100}, n_warm=3),
+               bellhop=("munk_A_fine",), params={"n_rays": 10001, "ds_m": MUNK_STEP_M, "range_km": 100, "devices": "one per core"},
+               n_warm=3, host_devices=True),
+    bench.Case("munk_fine_one_device", "the same Munk case on one JAX device (one core for the traced loop)",
+               _munk_setup(10001, MUNK_STEP_M, 80.0, devices=1), _run, ray_steps=_munk_ray_steps, bellhop=("munk_A_fine",),
+               params={"n_rays": 10001, "ds_m": MUNK_STEP_M, "range_km": 100, "devices": 1}, n_warm=3),
 ]
 
 if __name__ == "__main__":

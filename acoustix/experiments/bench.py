@@ -73,6 +73,8 @@ class Case:
         n_warm: warm calls; the record gives their median.
         extra: (state, output) -> JSON-able dict of further figures (e.g. a cluster's start time),
             copied into the record as ``extra``; called after the memory peak is read.
+        host_devices: start the case's process with one JAX CPU device per core
+            (:func:`acoustix.parallel.request_host_devices`), for work split over devices.
     """
 
     name: str
@@ -85,6 +87,7 @@ class Case:
     params: dict = field(default_factory=dict)
     n_warm: int = 5
     extra: Callable[[Any, Any], dict] | None = None
+    host_devices: bool = False
 
 
 # -- measuring ------------------------------------------------------------------------------------
@@ -289,6 +292,10 @@ def main(cases: list[Case], file: str, finish: Callable[[list[dict], Path | None
         if args.case not in by_name:
             print(f"{module}: no case {args.case!r}; cases: {', '.join(names)}", file=sys.stderr)
             return 2
+        if by_name[args.case].host_devices:
+            from acoustix.parallel import request_host_devices
+
+            request_host_devices()
         print(RESULT_MARK + json.dumps(measure(by_name[args.case], module), default=_json_default), flush=True)
         return 0
     records = []
