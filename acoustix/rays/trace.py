@@ -1,4 +1,4 @@
-"""Batched ray tracing: a fan of rays stepped together in arc length by one ``jax.lax.scan``.
+"""Batched ray tracing: a fan of rays stepped together in arc length by one ``jax.lax.scan`` or ``while_loop``.
 
 The ray equations are thesis eqs. (2.11)-(2.12) for a depth-only sound speed c(z) (so the horizontal
 slowness ``xi = cos(theta)/c`` is constant between boundaries), plus the dynamic-ray equations for the
@@ -9,13 +9,15 @@ spreading (Cerveny 2001, eqs. 4.1.61; Jensen et al. 2011, eq. 3.59)::
 
 integrated with the explicit midpoint rule (order 2) or classic Runge-Kutta (order 4) on a step ``ds``.
 
-**Events are located exactly.** A step that would cross the surface, the bottom, the next sample
-range or the stop range is cut at the crossing: the crossing fraction ``h`` of the step is the root of
-the cubic Hermite interpolant of the step (values and derivatives at both ends, 4th-order accurate,
-exact for straight rays), found by Newton's method, and the state there is the Hermite dense output.
-The ray is then reflected exactly on the boundary (or sampled / stopped exactly at the range), so
-delays carry no step-size artefact of the kind Bellhop shows (a ray reflected a millimetre short of
-the surface). Each event uses one step of the ``n_steps`` budget.
+**Events are located exactly.** A step that would cross the surface, the bottom, a sound-speed table
+node, a bathymetry vertex or the stop range is cut at the crossing: the crossing fraction ``h`` of the
+step is the root of the cubic Hermite interpolant of the step (values and derivatives at both ends,
+4th-order accurate, exact for straight rays), found by Newton's method (safeguarded by bisection where
+plain Newton fails), and the state there is the Hermite dense output. The ray is then reflected exactly
+on the boundary (or stopped exactly at the range), so delays carry no step-size artefact of the kind
+Bellhop shows (a ray reflected a millimetre short of the surface). Each event uses one step of the
+``n_steps`` budget. Sample ranges are not events: every ray is sampled there by dense output between
+the steps it took (:func:`_sample_knots`), so they cost no steps.
 
 Angles are from the horizontal, positive pointing down (depth grows downward). The source sits at
 range 0. A ray ends (``active`` False) when it reaches ``stop_range_m``, when its boundary losses drop
@@ -423,7 +425,7 @@ def trace_fan(env: Environment, source_depth_m, launch_angles_rad, ds_m, n_steps
         source_depth_m: scalar source depth (m, below the surface).
         launch_angles_rad: [n_rays] launch angles, radians from horizontal, positive down.
         ds_m: arc-length step (m), as in the thesis (eqs. 6.2-6.4).
-        n_steps: static step budget (each boundary hit, sound-speed node and the stop range also uses
+        n_steps: static step budget (each boundary hit, sound-speed node, bathymetry vertex and the stop range uses
             one step); with ``sample_ranges_m`` or ``early_exit`` it caps each ``while_loop``.
         mode: 'trajectories' (also return every step, [n_rays, n_steps+1]) or 'carry' (final state only).
         stop_range_m: scalar or [n_rays]; each ray stops exactly at this range (default: never).
