@@ -53,6 +53,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Callable
 
+from acoustix.experiments.io import json_default
+
 REPO_ROOT = Path(__file__).resolve().parents[2]
 RESULT_MARK = "ACOUSTIX-BENCH-RECORD "
 
@@ -296,7 +298,7 @@ def main(cases: list[Case], file: str, finish: Callable[[list[dict], Path | None
             from acoustix.parallel import request_host_devices
 
             request_host_devices()
-        print(RESULT_MARK + json.dumps(measure(by_name[args.case], module), default=_json_default), flush=True)
+        print(RESULT_MARK + json.dumps(measure(by_name[args.case], module), default=json_default), flush=True)
         return 0
     records = []
     for case in cases:
@@ -307,23 +309,11 @@ def main(cases: list[Case], file: str, finish: Callable[[list[dict], Path | None
         args.out.mkdir(parents=True, exist_ok=True)
         if finish is not None:
             doc["files"] = [str(Path(f).name) for f in finish(records, args.out)]
-        (args.out / f"{module}.json").write_text(json.dumps(doc, indent=2, default=_json_default) + "\n")
+        (args.out / f"{module}.json").write_text(json.dumps(doc, indent=2, default=json_default) + "\n")
     elif finish is not None:
         finish(records, None)
-    print(json.dumps(doc, indent=2, default=_json_default))
+    print(json.dumps(doc, indent=2, default=json_default))
     return 1 if any("error" in r for r in records) else 0
-
-
-def _json_default(o):
-    import numpy as np
-
-    if isinstance(o, np.generic):
-        return o.item()
-    if isinstance(o, np.ndarray):
-        return o.tolist()
-    if isinstance(o, Path):
-        return str(o)
-    raise TypeError(f"{type(o).__name__} is not JSON serialisable")
 
 
 # -- collecting -----------------------------------------------------------------------------------

@@ -38,7 +38,7 @@ def atomic_write_text(path: Path, text: str) -> None:
 
 
 def atomic_write_json(path: Path, obj) -> None:
-    atomic_write_text(path, json.dumps(obj, indent=2, sort_keys=False, default=_json_default) + "\n")
+    atomic_write_text(path, json.dumps(obj, indent=2, sort_keys=False, default=json_default) + "\n")
 
 
 def atomic_save_npz(path: Path, arrays: dict[str, np.ndarray]) -> None:
@@ -56,7 +56,8 @@ def remove_stale_temporaries(folder: Path) -> int:
     return n
 
 
-def _json_default(o):
+def json_default(o):
+    """``json.dumps`` default for NumPy scalars and arrays and paths."""
     if isinstance(o, np.generic):
         return o.item()
     if isinstance(o, np.ndarray):

@@ -136,8 +136,7 @@ def column_layout(receiver_range_m, receiver_depth_m, sample_ranges_m=None):
 
 def receiver_arrivals(env: Environment, source_depth_m, receiver_range_m, receiver_depth_m, *, launch_angles_rad,
                       ds_m: float, n_steps: int, n_max: int = 32, order: int = 4, min_boundary_amplitude: float = 0.0,
-                      sample_ranges_m=None, ray_chunk: int | None = 256, devices: int | None = None,
-                      early_exit: bool = True) -> tuple[Eigenrays, jnp.ndarray]:
+                      sample_ranges_m=None, ray_chunk: int | None = 256, devices: int | None = None) -> tuple[Eigenrays, jnp.ndarray]:
     """Eigenrays of a list of receivers from one fan (source at range 0).
 
     Args:
@@ -155,13 +154,11 @@ def receiver_arrivals(env: Environment, source_depth_m, receiver_range_m, receiv
             the compiled shape the same across chunks of receivers).
         ray_chunk: rays traced per loop (see :func:`~acoustix.rays.trace.trace_fan`).
         devices: local devices the ray chunks are split over (default all; see :mod:`acoustix.parallel`).
-        early_exit: kept for compatibility; the sampled trace always ends once every ray is done.
 
     Returns:
         (:class:`Eigenrays` [n, n_max] sorted by delay, n_found [n]); ``n_found > n_max`` means slots
         were too few and the latest eigenrays were dropped.
     """
-    del early_exit
     cols, depths, col, slot = column_layout(receiver_range_m, receiver_depth_m, sample_ranges_m)
     launch = jnp.asarray(launch_angles_rad)
     dt = launch.dtype

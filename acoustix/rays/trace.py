@@ -125,15 +125,15 @@ def _cubic_eval(c, h):
     return c[0] + h * (c[1] + h * (c[2] + h * c[3]))
 
 
+def _linear_guess(g0, g1):
+    """Where the chord from g0 = c(0) to g1 = c(1) crosses zero, in [0, 1]."""
+    denom = g0 - g1
+    return jnp.clip(jnp.where(denom != 0, g0 / jnp.where(denom != 0, denom, 1.0), 1.0), 0.0, 1.0)
+
+
 def _newton_root(c, g0, g1, iters=2):
     """Newton's method on the cubic c from the linear guess between g0 = c(0) and g1 = c(1), kept in [0, 1]."""
-    denom = g0 - g1
-    h = jnp.clip(jnp.where(denom != 0, g0 / jnp.where(denom != 0, denom, 1.0), 1.0), 0.0, 1.0)
-    for _ in range(iters):
-        g = c[0] + h * (c[1] + h * (c[2] + h * c[3]))
-        dg = c[1] + h * (2.0 * c[2] + 3.0 * h * c[3])
-        h = jnp.clip(h - jnp.where(dg != 0, g / jnp.where(dg != 0, dg, 1.0), 0.0), 0.0, 1.0)
-    return h
+    return _newton_polish(c, _linear_guess(g0, g1), iters)
 
 
 def _cubic_root(c, g0, g1, iters=2):
@@ -144,8 +144,7 @@ def _cubic_root(c, g0, g1, iters=2):
     root just outside [0, 1], where plain Newton from the linear guess would land) still gets the
     crossing inside the step. ``iters`` more plain Newton steps at the end carry the root's derivative.
     """
-    denom = g0 - g1
-    h = jnp.clip(jnp.where(denom != 0, g0 / jnp.where(denom != 0, denom, 1.0), 1.0), 0.0, 1.0)
+    h = _linear_guess(g0, g1)
     lo, hi = jnp.zeros_like(h), jnp.ones_like(h)
     pos0 = g0 > 0
     for _ in range(6):
