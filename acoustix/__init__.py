@@ -5,13 +5,8 @@ environment -> ray fan -> eigenrays -> arrivals -> received signal -> correlatio
 Each stage lives in its own sub-package; I/O (configs, file formats, plots, the CLI) sits at the edges.
 """
 
-from importlib.metadata import PackageNotFoundError, version as _version
-
-try:
-    __version__ = _version("acoustix")
-except PackageNotFoundError:  # running from a source tree that is not installed
-    __version__ = "0.0.0+unknown"
-
+from acoustix._version import __version__
+from acoustix.cache import enable_compilation_cache
 from acoustix.errors import AcoustixError, ConfigError
 
-__all__ = ["__version__", "AcoustixError", "ConfigError"]
+__all__ = ["__version__", "AcoustixError", "ConfigError", "enable_compilation_cache"]

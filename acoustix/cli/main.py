@@ -2,8 +2,14 @@
 
 argparse (standard library) rather than typer/click: no extra dependency, and each subcommand is a
 module exposing ``add_parser(subparsers)``, so later subcommands (arrivals, rays, sequence, analyse,
-localise) slot in by adding their module name to ``COMMANDS``. Heavy imports (JAX) happen inside
-the command functions, so ``acoustix --help`` is instant.
+localise) slot in by adding their module name to ``COMMANDS``. A command module imports only the
+standard library at its top and builds its parser without importing JAX or the jobs; JAX is imported
+inside the command functions, so ``acoustix --help`` and ``--version`` answer at once.
+
+Before a command runs, JAX's persistent compilation cache is turned on
+(:func:`acoustix.cache.enable_compilation_cache`: ``$ACOUSTIX_CACHE_DIR``, default
+``~/.cache/acoustix/jax``; ``ACOUSTIX_CACHE_DIR=off`` disables it), so a program compiled by one
+``acoustix`` process is loaded, not compiled, by the next.
 
 User errors (:class:`~acoustix.errors.AcoustixError`) print one ``acoustix: error: ...`` line and exit
 2, with no traceback; Ctrl-C exits 130.
@@ -40,6 +46,9 @@ def main(argv: list[str] | None = None) -> int:
     if not getattr(args, "func", None):
         parser.print_help()
         return 2
+    from acoustix.cache import enable_compilation_cache
+
+    enable_compilation_cache()
     try:
         return int(args.func(args) or 0)
     except AcoustixError as exc:

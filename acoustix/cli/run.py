@@ -7,15 +7,27 @@ import time
 from pathlib import Path
 
 
-def add_parser(sub) -> None:
-    from acoustix.experiments.jobs import get_job, job_names
+_JOBS_MARK = "{jobs}"
 
-    jobs = "\n".join(f"  {n}: {get_job(n).summary}" for n in job_names())
+
+def add_parser(sub) -> None:
+    import argparse
+
+    class _JobsHelp(argparse.RawDescriptionHelpFormatter):
+        """Lists the registered jobs only when ``run --help`` is printed: the job modules import JAX."""
+
+        def add_text(self, text):
+            if text and _JOBS_MARK in text:
+                from acoustix.experiments.jobs import get_job, job_names
+
+                text = text.replace(_JOBS_MARK, "\n".join(f"  {n}: {get_job(n).summary}" for n in job_names()))
+            super().add_text(text)
+
     p = sub.add_parser(
         "run",
         help="run an experiment config into a run folder (resumes an unfinished run of the same config)",
-        description=f"Run an experiment. Jobs (the config's `job` key):\n{jobs}",
-        formatter_class=__import__("argparse").RawDescriptionHelpFormatter,
+        description=f"Run an experiment. Jobs (the config's `job` key):\n{_JOBS_MARK}",
+        formatter_class=_JobsHelp,
     )
     p.add_argument("config", help="TOML config file")
     p.add_argument("--out", type=Path, help="run folder (default: <output.dir>/<name>-<timestamp>)")
