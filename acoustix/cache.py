@@ -11,7 +11,8 @@ Where the cache lives, in order:
 
 1. the ``path`` argument of :func:`enable_compilation_cache`;
 2. ``$ACOUSTIX_CACHE_DIR``; the value ``off`` (or ``0``, ``none``, ``false``, ``no``) disables the cache;
-3. the user's cache directory: ``$XDG_CACHE_HOME/acoustix/jax`` (``~/.cache/acoustix/jax``) on Linux,
+3. ``$JAX_COMPILATION_CACHE_DIR``, if the user set JAX's own variable;
+4. the user's cache directory: ``$XDG_CACHE_HOME/acoustix/jax`` (``~/.cache/acoustix/jax``) on Linux,
    ``~/Library/Caches/acoustix/jax`` on macOS, ``%LOCALAPPDATA%\\acoustix\\jax`` on Windows.
 
 Entries are keyed by the program, the JAX/jaxlib version, the backend and the compiler flags, so a
@@ -30,15 +31,17 @@ import sys
 import warnings
 from pathlib import Path
 
-__all__ = ["CACHE_DIR_ENV", "DISABLE_VALUES", "MIN_COMPILE_TIME_S", "cache_dir", "default_cache_dir",
+__all__ = ["CACHE_DIR_ENV", "MIN_COMPILE_ENV", "DISABLE_VALUES", "MIN_COMPILE_TIME_S", "cache_dir", "default_cache_dir",
            "enable_compilation_cache", "disable_compilation_cache"]
 
 CACHE_DIR_ENV = "ACOUSTIX_CACHE_DIR"
+MIN_COMPILE_ENV = "ACOUSTIX_CACHE_MIN_COMPILE_S"
 DISABLE_VALUES = frozenset({"off", "0", "none", "false", "no"})
-# Programs that compile faster than this are not written (JAX's own default is 1 s). On a CPU most of
-# acoustix's programs (a tracer step loop, a batched localiser) compile in 0.1-30 s and load from the
-# cache in a few ms; below ~0.05 s the file read costs about what it saves.
-MIN_COMPILE_TIME_S = 0.05
+# Programs that compile faster than this are not written (JAX's own default is 1 s, which would miss
+# many of acoustix's mid-sized programs). On a CPU a tracer step loop or a batched localiser compiles
+# in 0.5-60 s and loads from the cache in milliseconds; a single eager operation compiles in ~10 ms and
+# loading its file costs about as much, so those are left out.
+MIN_COMPILE_TIME_S = 0.1
 
 _JAX_DIR = "jax_compilation_cache_dir"
 _JAX_MIN_TIME = "jax_persistent_cache_min_compile_time_secs"
@@ -60,23 +63,25 @@ def default_cache_dir() -> Path:
 
 def cache_dir() -> Path | None:
     """The folder the cache uses by default: ``$ACOUSTIX_CACHE_DIR`` if set (None when it says
-    ``off``), else :func:`default_cache_dir`."""
+    ``off``), else ``$JAX_COMPILATION_CACHE_DIR``, else :func:`default_cache_dir`."""
     value = os.environ.get(CACHE_DIR_ENV, "").strip()
     if value.lower() in DISABLE_VALUES:
         return None
+    value = value or os.environ.get(_JAX_DIR.upper(), "").strip()
     if value:
         return Path(value).expanduser().absolute()
     return default_cache_dir()
 
 
 def enable_compilation_cache(path: str | os.PathLike | None = None, *,
-                             min_compile_time_s: float = MIN_COMPILE_TIME_S) -> Path | None:
+                             min_compile_time_s: float | None = None) -> Path | None:
     """Turn on JAX's persistent compilation cache for this process (and processes it starts).
 
     Args:
         path: the cache folder; default :func:`cache_dir` (``$ACOUSTIX_CACHE_DIR`` or the user's
             cache directory). With ``$ACOUSTIX_CACHE_DIR=off`` and no ``path`` the cache stays off.
-        min_compile_time_s: programs compiling faster than this (seconds) are not written.
+        min_compile_time_s: programs compiling faster than this (seconds) are not written; default
+            ``$ACOUSTIX_CACHE_MIN_COMPILE_S``, else :data:`MIN_COMPILE_TIME_S` (0.1 s).
 
     Returns:
         The folder in use, or None when the cache is disabled or the folder cannot be created (then a
@@ -94,6 +99,14 @@ def enable_compilation_cache(path: str | os.PathLike | None = None, *,
         warnings.warn(f"acoustix: compilation cache disabled: cannot create {folder} ({exc.strerror or exc}); "
                       f"set {CACHE_DIR_ENV} to a writable folder, or to 'off'", RuntimeWarning, stacklevel=2)
         return None
+    if min_compile_time_s is None:
+        text = os.environ.get(MIN_COMPILE_ENV, "").strip()
+        try:
+            min_compile_time_s = float(text) if text else MIN_COMPILE_TIME_S
+        except ValueError:
+            from acoustix.errors import AcoustixError
+
+            raise AcoustixError(f"${MIN_COMPILE_ENV}: expected seconds (a number), got {text!r}") from None
     settings = {_JAX_DIR: str(folder), _JAX_MIN_TIME: float(min_compile_time_s), _JAX_MIN_SIZE: 0}
     if "jax" in sys.modules:
         _update_jax(settings)

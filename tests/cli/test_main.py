@@ -34,3 +34,30 @@ def test_demo_runs_and_writes_a_run_folder(tmp_path, cli):
     assert meta["status"] == "complete"
     assert {"acoustix_version", "git_commit", "jax_version", "jax_backend", "stages_s"} <= set(meta)
     assert meta["stages_s"]["compute_s"] > 0
+
+
+def test_help_and_version_do_not_import_jax():
+    """``acoustix --help`` / ``--version`` answer without JAX (or numpy): building every command's
+    parser imports no job module."""
+    import subprocess
+    import sys
+
+    import acoustix
+
+    code = ("import sys; from acoustix.cli.main import main\n"
+            "try:\n    main([sys.argv[1]])\nexcept SystemExit as e:\n    assert e.code == 0, e.code\n"
+            "heavy = sorted(m for m in ('jax', 'numpy', 'acoustix.experiments.jobs') if m in sys.modules)\n"
+            "print('HEAVY', heavy)")
+    for flag in ("--help", "--version"):
+        res = subprocess.run([sys.executable, "-c", code, flag], capture_output=True, text=True, timeout=60)
+        assert res.returncode == 0, res.stderr
+        assert res.stdout.strip().splitlines()[-1] == "HEAVY []", res.stdout
+    res = subprocess.run([sys.executable, "-m", "acoustix", "--version"], capture_output=True, text=True, timeout=60)
+    assert res.returncode == 0 and res.stdout.strip() == f"acoustix {acoustix.__version__}"
+
+
+def test_run_help_lists_the_jobs(cli):
+    res = cli("run", "--help")
+    assert res.returncode == 0, res.stderr
+    for job in ("arrivals:", "signal_study:", "localise:"):
+        assert job in res.stdout
