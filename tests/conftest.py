@@ -1,17 +1,45 @@
-"""Shared fixtures: where the Bellhop reference data lives, and a CLI runner."""
+"""Shared fixtures: where the Bellhop reference data lives, a CLI runner, and the suite's compilation
+cache."""
 
 from __future__ import annotations
 
 import gzip
 import json
 import os
+import shutil
 import subprocess
 import sys
+import tempfile
 from pathlib import Path
 
 import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
+_TEST_CACHE_ENV = "ACOUSTIX_TEST_CACHE_DIR"
+_OWNED_CACHE = "_acoustix_owned_cache_dir"
+
+
+def pytest_configure(config):
+    """One persistent compilation cache for the whole run, shared by the pytest process, its xdist
+    workers (they inherit the environment: the controller configures first) and every CLI
+    subprocess: a program compiled by one is loaded by the others. It is a fresh temporary folder per
+    run, so CI always starts from an empty cache, unless ``$ACOUSTIX_TEST_CACHE_DIR`` names a folder
+    to keep between local runs."""
+    from acoustix.cache import CACHE_DIR_ENV, enable_compilation_cache
+
+    if not hasattr(config, "workerinput"):  # the controller (or a run without xdist) picks the folder
+        folder = os.environ.get(_TEST_CACHE_ENV, "").strip()
+        if not folder:
+            folder = tempfile.mkdtemp(prefix="acoustix-test-jax-cache-")
+            setattr(config, _OWNED_CACHE, folder)
+        os.environ[CACHE_DIR_ENV] = str(Path(folder).absolute())
+    enable_compilation_cache(os.environ[CACHE_DIR_ENV])
+
+
+def pytest_unconfigure(config):
+    folder = getattr(config, _OWNED_CACHE, None)
+    if folder:
+        shutil.rmtree(folder, ignore_errors=True)
 
 
 def reference_dir() -> Path:

@@ -49,15 +49,18 @@ def compute(case: dict):
     import numpy as np
 
     jax.config.update("jax_enable_x64", True)
+    from acoustix.experiments.buckets import bucket_steps, pad_fan, pad_ranges
     from acoustix.rays.arrivals import grid_arrivals
     from acoustix.rays.trace import steps_for
 
     env = case["env"]
-    n_steps = case["n_steps"] or steps_for(env, case["source_depth_m"], float(np.max(case["ranges_m"])), case["ds_m"],
-                                           float(np.max(np.abs(case["fan"]))))
-    return grid_arrivals(env, case["source_depth_m"], case["ranges_m"], case["depths_m"], launch_angles_rad=jnp.asarray(case["fan"]),
+    n_steps = case["n_steps"] or bucket_steps(steps_for(env, case["source_depth_m"], float(np.max(case["ranges_m"])), case["ds_m"],
+                                                        float(np.max(np.abs(case["fan"])))))
+    # rays, sample ranges and the step budget padded to bucket sizes (results unchanged), so a case of
+    # similar size reuses the compiled (and disk-cached) programs of an earlier one
+    return grid_arrivals(env, case["source_depth_m"], case["ranges_m"], case["depths_m"], launch_angles_rad=jnp.asarray(pad_fan(case["fan"])),
                          ds_m=case["ds_m"], n_steps=n_steps, n_max=case["n_max"], order=case["order"],
-                         min_boundary_amplitude=case["min_amp"])
+                         min_boundary_amplitude=case["min_amp"], sample_ranges_m=pad_ranges(case["ranges_m"]))
 
 
 def _main(args) -> int:

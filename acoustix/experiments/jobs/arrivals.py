@@ -82,15 +82,18 @@ def _image_amplitude(cfg, length, arrival_rad, n_s, n_b):
 def _compute_rays(cfg, r, z, all_ranges):
     from acoustix.environment import from_config
     from acoustix.environment.config_bridge import fan_from_config
+    from acoustix.experiments.buckets import bucket_steps, pad_fan, pad_ranges
     from acoustix.rays.arrivals import receiver_arrivals
     from acoustix.rays.trace import steps_for
     env = from_config(cfg)
     rc = cfg.rays
     fan = fan_from_config(cfg)
-    n_steps = rc.max_steps or steps_for(env, cfg.source.depth_m, float(np.max(all_ranges)), rc.ds_m, float(np.max(np.abs(fan))))
-    arr, _ = receiver_arrivals(env, cfg.source.depth_m, r, z, launch_angles_rad=jnp.asarray(fan), ds_m=rc.ds_m, n_steps=n_steps,
+    n_steps = rc.max_steps or bucket_steps(steps_for(env, cfg.source.depth_m, float(np.max(all_ranges)), rc.ds_m, float(np.max(np.abs(fan)))))
+    # fan and sample ranges padded to bucket sizes (results unchanged): sweep points and configs of
+    # similar size share compiled programs
+    arr, _ = receiver_arrivals(env, cfg.source.depth_m, r, z, launch_angles_rad=jnp.asarray(pad_fan(fan)), ds_m=rc.ds_m, n_steps=n_steps,
                                n_max=rc.max_arrivals, order=rc.order, min_boundary_amplitude=rc.min_boundary_amplitude,
-                               sample_ranges_m=all_ranges)
+                               sample_ranges_m=pad_ranges(all_ranges))
     n_s, n_b = np.asarray(arr.n_surface, np.int32), np.asarray(arr.n_bottom, np.int32)
     valid = np.asarray(arr.valid) & (n_s + n_b <= cfg.arrivals.max_bounces)
     return {
