@@ -152,7 +152,10 @@ def _main(args) -> int:
 
     t0 = time.perf_counter()
     sig = _signal_settings(args)
-    res = analyse_recording(args.recording, sig, sample_rate_hz=args.sample_rate, channel=args.channel)
+    from acoustix.progress import stage
+
+    with stage(f"correlating {args.recording} with the {sig.code.kind} template"):
+        res = analyse_recording(args.recording, sig, sample_rate_hz=args.sample_rate, channel=args.channel)
     out = args.out or args.recording.with_name(args.recording.stem + "-analysis")
     out.mkdir(parents=True, exist_ok=True)
     summary = res["summary"]

@@ -63,18 +63,30 @@ def compute(case: dict):
                          min_boundary_amplitude=case["min_amp"], sample_ranges_m=pad_ranges(case["ranges_m"]))
 
 
+def jax_block(tree):
+    import jax
+
+    return jax.block_until_ready(tree)
+
+
 def _main(args) -> int:
     import numpy as np
 
     from acoustix.io.bellhop import arrivals_to_records, write_arr, write_arrivals_json
+    from acoustix.progress import stage
 
-    case = load_case(args.input)
-    eig, n_found = compute(case)
-    d, r = np.meshgrid(case["depths_m"], case["ranges_m"], indexing="ij")
-    recs = arrivals_to_records(eig, r.ravel(), d.ravel())
-    write_arrivals_json(args.json, case["frequency_hz"], case["source_depth_m"], recs)
-    if args.arr:
-        write_arr(args.arr, case["frequency_hz"], case["source_depth_m"], case["depths_m"], case["ranges_m"], recs)
+    with stage(f"reading {args.input}"):
+        case = load_case(args.input)
+    n_rx = len(case["ranges_m"]) * len(case["depths_m"])
+    with stage(f"tracing {len(case['fan'])} rays to {n_rx} receivers (the first run on a machine also compiles the tracer)"):
+        eig, n_found = compute(case)
+        eig = jax_block(eig)
+    with stage(f"writing {args.json}" + (f" and {args.arr}" if args.arr else "")):
+        d, r = np.meshgrid(case["depths_m"], case["ranges_m"], indexing="ij")
+        recs = arrivals_to_records(eig, r.ravel(), d.ravel())
+        write_arrivals_json(args.json, case["frequency_hz"], case["source_depth_m"], recs)
+        if args.arr:
+            write_arr(args.arr, case["frequency_hz"], case["source_depth_m"], case["depths_m"], case["ranges_m"], recs)
     n = sum(len(x["arrivals"]) for x in recs)
     print(f"{len(recs)} receivers, {n} arrivals -> {args.json}" + (f", {args.arr}" if args.arr else ""))
     if int(np.max(np.asarray(n_found))) > case["n_max"]:

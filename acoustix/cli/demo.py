@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import time
 from dataclasses import replace
 from pathlib import Path
 
@@ -38,13 +39,36 @@ def _main(args) -> int:
     ]
     for name, ok, what in STAGES:
         lines.append(f"  [{'x' if ok else ' '}] {name}: {what}")
+    from acoustix.cli.main import START_S
+    from acoustix.progress import stage
+
+    stages = {"startup_s": time.perf_counter() - START_S}  # interpreter, JAX import, config
     result = execute(cfg, out=args.out, source_text=None, fresh=True, progress=None, load_s=0.0, header="\n".join(lines))
-    _print_example(cfg)
-    _full_chain(cfg, result.run_dir)
+    with stage("eigenrays of the example receiver (150 m, 30 m)", record=stages, key="example_receiver_s"):
+        _print_example(cfg)
+    _full_chain(cfg, result.run_dir, stages=stages)
+    _complete_run_json(result.run_dir, result.stages_s, stages, START_S)
     return 0
 
 
-def _full_chain(cfg, run_dir: Path, receiver=(150.0, 30.0)) -> None:
+def _complete_run_json(run_dir: Path, job_stages: dict, demo_stages: dict, start_s: float) -> None:
+    """run.json as the runner wrote it, plus the demo's own stages (the example receiver, the full
+    chain, its figures), ``total_s`` for the whole command, and every file in the run folder."""
+    import json
+
+    from acoustix.experiments.io import atomic_write_json
+
+    meta = json.loads((run_dir / "run.json").read_text())
+    stages = {**{k: v for k, v in job_stages.items() if k != "total_s"}, "job_total_s": job_stages["total_s"], **demo_stages}
+    stages["total_s"] = time.perf_counter() - start_s
+    meta["stages_s"] = {k: round(float(v), 6) for k, v in stages.items()}
+    files = sorted(p.relative_to(run_dir).as_posix() for p in run_dir.rglob("*") if p.is_file())
+    meta["figures"] = [f for f in files if f.endswith(".png")]
+    meta["files"] = sorted(set(files) | {"run.json"})
+    atomic_write_json(run_dir / "run.json", meta)
+
+
+def _full_chain(cfg, run_dir: Path, receiver=(150.0, 30.0), stages: dict | None = None) -> None:
     """Receiver -> eigenrays -> Gold/BPSK -> channel at 101,562 Hz + noise -> peaks -> both localisers."""
     import jax
     import numpy as np
@@ -59,8 +83,14 @@ def _full_chain(cfg, run_dir: Path, receiver=(150.0, 30.0)) -> None:
     # degree-7 Gold (127 chips, one period): see acoustix.experiments.demo_chain for why not degree 5
     code = replace(cfg.signal.code, kind="gold", taps=(7, 1), taps2=(7, 5, 3, 1), n_chips=127)
     cfg = replace(cfg, signal=replace(cfg.signal, code=code))
-    out = run_chain(cfg, r, z)
+    from acoustix.progress import stage
+
+    stages = {} if stages is None else stages
+    with stage(f"full chain at ({r:g} m, {z:g} m): eigenrays, Gold/BPSK through the channel, matched filter, both localisers",
+               record=stages, key="chain_s"):
+        out = run_chain(cfg, r, z)
     s = out["summary"]
+    stages.update({f"chain_{k}": v for k, v in s["times_s"].items()})
     sig = s["signal"]
     print(f"full chain at receiver (range {r:g} m, depth {z:g} m): {sig['code']} code, {sig['n_chips']} chips, "
           f"{sig['modulation'].upper()}, channel at {sig['sample_rate_hz']:,.0f} Hz, SNR {sig['snr_db']:g} dB")
@@ -80,6 +110,8 @@ def _full_chain(cfg, run_dir: Path, receiver=(150.0, 30.0)) -> None:
     print(f"  gradient std for delay noise sigma = {s['sigma_s'] * 1e6:.2f} us (a tenth of a sample); "
           f"exhaustive: ray_amount {s['exhaustive']['ray_amount']}, ds {s['exhaustive']['ds_m']:g} m, x_t {s['exhaustive']['x_t_m']:g} m")
     # figures
+    fig_stage = stage("full chain: tracing the eigenray paths and drawing four figures", record=stages, key="chain_figures_s")
+    fig_stage.__enter__()
     env = cfg.environment
     fan = trace_fan(out["env"], cfg.source.depth_m, np.asarray(out["launch_angle_rad"]), 0.5,
                     int(4 * r / 0.5) + 20, mode="trajectories", stop_range_m=r)
@@ -96,6 +128,7 @@ def _full_chain(cfg, run_dir: Path, receiver=(150.0, 30.0)) -> None:
     surf = mismatch_surface(out["model"], out["observed"], ranges, depths)
     est = {n: ((s[n]["range_m"], s[n]["depth_m"]) if s[n]["converged"] else None) for n in ("gradient", "exhaustive")}
     figs.append(plots.plot_cost_surface(ranges, depths, surf, receiver, est, run_dir / "chain_cost_surface.png"))
+    fig_stage.__exit__(None, None, None)
     atomic_write_json(run_dir / "chain.json", s)
     print("  figures: " + ", ".join(Path(f).name for f in figs) + f"; chain.json in {run_dir}")
 

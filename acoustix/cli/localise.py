@@ -79,8 +79,11 @@ def _main(args) -> int:
     else:
         delays = read_delays(args.delays)
         where = f"{args.delays}: delays_s"
-    result = localise_delays(cfg, delays, method=args.method, unsynchronised=args.unsynchronised, sigma_s=args.sigma, where=where,
-                             bellhop_case=case)
+    from acoustix.progress import stage
+
+    with stage(f"localising from {len(delays)} delays ({args.method} localiser; the first run on a machine also compiles it)"):
+        result = localise_delays(cfg, delays, method=args.method, unsynchronised=args.unsynchronised, sigma_s=args.sigma, where=where,
+                                 bellhop_case=case)
     if args.wav is not None:
         result["peaks"] = arrivals
     text = json.dumps(result, indent=2) + "\n"

@@ -20,6 +20,10 @@ from __future__ import annotations
 import argparse
 import importlib
 import sys
+import time
+
+# when this process reached the CLI (a few tens of ms after it started): `acoustix demo` times itself from here
+START_S = time.perf_counter()
 
 COMMANDS = ("demo", "run", "validate", "arrivals", "rays", "sequence", "analyse", "localise")
 
@@ -50,6 +54,11 @@ def main(argv: list[str] | None = None) -> int:
 
     enable_compilation_cache()
     try:
+        if args.command != "sequence":  # every other command computes with JAX: importing it takes 1-3 s
+            from acoustix.progress import stage
+
+            with stage("starting JAX"):
+                import jax  # noqa: F401
         return int(args.func(args) or 0)
     except AcoustixError as exc:
         print(f"acoustix: error: {exc}", file=sys.stderr)

@@ -33,8 +33,12 @@ def _main(args) -> int:
     ds = case["ds_m"]
     n_steps = steps_for(env, case["source_depth_m"], max_r, ds, float(np.max(np.abs(fan))))
     # rays end when their boundary losses pass 0.005, as in Bellhop's ray mode
-    out = trace_fan(env, case["source_depth_m"], jnp.asarray(fan), ds, n_steps, mode="trajectories", stop_range_m=max_r,
-                    min_boundary_amplitude=0.005)
-    plot_rays(out.trajectories, env, case["source_depth_m"], max_r, args.plot, title=str(args.input.name))
+    from acoustix.progress import stage
+
+    with stage(f"tracing {n} rays to {max_r:g} m"):
+        out = jax.block_until_ready(trace_fan(env, case["source_depth_m"], jnp.asarray(fan), ds, n_steps, mode="trajectories",
+                                              stop_range_m=max_r, min_boundary_amplitude=0.005))
+    with stage(f"plotting {args.plot}"):
+        plot_rays(out.trajectories, env, case["source_depth_m"], max_r, args.plot, title=str(args.input.name))
     print(f"{n} rays to {max_r:g} m -> {args.plot}")
     return 0

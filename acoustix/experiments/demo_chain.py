@@ -91,6 +91,7 @@ def run_chain(cfg, receiver_range_m: float, receiver_depth_m: float, *, snr_db: 
     times["correlation_peaks_s"] = time.perf_counter() - t0
 
     # 4. both localisers; sigma from the sampling: a peak refined to ~1/10 sample
+    t0 = time.perf_counter()
     sigma = max(cfg.localise.sigma_s, 0.1 / sample_rate_hz)
     lcfg = dataclasses.replace(cfg, localise=dataclasses.replace(cfg.localise, sigma_s=sigma, scenario="exact", unsynchronised=False))
     model, box, st, _ = job._gradient_parts(lcfg)
@@ -100,6 +101,7 @@ def run_chain(cfg, receiver_range_m: float, receiver_depth_m: float, *, snr_db: 
                                                                        positions_m=((r + cfg.source.range_m, z),)))
     fan, xst = job._exhaustive_parts(fan_cfg)
     compile_x, run_x, xfix = _timed(ex.localise_one_jit, fan, xst, obs, mask)
+    times["localisers_s"] = time.perf_counter() - t0
     cov = np.asarray(gfix.covariance_m2[0])
     out_g = {"converged": bool(gfix.converged), "ambiguous": bool(gfix.ambiguous),
              "range_m": float(gfix.range_m[0]), "depth_m": float(gfix.depth_m[0]),

@@ -25,6 +25,7 @@ import platform
 import subprocess
 import sys
 import time
+from contextlib import nullcontext
 from dataclasses import dataclass, field
 from datetime import datetime, timezone
 from pathlib import Path
@@ -36,6 +37,7 @@ from acoustix.experiments.config import Config
 from acoustix.experiments.executors import ChunkTask, Executor, InProcessExecutor
 from acoustix.experiments.io import atomic_save_npz, atomic_write_json, atomic_write_text, remove_stale_temporaries
 from acoustix.experiments.jobs import Job, PointResult, get_job
+from acoustix.progress import stage
 
 # Test hook: seconds to sleep after each chunk is saved, so a test can kill a run mid-way.
 _SLEEP_ENV = "ACOUSTIX_TEST_CHUNK_SLEEP_S"
@@ -158,11 +160,12 @@ def _load_chunk(path: Path, cfg_hash: str) -> dict[str, np.ndarray] | None:
     return arrays
 
 
-def _progress(total: int, initial: int, enabled: bool | None):
+def _progress(total: int, initial: int, enabled: bool | None, desc: str | None = None):
     from tqdm import tqdm
 
     # disable=None: tqdm shows the bar only on a terminal, so CI logs stay quiet
-    return tqdm(total=total, initial=initial, disable=enabled if enabled is None else not enabled, unit="chunk", leave=False, dynamic_ncols=True)
+    return tqdm(total=total, initial=initial, disable=enabled if enabled is None else not enabled, unit="chunk", leave=False,
+                dynamic_ncols=True, desc=desc)
 
 
 def _fmt(v) -> str:
@@ -267,8 +270,12 @@ def run_experiment(
     meta["executor"] = executor.describe()
     todo = [ChunkTask(pi, ci, idx) for pi, ci, idx in plan if (pi, ci) not in done]
     computed_by = {}
-    bar = _progress(len(plan), resumed, progress)
+    what = f"job {cfg.job}: computing {len(todo)} of {len(plan)} chunk(s) (the first run on a machine also compiles)"
+    bar = _progress(len(plan), resumed, progress, desc=f"{cfg.job} chunks")
+    # without a bar (not a terminal, or --no-progress), a stage line says what the silence is
+    notice = stage(what) if (bar.disable and progress is not False) else nullcontext()
     results_iter = executor.run(cfg.job, cfg.run.precision, size, todo, point_cfgs, key_prefix=f"acoustix-{cfg_hash[:12]}")
+    notice.__enter__()
     try:
         for task, arrays, where in results_iter:
             arrays = dict(arrays)
@@ -287,6 +294,7 @@ def run_experiment(
         raise RunInterrupted(run_dir, resumed + computed, len(plan)) from None
     finally:
         results_iter.close()  # an executor drops what it still has queued (Ctrl-C, a failed chunk)
+        notice.__exit__(None, None, None)
     bar.close()
     stages["compute_s"] = time.perf_counter() - t1
 
@@ -315,7 +323,8 @@ def run_experiment(
     stages["assemble_s"] = time.perf_counter() - t2
 
     t3 = time.perf_counter()
-    figures = job.figures(cfg, results, run_dir) if (cfg.output.figures and job.figures) else []
+    with stage(f"job {cfg.job}: drawing figures"):
+        figures = job.figures(cfg, results, run_dir) if (cfg.output.figures and job.figures) else []
     stages["figures_s"] = time.perf_counter() - t3
     stages["total_s"] = time.perf_counter() - t0 + stages.get("load_config_s", 0.0)
 

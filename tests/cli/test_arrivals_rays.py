@@ -32,8 +32,10 @@ SMALL_ENV = """'small iso'
 
 def test_arrivals_cli_json_and_arr(cli, tmp_path):
     (tmp_path / "small.env").write_text(SMALL_ENV)
-    res = cli("arrivals", str(tmp_path / "small.env"), "--json", str(tmp_path / "a.json"), "--arr", str(tmp_path / "a.arr"))
+    res = cli("arrivals", str(tmp_path / "small.env"), "--json", str(tmp_path / "a.json"), "--arr", str(tmp_path / "a.arr"),
+              env={"ACOUSTIX_PROGRESS": "1"})  # every stage's line, however quick
     assert res.returncode == 0, res.stderr
+    assert "acoustix: starting JAX ..." in res.stderr and "acoustix: tracing " in res.stderr  # stages say what they do
     data = json.loads((tmp_path / "a.json").read_text())
     assert set(data) == {"frequency_hz", "source_depth_m", "receivers"}
     assert data["frequency_hz"] == 25000.0 and data["source_depth_m"] == 65.0

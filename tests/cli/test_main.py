@@ -34,6 +34,15 @@ def test_demo_runs_and_writes_a_run_folder(tmp_path, cli):
     assert meta["status"] == "complete"
     assert {"acoustix_version", "git_commit", "jax_version", "jax_backend", "stages_s"} <= set(meta)
     assert meta["stages_s"]["compute_s"] > 0
+    # run.json lists every file of the run folder, every figure, and times every stage of the demo
+    files = sorted(p.relative_to(run).as_posix() for p in run.rglob("*") if p.is_file())
+    assert meta["files"] == files
+    assert {"delays.png", "chain_eigenrays.png", "chain_received.png", "chain_correlation.png", "chain_cost_surface.png"} == set(meta["figures"])
+    st = meta["stages_s"]
+    for key in ("startup_s", "setup_s", "compute_s", "assemble_s", "figures_s", "job_total_s", "example_receiver_s", "chain_s",
+                "chain_eigenrays_s", "chain_localisers_s", "chain_figures_s", "total_s"):
+        assert st[key] >= 0, key
+    assert st["total_s"] >= st["job_total_s"] + st["chain_s"] + st["chain_figures_s"]
 
 
 def test_help_and_version_do_not_import_jax():
