@@ -69,17 +69,18 @@ def _fix_setup(which):
         import numpy as np
 
         jax.config.update("jax_enable_x64", True)
+        from acoustix.experiments import build
         from acoustix.experiments.config import load_config
-        from acoustix.experiments.jobs import localise as job
+        from acoustix.experiments.jobs.localise import max_delay_s
         from acoustix.localisation import exhaustive as ex
         from acoustix.localisation import gradient as gr
 
         cfg = load_config(ROOT / "configs" / "table7_1.toml").at({"localise.exhaustive_ds_m": 1.0, "localise.exhaustive_ray_amount": 200})
-        model, box, st, _ = job._gradient_parts(cfg)
+        model, box, st = build.delay_model(cfg), build.search_box(cfg), build.gradient_settings(cfg)
         if which == "gradient":
             fn, args = gr.localise_one_jit, (model, box, st)
         else:
-            fan, xst = job._exhaustive_parts(cfg)
+            fan, xst = build.exhaustive_fan(cfg, max_delay_s(cfg))
             fn, args = ex.localise_one_jit, (fan, xst)
         rng = np.random.default_rng(0)
         inputs = []

@@ -11,6 +11,7 @@ recording, and ``relative_delay_s`` is measured from the first arrival.
 from __future__ import annotations
 
 import json
+import logging
 import time
 from pathlib import Path
 
@@ -174,7 +175,7 @@ def _main(args) -> int:
     summary["elapsed_s"] = time.perf_counter() - t0
     (out / "arrivals.json").write_text(json.dumps(summary, indent=2))
     for w in summary["warnings"]:
-        print(f"acoustix: warning: {w}")
+        logging.getLogger(__name__).warning("%s", w)
     print(f"{args.recording}: {summary['duration_s'] * 1e3:.1f} ms, {summary['channels']} channel(s) at "
           f"{summary['file_sample_rate_hz']:g} Hz; {len(summary['arrivals'])} arrival(s):")
     for a in summary["arrivals"]:

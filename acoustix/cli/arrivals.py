@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import logging
 from pathlib import Path
 
 
@@ -14,50 +15,47 @@ def add_parser(sub) -> None:
 
 
 def load_case(path: Path) -> dict:
-    """(environment, source depth, receiver grid, fan, step) from a .env or a .toml config."""
-    import numpy as np
+    """(environment, source depth, receiver grid, tracer settings) of a .env or a .toml config.
 
+    This is the command's entry point into the library, so it sets JAX's precision first (from
+    ``run.precision`` of a config; float64 for a Bellhop file), then builds the objects
+    (:mod:`acoustix.experiments.build`).
+    """
     from acoustix.errors import AcoustixError
+    from acoustix.precision import set_precision
 
     if path.suffix == ".env":
+        from acoustix.experiments import build
+        from acoustix.experiments.config import default_config
         from acoustix.io.bellhop import read_env
 
+        set_precision(default_config().run.precision)
         case = read_env(path)
-        fan = np.radians(np.linspace(case.angle_min_deg, case.angle_max_deg, case.n_beams))
         return dict(env=case.environment, source_depth_m=float(case.source_depths_m[0]), ranges_m=case.receiver_ranges_m,
-                    depths_m=case.receiver_depths_m, fan=fan, ds_m=case.step_m, n_max=64, min_amp=0.005, order=4, n_steps=0,
+                    depths_m=case.receiver_depths_m, tracer=build.bellhop_tracer_settings(case),
                     frequency_hz=float(case.environment.frequency_hz), rbox_m=case.rbox_m)
     if path.suffix == ".toml":
-        from acoustix.environment import from_config
-        from acoustix.environment.config_bridge import fan_from_config
+        import numpy as np
+
+        from acoustix.experiments import build
         from acoustix.experiments.config import load_config
 
         cfg = load_config(path)
         if cfg.receivers.positions_m is not None:
             raise AcoustixError(f"{path}: receivers.positions_m: acoustix arrivals needs a ranges_m x depths_m grid")
-        rc = cfg.rays
-        return dict(env=from_config(cfg), source_depth_m=cfg.source.depth_m,
-                    ranges_m=cfg.receivers.ranges_m.to_numpy() - cfg.source.range_m, depths_m=cfg.receivers.depths_m.to_numpy(),
-                    fan=fan_from_config(cfg), ds_m=rc.ds_m, n_max=rc.max_arrivals, min_amp=rc.min_boundary_amplitude, order=rc.order,
-                    n_steps=rc.max_steps, frequency_hz=cfg.environment.frequency_hz, rbox_m=None)
+        set_precision(cfg.run.precision)
+        env = build.environment(cfg)
+        ranges = cfg.receivers.ranges_m.to_numpy() - cfg.source.range_m
+        return dict(env=env, source_depth_m=cfg.source.depth_m, ranges_m=ranges, depths_m=cfg.receivers.depths_m.to_numpy(),
+                    tracer=build.tracer_settings(cfg, env, float(np.max(ranges))), frequency_hz=cfg.environment.frequency_hz, rbox_m=None)
     raise AcoustixError(f"{path}: expected a Bellhop .env file or an acoustix .toml config")
 
 
 def compute(case: dict):
-    import jax
-    import jax.numpy as jnp
-    import numpy as np
-
-    jax.config.update("jax_enable_x64", True)
+    """The case's arrivals on its receiver grid (:func:`acoustix.rays.arrivals.grid_arrivals`)."""
     from acoustix.rays.arrivals import grid_arrivals
-    from acoustix.rays.trace import steps_for
 
-    env = case["env"]
-    n_steps = case["n_steps"] or steps_for(env, case["source_depth_m"], float(np.max(case["ranges_m"])), case["ds_m"],
-                                           float(np.max(np.abs(case["fan"]))))
-    return grid_arrivals(env, case["source_depth_m"], case["ranges_m"], case["depths_m"], launch_angles_rad=jnp.asarray(case["fan"]),
-                         ds_m=case["ds_m"], n_steps=n_steps, n_max=case["n_max"], order=case["order"],
-                         min_boundary_amplitude=case["min_amp"])
+    return grid_arrivals(case["env"], case["source_depth_m"], case["ranges_m"], case["depths_m"], **case["tracer"].arrivals_kwargs())
 
 
 def _main(args) -> int:
@@ -74,6 +72,7 @@ def _main(args) -> int:
         write_arr(args.arr, case["frequency_hz"], case["source_depth_m"], case["depths_m"], case["ranges_m"], recs)
     n = sum(len(x["arrivals"]) for x in recs)
     print(f"{len(recs)} receivers, {n} arrivals -> {args.json}" + (f", {args.arr}" if args.arr else ""))
-    if int(np.max(np.asarray(n_found))) > case["n_max"]:
-        print(f"warning: some receivers have more than {case['n_max']} eigenrays; the extra ones were dropped")
+    n_max = case["tracer"].n_max
+    if int(np.max(np.asarray(n_found))) > n_max:
+        logging.getLogger(__name__).warning("some receivers have more than %d eigenrays; the extra ones were dropped", n_max)
     return 0

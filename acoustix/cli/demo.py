@@ -25,8 +25,10 @@ def add_parser(sub) -> None:
 def _main(args) -> int:
     from acoustix.cli.run import execute
     from acoustix.experiments.config import default_config
+    from acoustix.precision import set_precision
 
     cfg = replace(default_config(), name="demo", description="embedded default: the thesis scenario")
+    set_precision(cfg.run.precision)
     env, src = cfg.environment, cfg.source
     lines = [
         "acoustix demo: the thesis scenario",
@@ -46,15 +48,14 @@ def _main(args) -> int:
 
 def _full_chain(cfg, run_dir: Path, receiver=(150.0, 30.0)) -> None:
     """Receiver -> eigenrays -> Gold/BPSK -> channel at 101,562 Hz + noise -> peaks -> both localisers."""
-    import jax
     import numpy as np
 
+    from acoustix.experiments.build import step_budget
     from acoustix.experiments.demo_chain import mismatch_surface, run_chain
     from acoustix.experiments.io import atomic_write_json
     from acoustix.plotting import chain as plots
     from acoustix.rays import trace_fan
 
-    jax.config.update("jax_enable_x64", cfg.run.precision == "float64")
     r, z = receiver
     # degree-7 Gold (127 chips, one period): see acoustix.experiments.demo_chain for why not degree 5
     code = replace(cfg.signal.code, kind="gold", taps=(7, 1), taps2=(7, 5, 3, 1), n_chips=127)
@@ -81,8 +82,10 @@ def _full_chain(cfg, run_dir: Path, receiver=(150.0, 30.0)) -> None:
           f"exhaustive: ray_amount {s['exhaustive']['ray_amount']}, ds {s['exhaustive']['ds_m']:g} m, x_t {s['exhaustive']['x_t_m']:g} m")
     # figures
     env = cfg.environment
-    fan = trace_fan(out["env"], cfg.source.depth_m, np.asarray(out["launch_angle_rad"]), 0.5,
-                    int(4 * r / 0.5) + 20, mode="trajectories", stop_range_m=r)
+    launch = np.asarray(out["launch_angle_rad"])
+    ds = 0.5  # a fine step: the figure draws the trajectories' points
+    n_steps = step_budget(out["env"], cfg.source.depth_m, ds, float(np.max(np.abs(launch), initial=0.0)), max_range_m=r)
+    fan = trace_fan(out["env"], cfg.source.depth_m, launch, ds, n_steps, mode="trajectories", stop_range_m=r)
     tr = fan.trajectories
     paths = []
     for k, e in enumerate(s["eigenrays"]):
@@ -103,12 +106,12 @@ def _full_chain(cfg, run_dir: Path, receiver=(150.0, 30.0)) -> None:
 def _print_example(cfg) -> None:
     import numpy as np
 
-    from acoustix.experiments.jobs.arrivals import _compute
+    from acoustix.experiments.jobs import get_job
 
     r, z = 150.0, 30.0
     ranges, depths = cfg.receivers.positions()
     i = int(np.argmin((ranges - r) ** 2 + (depths - z) ** 2))
-    a = _compute(cfg, np.array([i]))
+    a = get_job("arrivals").compute(cfg, np.array([i]))
     print(f"eigenrays at receiver (range {ranges[i]:g} m, depth {depths[i]:g} m):")
     print("  #  surface bottom   delay (ms)  launch (deg)  arrival (deg)")
     for k in range(a["delay_s"].shape[1]):

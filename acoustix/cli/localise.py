@@ -2,8 +2,10 @@
 
 DELAYS.json is ``{"delays_s": [...]}``: delays since emission, or with an unknown common offset when
 ``--unsynchronised``. OUT.json holds ``solutions`` (best first, each ``{range_m, depth_m, cost,
-std_range_m, std_depth_m}``), ``ambiguous``, ``converged`` and ``runtime_s`` (names kept stable); a
-delay list no position explains gets ``converged: false`` and a ``message``.
+std_range_m, std_depth_m}``), ``ambiguous``, ``converged``, ``search_box`` and ``runtime_s`` (names
+kept stable); a delay list no position explains gets ``converged: false`` and a ``message``. The
+search box is a config's localise.search_ranges_m x search_depths_m, or for a Bellhop .env the whole
+water column out to its RBOX; --search-ranges/--search-depths replace either.
 """
 
 from __future__ import annotations
@@ -30,21 +32,41 @@ def add_parser(sub) -> None:
     p.add_argument("--method", choices=("gradient", "exhaustive"), default="gradient", help="localiser (default: gradient)")
     p.add_argument("--unsynchronised", action="store_true", help="delays carry an unknown emission time; estimate it jointly")
     p.add_argument("--sigma", type=float, metavar="S", help="assumed delay noise std in seconds (default: localise.sigma_s of the config)")
+    p.add_argument("--search-ranges", type=_pair, metavar="R0,R1",
+                   help="search ranges in m (default: localise.search_ranges_m of a config; 1 m to RBOX of a .env)")
+    p.add_argument("--search-depths", type=_pair, metavar="Z0,Z1",
+                   help="search depths in m (default: localise.search_depths_m of a config, else the whole water column)")
     p.add_argument("--json", type=Path, metavar="OUT.json", help="write the result here (it is printed as well)")
     p.set_defaults(func=_main)
 
 
+def _pair(text: str) -> tuple[float, float]:
+    import argparse
+
+    try:
+        lo, hi = (float(v) for v in text.split(","))
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected two numbers MIN,MAX in m, got {text!r}") from None
+    return lo, hi
+
+
 def load_environment(path: str):
     """(config, Bellhop case or None) behind ENV_OR_CONFIG: a TOML experiment config, or a Bellhop 2-D
-    ``.env`` (its environment and source; the localiser settings are the defaults)."""
+    ``.env`` (its environment and source; the localiser settings are the defaults). Sets JAX's
+    precision (``run.precision``) before anything is built: this is the command's entry point."""
     from acoustix.experiments.config import default_config, load_config
+    from acoustix.precision import set_precision
 
     p = Path(path)
     if p.suffix.lower() == ".env":
         from acoustix.io.bellhop import read_env
 
-        return default_config(), read_env(p)
-    return load_config(p), None
+        cfg = default_config()
+        set_precision(cfg.run.precision)
+        return cfg, read_env(p)
+    cfg = load_config(p)
+    set_precision(cfg.run.precision)
+    return cfg, None
 
 
 def read_delays(path: Path) -> list:
@@ -63,12 +85,9 @@ def read_delays(path: Path) -> list:
 
 
 def _main(args) -> int:
-    import jax
-
-    from acoustix.localisation.solve import localise_delays
+    from acoustix.experiments.fix import localise_delays
 
     cfg, case = load_environment(args.env)
-    jax.config.update("jax_enable_x64", cfg.run.precision == "float64")
     if args.wav is not None:
         from acoustix.cli.analyse import analyse_recording
 
@@ -80,7 +99,7 @@ def _main(args) -> int:
         delays = read_delays(args.delays)
         where = f"{args.delays}: delays_s"
     result = localise_delays(cfg, delays, method=args.method, unsynchronised=args.unsynchronised, sigma_s=args.sigma, where=where,
-                             bellhop_case=case)
+                             bellhop_case=case, search_ranges_m=args.search_ranges, search_depths_m=args.search_depths)
     if args.wav is not None:
         result["peaks"] = arrivals
     text = json.dumps(result, indent=2) + "\n"

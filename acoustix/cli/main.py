@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import argparse
 import importlib
+import logging
 import sys
 
 COMMANDS = ("demo", "run", "validate", "arrivals", "rays", "sequence", "analyse", "localise")
@@ -32,9 +33,30 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+class _Format(logging.Formatter):
+    """Diagnostics on stderr: progress notes plain, warnings and worse as ``acoustix: warning: ...``."""
+
+    def format(self, record: logging.LogRecord) -> str:
+        text = super().format(record)
+        return text if record.levelno < logging.WARNING else f"acoustix: {record.levelname.lower()}: {text}"
+
+
+def configure_logging() -> None:
+    """The command's diagnostics (the ``acoustix`` loggers) to stderr, INFO and up; a command's own
+    output stays on stdout (``print``)."""
+    log = logging.getLogger("acoustix")
+    if not log.handlers:
+        handler = logging.StreamHandler(sys.stderr)
+        handler.setFormatter(_Format("%(message)s"))
+        log.addHandler(handler)
+        log.setLevel(logging.INFO)
+        log.propagate = False
+
+
 def main(argv: list[str] | None = None) -> int:
     from acoustix.errors import AcoustixError
 
+    configure_logging()
     parser = build_parser()
     args = parser.parse_args(argv)
     if not getattr(args, "func", None):

@@ -15,25 +15,24 @@ def add_parser(sub) -> None:
 
 
 def _main(args) -> int:
-    import jax
     import jax.numpy as jnp
     import numpy as np
 
-    jax.config.update("jax_enable_x64", True)
     from acoustix.cli.arrivals import load_case
+    from acoustix.experiments.build import step_budget
     from acoustix.plotting.rays import plot_rays
-    from acoustix.rays.trace import steps_for, trace_fan
+    from acoustix.rays.trace import trace_fan
 
-    case = load_case(args.input)
-    fan = case["fan"]
+    case = load_case(args.input)  # (sets the precision)
+    tracer = case["tracer"]
+    fan = tracer.launch_angles_rad
     n = args.n_rays or min(len(fan), 101)
     fan = np.linspace(fan[0], fan[-1], n)
     max_r = args.max_range_m or case.get("rbox_m") or float(np.max(case["ranges_m"]))
     env = case["env"]
-    ds = case["ds_m"]
-    n_steps = steps_for(env, case["source_depth_m"], max_r, ds, float(np.max(np.abs(fan))))
+    n_steps = step_budget(env, case["source_depth_m"], tracer.ds_m, float(np.max(np.abs(fan))), max_range_m=max_r)
     # rays end when their boundary losses pass 0.005, as in Bellhop's ray mode
-    out = trace_fan(env, case["source_depth_m"], jnp.asarray(fan), ds, n_steps, mode="trajectories", stop_range_m=max_r,
+    out = trace_fan(env, case["source_depth_m"], jnp.asarray(fan), tracer.ds_m, n_steps, mode="trajectories", stop_range_m=max_r,
                     min_boundary_amplitude=0.005)
     plot_rays(out.trajectories, env, case["source_depth_m"], max_r, args.plot, title=str(args.input.name))
     print(f"{n} rays to {max_r:g} m -> {args.plot}")

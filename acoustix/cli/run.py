@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-import sys
+import logging
 import time
 from pathlib import Path
 
@@ -49,7 +49,7 @@ def _main(args) -> int:
         from acoustix.experiments.executors import DaskExecutor
 
         executor = DaskExecutor(workers=args.workers, scheduler=args.scheduler, host=args.host, dashboard=args.dashboard,
-                                log=lambda msg: print(msg, file=sys.stderr))
+                                log=logging.getLogger("acoustix.experiments.executors").info)
     try:
         execute(cfg, out=args.out, source_text=text, fresh=args.fresh, progress=False if args.no_progress else None,
                 load_s=time.perf_counter() - t0, executor=executor)

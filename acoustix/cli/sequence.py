@@ -8,7 +8,7 @@ stages ``s[0] s[1] ...``, which are the first chips of a Fibonacci register (see
 from __future__ import annotations
 
 import json
-import sys
+import logging
 import warnings
 
 
@@ -100,7 +100,7 @@ def _main(args) -> int:
             lcm = math.lcm(codes.period(codes.lfsr(taps, args.seed, L)), codes.period(codes.lfsr(taps2, args.seed2, L)))
             per = codes.period(gen(2 * lcm + 2)) if lcm <= 100_000 else lcm
     for w in caught[:1]:
-        print(f"acoustix: warning: {w.message}", file=sys.stderr)
+        logging.getLogger(__name__).warning("%s", w.message)
     text = "".join(map(str, chips.tolist()))
     info.update(n_chips=len(chips), period=per, chips=text)
     if args.json:

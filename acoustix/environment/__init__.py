@@ -2,18 +2,19 @@
 
 One module per idea: :mod:`~acoustix.environment.ssp` (sound-speed formulas and profiles),
 :mod:`~acoustix.environment.bathymetry`, :mod:`~acoustix.environment.boundaries` (reflection),
-:mod:`~acoustix.environment.absorption`; :class:`Environment` bundles them for the ray tracer and
-:func:`from_config` builds one from an experiment :class:`~acoustix.experiments.config.Config`.
+:mod:`~acoustix.environment.absorption`; :class:`Environment` bundles them for the ray tracer. An
+experiment config becomes an Environment in the assembly layer
+(:func:`acoustix.experiments.build.environment`), never here.
 """
 
-from acoustix.environment.environment import Environment, isovelocity_waveguide, make_environment
+from acoustix.environment import absorption, bathymetry, boundaries, ssp
+from acoustix.environment.bathymetry import Bathymetry
+from acoustix.environment.boundaries import Boundary, boundary
+from acoustix.environment.environment import Environment, isovelocity_waveguide, make_environment, sound_speed_extremes
+from acoustix.environment.ssp import SoundSpeedProfile, from_temperature_salinity, isovelocity, munk, sound_speed, tabulated
 
-
-def from_config(cfg):
-    """The :class:`Environment` of an experiments ``Config`` (see ``[environment]`` in the README)."""
-    from acoustix.environment.config_bridge import environment_from_config
-
-    return environment_from_config(cfg)
-
-
-__all__ = ["Environment", "from_config", "isovelocity_waveguide", "make_environment"]
+__all__ = [
+    "Bathymetry", "Boundary", "Environment", "SoundSpeedProfile", "absorption", "bathymetry", "boundaries", "boundary",
+    "from_temperature_salinity", "isovelocity", "isovelocity_waveguide", "make_environment", "munk", "sound_speed",
+    "sound_speed_extremes", "ssp", "tabulated",
+]

@@ -48,3 +48,18 @@ def make_environment(ssp, bathymetry, surface=None, bottom=None, frequency_hz=25
 def isovelocity_waveguide(depth_m=100.0, sound_speed_m_s=1500.0, bottom=None, surface=None, frequency_hz=25000.0) -> Environment:
     """Constant sound speed between a flat surface and a flat bottom (the thesis geometry)."""
     return make_environment(_ssp.isovelocity(sound_speed_m_s), depth_m, surface, bottom, frequency_hz)
+
+
+def sound_speed_extremes(env: Environment, n_depths: int = 256) -> tuple[float, float]:
+    """``(c_min, c_max)`` in m/s of the environment's c(z) at ``n_depths`` even depths from the surface
+    to its deepest bottom. Host-side (concrete numbers, one compiled call), for sizing step budgets
+    and thresholds; not traceable."""
+    import numpy as np
+
+    depth_max = float(np.max(np.asarray(env.bathymetry.depth_m)))
+    c = np.asarray(_sound_speed_at(env.ssp, np.linspace(0.0, depth_max, n_depths)))
+    return float(c.min()), float(c.max())
+
+
+# one compiled program per shape (eagerly, each of a profile's operations would compile on its own)
+_sound_speed_at = jax.jit(_ssp.sound_speed)

@@ -143,7 +143,6 @@ class RaysConfig:
     max_steps: int = setting(0, ge=0, doc="Step budget per ray (0: enough to reach the farthest receiver)")
     max_arrivals: int = setting(48, ge=1, le=1024, doc="Eigenray slots per receiver")
     min_boundary_amplitude: float = setting(0.005, ge=0, lt=1, doc="Stop a ray when its product of |R| falls below this (Bellhop: 0.005)")
-    receive_radius_m: float = setting(2.0, unit="m", gt=0, doc="Receive radius of the thesis's eigenray test (localisation by ray matching)")
     order: int = setting(4, ge=2, le=4, doc="Runge-Kutta order: 2 (midpoint) or 4")
 
 
@@ -151,10 +150,6 @@ class RaysConfig:
 class ArrivalsConfig:
     method: Literal["image", "rays"] = setting("image", doc="Eigenray model: 'image' (exact image method, isovelocity flat waveguide) or 'rays' (ray tracer, [rays] settings)")
     max_bounces: int = setting(2, ge=0, le=60, doc="Keep eigenrays with at most this many surface + bottom reflections")
-
-
-def _code_kinds():
-    return ("square", "mls", "gold", "kasami")
 
 
 @dataclass(frozen=True)
@@ -233,7 +228,7 @@ class LocaliseConfig:
     grid_step_m: float = setting(5.0, unit="m", gt=0, doc="Gradient: spacing of the coarse start grid")
     n_starts: int = setting(4, ge=1, le=64, doc="Gradient: separated coarse starts refined by Levenberg-Marquardt (then as many polish restarts around the best)")
     n_iterations: int = setting(20, ge=1, le=1000, doc="Gradient: Levenberg-Marquardt iterations per start")
-    delay_model: Literal["image", "eigenrays"] = setting("image", doc="Gradient: delay model, 'image' (exact, fast; isovelocity flat waveguide) or 'eigenrays' (ray tracer with IFT gradients; far slower)")
+    delay_model: Literal["image", "eigenrays"] = setting("image", doc="Gradient: delay model, 'image' (exact, fast; isovelocity flat waveguide) or 'eigenrays' (ray tracer at rays.ds_m: bracket-interpolated eigenrays, slowness-vector gradients; slower)")
     model_max_bounces: int | None = setting(None, ge=0, le=60, doc="Gradient: paths in the delay model (default: arrivals.max_bounces)")
     exhaustive_ray_amount: int = setting(200, ge=2, doc="Exhaustive: rays traced over the angle span (the thesis's ray_amount)")
     exhaustive_ds_m: float = setting(1.0, unit="m", gt=0, doc="Exhaustive: arc-length step of the fan (the thesis's ds)")

@@ -34,29 +34,26 @@ def run_chain(cfg, receiver_range_m: float, receiver_depth_m: float, *, snr_db: 
     import jax
     import jax.numpy as jnp
 
-    from acoustix.experiments.jobs import localise as job
+    from acoustix.experiments import build
+    from acoustix.experiments.fix import compile_and_run
+    from acoustix.experiments.jobs.localise import max_delay_s
     from acoustix.experiments.jobs.signal_study import chips_for, template_for
     from acoustix.localisation import exhaustive as ex
     from acoustix.localisation import gradient as gr
-    from acoustix.localisation.solve import _timed
-    from acoustix.rays import eigenrays as eig
     from acoustix.rays.image import image_arrivals
-    from acoustix.rays.trace import steps_needed
     from acoustix.signals import channel, receiver
 
     env_cfg = cfg.environment
-    from acoustix.localisation.models import tracer_environment
-
-    env = tracer_environment(cfg)
+    env = build.environment(cfg)
     zs = cfg.source.depth_m
     r, z = receiver_range_m - cfg.source.range_m, receiver_depth_m
     times = {}
 
-    # 1. eigenrays (ray tracer), kept to max_bounces reflections like the localisers' model
+    # 1. eigenrays (ray tracer: the localisers' eigenray search, refined by re-tracing), kept to
+    # max_bounces reflections like the localisers' model
     t0 = time.perf_counter()
-    launch = jnp.linspace(-math.radians(80.0), math.radians(80.0), 361)
-    n_steps = steps_needed(r, 2.0, math.radians(80.0), env_cfg.water_depth_m)
-    e = eig.eigenrays(env, jnp.asarray(zs), jnp.asarray(r), jnp.asarray(z), launch_angles_rad=launch, ds_m=2.0, n_steps=n_steps, n_max=16)
+    search = build.eigenray_delay_model(env, zs, r, cfg.rays.ds_m, max_bounces=cfg.arrivals.max_bounces)
+    e = dataclasses.replace(search, refine=True).eigenrays(r, z)
     keep = np.asarray(e.valid) & (np.asarray(e.n_surface) + np.asarray(e.n_bottom) <= cfg.arrivals.max_bounces)
     delay_true = np.asarray(e.delay_s)[keep]
     amp = np.asarray(e.complex_amplitude)[keep]
@@ -93,13 +90,13 @@ def run_chain(cfg, receiver_range_m: float, receiver_depth_m: float, *, snr_db: 
     # 4. both localisers; sigma from the sampling: a peak refined to ~1/10 sample
     sigma = max(cfg.localise.sigma_s, 0.1 / sample_rate_hz)
     lcfg = dataclasses.replace(cfg, localise=dataclasses.replace(cfg.localise, sigma_s=sigma, scenario="exact", unsynchronised=False))
-    model, box, st, _ = job._gradient_parts(lcfg)
+    model, box, st = build.delay_model(lcfg), build.search_box(lcfg), build.gradient_settings(lcfg)
     obs, mask = jnp.asarray(observed), jnp.ones(observed.shape, bool)
-    compile_g, run_g, gfix = _timed(gr.localise_one_jit, model, box, st, obs, mask)
-    fan_cfg = dataclasses.replace(lcfg, receivers=dataclasses.replace(cfg.receivers, ranges_m=None, depths_m=None,
-                                                                       positions_m=((r + cfg.source.range_m, z),)))
-    fan, xst = job._exhaustive_parts(fan_cfg)
-    compile_x, run_x, xfix = _timed(ex.localise_one_jit, fan, xst, obs, mask)
+    compile_g, run_g, gfix = compile_and_run(gr.localise_one_jit, model, box, st, obs, mask)
+    one = dataclasses.replace(lcfg, receivers=dataclasses.replace(cfg.receivers, ranges_m=None, depths_m=None,
+                                                                   positions_m=((r + cfg.source.range_m, z),)))
+    fan, xst = build.exhaustive_fan(lcfg, max_delay_s(one))
+    compile_x, run_x, xfix = compile_and_run(ex.localise_one_jit, fan, xst, obs, mask)
     cov = np.asarray(gfix.covariance_m2[0])
     out_g = {"converged": bool(gfix.converged), "ambiguous": bool(gfix.ambiguous),
              "range_m": float(gfix.range_m[0]), "depth_m": float(gfix.depth_m[0]),
@@ -133,9 +130,11 @@ def run_chain(cfg, receiver_range_m: float, receiver_depth_m: float, *, snr_db: 
             "model": model, "settings": st, "observed": obs}
 
 
-def mismatch_surface(model, observed_s, ranges_m, depths_m, cap_s: float = 5e-3):
+def mismatch_surface(model, observed_s, ranges_m, depths_m, cap_s: float = float("inf")):
     """The coarse-grid objective of the gradient localiser over a (depth, range) grid: the sum over
-    observed delays of the distance to the nearest predicted delay, each capped at ``cap_s``.
+    observed delays of the distance to the nearest predicted delay, each capped at ``cap_s`` (the
+    localiser caps at ``GradientSettings.coarse_cap_s``; uncapped by default, so a figure of it does
+    not flatten into a plateau away from the answer).
 
     Returns: mismatch_s [n_z, n_r].
     """

@@ -21,19 +21,12 @@ client only once, when its future completes, so nothing is lost or written twice
 
 from __future__ import annotations
 
-import os
-import time
 from dataclasses import dataclass
 from typing import Any, Iterator, Protocol
 
 import numpy as np
 
 from acoustix.errors import AcoustixError
-
-# Test hook: seconds each chunk computation sleeps (in whichever process computes it), so a test
-# can kill a worker or the client while tasks are in flight.
-TASK_SLEEP_ENV = "ACOUSTIX_TEST_TASK_SLEEP_S"
-
 
 @dataclass(frozen=True)
 class ChunkTask:
@@ -50,35 +43,32 @@ class ChunkTask:
     indices: np.ndarray
 
 
-def compute_chunk(job_name: str, precision: str, point_cfg: Any, indices: np.ndarray, chunk_size: int) -> dict[str, np.ndarray]:
-    """Compute one chunk; the same code runs in-process and on a Dask worker.
+def compute_chunk(job_name: str, point_cfg: Any, indices: np.ndarray, chunk_size: int) -> dict[str, np.ndarray]:
+    """Compute one chunk; the same code runs in-process and on a Dask worker, at the precision its
+    process's entry point set (the runner in-process, :func:`_dask_task` on a worker).
 
     The indices are padded to ``chunk_size`` by repeating the last one, so every chunk of a point
     has one compiled shape; the padding rows are dropped again.
 
     Returns: the job's arrays, each [n_real, ...].
     """
-    import jax
-
     from acoustix.experiments.jobs import get_job
 
-    # A worker process starts with JAX defaults; the precision must match the in-process run's.
-    jax.config.update("jax_enable_x64", precision == "float64")
     n = len(indices)
     padded = np.concatenate([indices, np.full(chunk_size - n, indices[-1])]) if n < chunk_size else indices
     arrays = get_job(job_name).compute(point_cfg, padded)
-    arrays = {k: np.asarray(v)[:n] for k, v in arrays.items()}
-    sleep_s = float(os.environ.get(TASK_SLEEP_ENV, "0") or 0)
-    if sleep_s:
-        time.sleep(sleep_s)
-    return arrays
+    return {k: np.asarray(v)[:n] for k, v in arrays.items()}
 
 
 def _dask_task(job_name: str, precision: str, point_cfg: Any, indices: np.ndarray, chunk_size: int):
-    """:func:`compute_chunk` on a Dask worker; also returns the worker's address."""
+    """:func:`compute_chunk` on a Dask worker (the worker's entry point: a worker process starts with
+    JAX's defaults, so it takes the run's precision first); also returns the worker's address."""
     from distributed import get_worker
 
-    return compute_chunk(job_name, precision, point_cfg, indices, chunk_size), get_worker().address
+    from acoustix.precision import set_precision
+
+    set_precision(precision)
+    return compute_chunk(job_name, point_cfg, indices, chunk_size), get_worker().address
 
 
 class Executor(Protocol):
@@ -95,7 +85,7 @@ class InProcessExecutor:
 
     def run(self, job_name, precision, chunk_size, tasks, point_cfgs, key_prefix):
         for task in tasks:
-            yield task, compute_chunk(job_name, precision, point_cfgs[task.point], task.indices, chunk_size), "in-process"
+            yield task, compute_chunk(job_name, point_cfgs[task.point], task.indices, chunk_size), "in-process"
 
     def describe(self) -> dict:
         return {"kind": "in-process"}

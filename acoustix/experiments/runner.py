@@ -20,7 +20,7 @@ from __future__ import annotations
 import csv
 import io
 import json
-import os
+import logging
 import platform
 import subprocess
 import sys
@@ -36,9 +36,7 @@ from acoustix.experiments.config import Config
 from acoustix.experiments.executors import ChunkTask, Executor, InProcessExecutor
 from acoustix.experiments.io import atomic_save_npz, atomic_write_json, atomic_write_text, remove_stale_temporaries
 from acoustix.experiments.jobs import Job, PointResult, get_job
-
-# Test hook: seconds to sleep after each chunk is saved, so a test can kill a run mid-way.
-_SLEEP_ENV = "ACOUSTIX_TEST_CHUNK_SLEEP_S"
+from acoustix.precision import set_precision
 
 
 class RunInterrupted(AcoustixError):
@@ -207,7 +205,7 @@ def run_experiment(
     fresh: bool = False,
     progress: bool | None = None,
     extra_stages_s: dict | None = None,
-    log=lambda msg: print(msg, file=sys.stderr),
+    log=logging.getLogger(__name__).info,
     executor: Executor | None = None,
 ) -> RunResult:
     """Run ``cfg`` (all sweep points, all chunks) into a run folder; resume whatever is saved.
@@ -217,11 +215,10 @@ def run_experiment(
     computes them, this function writes every file, so resuming and the results do not depend on it.
     The caller owns (and closes) an executor it passes in.
     """
-    import jax
 
     t0 = time.perf_counter()
     stages = dict(extra_stages_s or {})
-    jax.config.update("jax_enable_x64", cfg.run.precision == "float64")
+    set_precision(cfg.run.precision)  # the runner is an entry point (in-process chunks run at this precision)
     job: Job = get_job(cfg.job)
     run_dir, resuming = resolve_run_dir(cfg, out, fresh=fresh)
     run_dir.mkdir(parents=True, exist_ok=True)
@@ -262,7 +259,6 @@ def run_experiment(
     done = {(pi, ci) for pi, ci, _ in plan if _load_chunk(_chunk_path(run_dir, pi, ci), cfg_hash) is not None}
     resumed = len(done)
     computed = 0
-    sleep_s = float(os.environ.get(_SLEEP_ENV, "0") or 0)
     executor = executor or InProcessExecutor()
     meta["executor"] = executor.describe()
     todo = [ChunkTask(pi, ci, idx) for pi, ci, idx in plan if (pi, ci) not in done]
@@ -278,8 +274,6 @@ def run_experiment(
             computed_by[path.stem] = where
             computed += 1
             bar.update(1)
-            if sleep_s:
-                time.sleep(sleep_s)
     except KeyboardInterrupt:
         bar.close()
         meta["status"] = "interrupted"

@@ -1,1 +1,22 @@
-"""Localisation: exhaustive ray matching (thesis ch. 7) and the gradient-refined localiser."""
+"""Localisation: a receiver's position from its observed multipath delays.
+
+* :mod:`~acoustix.localisation.models`: delay models ``(range_m, depth_m) -> (delay_s, valid)``
+  (:class:`ImageDelayModel`, exact for isovelocity water; :class:`EigenrayDelayModel`, the ray tracer).
+* :mod:`~acoustix.localisation.gradient`: the gradient-refined localiser (:func:`localise`; coarse
+  grid, robust Levenberg-Marquardt, ambiguity test) in a :class:`SearchBox`.
+* :mod:`~acoustix.localisation.exhaustive`: the thesis's exhaustive ray matching (section 7.1).
+* :mod:`~acoustix.localisation.uncertainty`: delay Jacobians, covariance, the CRLB.
+"""
+
+from acoustix.localisation.exhaustive import ExhaustiveFix, ExhaustiveSettings, FanTable, fan_table, launch_fan
+from acoustix.localisation.gradient import (
+    GradientFix, GradientSettings, SearchBox, candidate_cost, localise, localise_batch, localise_one, search_box,
+)
+from acoustix.localisation.models import DelayModel, EigenrayDelayModel, ImageDelayModel
+from acoustix.localisation.uncertainty import crlb, delay_jacobian, position_covariance
+
+__all__ = [
+    "DelayModel", "EigenrayDelayModel", "ExhaustiveFix", "ExhaustiveSettings", "FanTable", "GradientFix", "GradientSettings",
+    "ImageDelayModel", "SearchBox", "candidate_cost", "crlb", "delay_jacobian", "fan_table", "launch_fan", "localise",
+    "localise_batch", "localise_one", "position_covariance", "search_box",
+]

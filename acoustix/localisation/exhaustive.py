@@ -31,7 +31,6 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 from functools import partial
-from typing import NamedTuple
 
 import jax
 import jax.numpy as jnp
@@ -138,7 +137,9 @@ class ExhaustiveSettings:
     offset_step_s: jnp.ndarray | None = None
 
 
-class ExhaustiveFix(NamedTuple):
+@jax.tree_util.register_dataclass
+@dataclass(frozen=True)
+class ExhaustiveFix:
     """range_m, depth_m [2]: first complete set's mean point, then the alternative (NaN if none);
     found [2] bool; first_ray [2] int (the ``n`` that completed, -1 if none); n_complete [] int (rays
     ``n`` with a complete set; unsynchronised: candidate emission times with one); converged [] bool

@@ -31,7 +31,6 @@ from __future__ import annotations
 import dataclasses
 from dataclasses import dataclass
 from functools import partial
-from typing import NamedTuple
 
 import jax
 import jax.numpy as jnp
@@ -104,7 +103,9 @@ class GradientSettings:
     unsynchronised: bool = dataclasses.field(default=False, metadata=_static)
 
 
-class GradientFix(NamedTuple):
+@jax.tree_util.register_dataclass
+@dataclass(frozen=True)
+class GradientFix:
     """Result of one fix; candidate arrays ``[2 * n_starts]``, best first (valid ones before the rest).
 
     Attributes:
@@ -274,6 +275,13 @@ def _assess(model, st: GradientSettings, observed_s, observed_mask, theta):
     return _assess_at(st, observed_s, observed_mask, theta, pred, valid, jac)
 
 
+def candidate_cost(model, st: GradientSettings, observed_s, observed_mask, range_m, depth_m, emission_s=0.0):
+    """The gradient localiser's capped chi-square at one candidate (range_m, depth_m, emission_s),
+    as it scores its own candidates (e.g. to rank another localiser's estimate). Returns a scalar."""
+    theta = jnp.stack([jnp.asarray(range_m, dtype=float), jnp.asarray(depth_m, dtype=float), jnp.asarray(emission_s, dtype=float)])
+    return _assess(model, st, jnp.asarray(observed_s, dtype=float), observed_mask, theta)[0]
+
+
 def localise_one(model, box: SearchBox, st: GradientSettings, observed_s, observed_mask=None, grid_pred=None) -> GradientFix:
     """One fix from one set of observed delays.
 
@@ -341,6 +349,25 @@ def localise_one(model, box: SearchBox, st: GradientSettings, observed_s, observ
 
 
 localise_one_jit = jax.jit(localise_one)
+
+
+def localise(model, observed_s, box: SearchBox, settings: GradientSettings | None = None, observed_mask=None) -> GradientFix:
+    """One position fix from observed delays: :func:`localise_one`, compiled (the first call for a
+    model type and shape compiles; later ones reuse it).
+
+    Args:
+        model: a delay model (:class:`~acoustix.localisation.models.ImageDelayModel`,
+            :class:`~acoustix.localisation.models.EigenrayDelayModel` or any pytree with that call).
+        observed_s [n_obs]: delays in s since emission (or with a common unknown offset when
+            ``settings.unsynchronised``).
+        box: :class:`SearchBox` (:func:`search_box`).
+        settings: :class:`GradientSettings` (default: ``GradientSettings()``, 1 us noise).
+        observed_mask [n_obs] bool, optional: False for padding.
+    Returns:
+        :class:`GradientFix`: ``range_m``, ``depth_m`` [2 * n_starts] best first, ``converged``, ...
+    """
+    st = GradientSettings() if settings is None else settings
+    return localise_one_jit(model, box, st, jnp.asarray(observed_s, dtype=float), observed_mask)
 
 
 @partial(jax.jit, static_argnames=("batch_size",))

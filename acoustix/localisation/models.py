@@ -24,6 +24,8 @@ import jax.numpy as jnp
 
 from acoustix.rays.image import image_arrivals
 
+__all__ = ["DelayModel", "EigenrayDelayModel", "ImageDelayModel"]
+
 
 class DelayModel(Protocol):
     """``(range_m [], depth_m []) -> (delay_s [n_paths], valid [n_paths] bool)``; pure and differentiable."""
@@ -62,18 +64,6 @@ class ImageDelayModel:
         )
         # Every image path exists for a receiver strictly inside the water column.
         return arr.delay_s, jnp.ones(arr.delay_s.shape, dtype=bool)
-
-
-def image_model_from_config(cfg, max_bounces: int | None = None) -> ImageDelayModel:
-    """The image-method delay model of a :class:`~acoustix.experiments.config.Config`."""
-    env = cfg.environment
-    return ImageDelayModel(
-        source_depth_m=jnp.asarray(cfg.source.depth_m, dtype=float),
-        water_depth_m=jnp.asarray(env.water_depth_m, dtype=float),
-        sound_speed_m_s=jnp.asarray(env.sound_speed_m_s, dtype=float),
-        max_bounces=cfg.arrivals.max_bounces if max_bounces is None else max_bounces,
-        source_range_m=float(cfg.source.range_m),
-    )
 
 
 @jax.tree_util.register_dataclass
@@ -129,6 +119,15 @@ class EigenrayDelayModel:
         return eigenrays(model.env, model.source_depth_m, r - self.source_range_m, z, launch_angles_rad=model.launch_angles_rad,
                          ds_m=model.ds_m, n_steps=self.n_steps, n_max=self.n_max, refine=self.refine)
 
+    def eigenrays(self, range_m, depth_m):
+        """The full eigenray search at one absolute position (:func:`acoustix.rays.eigenrays`, with
+        this model's fan, step, budget, slots and ``refine``), every path kept.
+
+        Returns:
+            :class:`~acoustix.rays.eigenrays.Eigenrays` with ``[n_max]`` fields.
+        """
+        return self._eigenrays(self, jnp.asarray(range_m), jnp.asarray(depth_m))
+
     def __call__(self, range_m, depth_m):
         r, z = jnp.asarray(range_m), jnp.asarray(depth_m)
         if self.jacobian == "autodiff":
@@ -177,39 +176,3 @@ class EigenrayDelayModel:
                              launch_angles_rad=self.launch_angles_rad, ds_m=self.ds_m, n_steps=self.n_steps + len(ranges),
                              n_max=self.n_max)
         return self._keep(e)
-
-
-def tracer_environment(cfg):
-    """The ray tracer's :class:`~acoustix.environment.Environment` for a config's ``[environment]``."""
-    from acoustix.environment import from_config
-
-    return from_config(cfg)
-
-
-def image_model_applies(cfg) -> bool:
-    """Whether the config's environment is one the image method solves exactly (isovelocity water,
-    flat bottom)."""
-    e = cfg.environment
-    ssp = getattr(e, "ssp", None)
-    bathy = getattr(e, "bathymetry", None)
-    return (ssp is None or ssp.kind == "isovelocity") and (bathy is None or not bathy.ranges_m)
-
-
-def eigenray_model_from_config(cfg, max_bounces: int | None = None, n_rays: int = 181, ds_m: float = 2.0,
-                               max_range_m: float | None = None) -> EigenrayDelayModel:
-    """A ray-traced delay model for a config: ``n_rays`` over +-80 deg, step ``ds_m``, steps for
-    ``max_range_m`` (default: the upper end of ``localise.search_ranges_m``); bracket-interpolated
-    eigenrays with the slowness Jacobian (what a localiser needs, at a fraction of the compile time)."""
-    import math
-
-    from acoustix.rays.trace import steps_needed
-
-    reach = max_range_m if max_range_m is not None else cfg.localise.search_ranges_m[1]
-    span = math.radians(80.0)
-    return EigenrayDelayModel(
-        env=tracer_environment(cfg), source_depth_m=jnp.asarray(cfg.source.depth_m, dtype=float),
-        launch_angles_rad=jnp.linspace(-span, span, n_rays), ds_m=jnp.asarray(ds_m, dtype=float),
-        n_steps=steps_needed(reach, ds_m, span, cfg.environment.water_depth_m), n_max=16,
-        max_bounces=cfg.arrivals.max_bounces if max_bounces is None else max_bounces, source_range_m=float(cfg.source.range_m),
-        refine=False, jacobian="slowness",
-    )

@@ -1,1 +1,8 @@
-"""Figures. Plotting sits at the edge: it takes arrays computed by the core and draws them."""
+"""Figures. Plotting sits at the edge: it takes arrays computed by the core and draws them.
+
+One module per subject (:mod:`~acoustix.plotting.rays`, :mod:`~acoustix.plotting.maps`,
+:mod:`~acoustix.plotting.signals`, :mod:`~acoustix.plotting.localisation`,
+:mod:`~acoustix.plotting.chain`); each is imported on use (matplotlib is slow to import).
+"""
+
+__all__ = ["chain", "localisation", "maps", "rays", "signals"]

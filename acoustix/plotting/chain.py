@@ -13,10 +13,12 @@ def plot_eigenrays(trajectories: list[tuple[np.ndarray, np.ndarray, str]], sourc
     """Eigenray paths ``[(range_m, depth_m, label), ...]`` with surface, bottom, source and receiver."""
     plt = _pyplot()
     fig, ax = plt.subplots(figsize=(7, 3.6))
-    for r, z, label in trajectories:
-        ax.plot(r, z, lw=1.2, label=label)
-    ax.axhline(0.0, color="tab:blue", lw=0.8)
-    ax.axhline(water_depth_m, color="saddlebrown", lw=1.5)
+    labels = [label for _, _, label in trajectories]
+    for (r, z, label), n in zip(trajectories, _nth(labels)):
+        # two paths with the same reflection counts (SB and BS) get distinct entries
+        ax.plot(r, z, lw=1.2, label=label if labels.count(label) == 1 else f"{label} ({n + 1})")
+    ax.axhline(0.0, color="tab:blue", lw=0.8, label="surface")
+    ax.axhline(water_depth_m, color="saddlebrown", lw=1.5, label="bottom")
     ax.plot(*source, "k^", ms=8, label="transmitter")
     ax.plot(*receiver, "ro", ms=6, label="receiver")
     ax.set_ylim(water_depth_m * 1.05, -water_depth_m * 0.05)
@@ -30,6 +32,16 @@ def plot_eigenrays(trajectories: list[tuple[np.ndarray, np.ndarray, str]], sourc
     return path
 
 
+def _nth(labels: list[str]) -> list[int]:
+    """For each label, how many times it occurred before."""
+    seen: dict[str, int] = {}
+    out = []
+    for label in labels:
+        out.append(seen.get(label, 0))
+        seen[label] = out[-1] + 1
+    return out
+
+
 def plot_received(y, fs_hz: float, true_delays_s, path: Path):
     plt = _pyplot()
     t = np.arange(len(y)) / fs_hz
@@ -38,7 +50,7 @@ def plot_received(y, fs_hz: float, true_delays_s, path: Path):
     for d in true_delays_s:
         ax.axvline(d * 1e3, color="tab:red", lw=0.6, ls="--")
     ax.set_xlabel("time since emission (ms)")
-    ax.set_ylabel("received")
+    ax.set_ylabel("pressure (arb. units)")
     ax.set_title(f"received signal at {fs_hz:,.0f} Hz (dashed: true arrivals)", fontsize=9)
     fig.tight_layout()
     fig.savefig(path, dpi=110)
@@ -56,7 +68,7 @@ def plot_correlation(detector, fs_hz: float, peaks_s, true_delays_s, path: Path)
     for d in true_delays_s:
         ax.axvline(d * 1e3, color="k", lw=0.5, ls=":")
     ax.set_xlabel("lag (ms)")
-    ax.set_ylabel("|matched filter|")
+    ax.set_ylabel("|matched filter| (arb. units)")
     ax.legend(fontsize=7)
     ax.set_title("correlation with the detected peaks (dotted: true delays)", fontsize=9)
     fig.tight_layout()
@@ -66,13 +78,17 @@ def plot_correlation(detector, fs_hz: float, peaks_s, true_delays_s, path: Path)
 
 
 def plot_cost_surface(ranges_m, depths_m, mismatch_s, truth, estimates: dict, path: Path):
-    """The localiser's objective over the box, log colour scale, with truth and estimates."""
+    """The localiser's objective over the box (log colour scale spanning its whole range, so neither
+    the minimum nor the far field saturates), with truth and estimates. mismatch_s [n_z, n_r] (s)."""
     plt = _pyplot()
     from matplotlib.colors import LogNorm
 
     fig, ax = plt.subplots(figsize=(7, 3.6))
-    m = np.maximum(mismatch_s * 1e3, 1e-2)
-    im = ax.pcolormesh(ranges_m, depths_m, m, norm=LogNorm(vmin=m.min(), vmax=m.max()), cmap="viridis", shading="nearest")
+    m = np.asarray(mismatch_s, float) * 1e3
+    positive = m[m > 0]
+    floor = positive.min() if positive.size else 1e-9
+    m = np.maximum(m, floor)  # an exact zero (the truth on a grid node) would be off a log scale
+    im = ax.pcolormesh(ranges_m, depths_m, m, norm=LogNorm(vmin=floor, vmax=max(m.max(), floor * 10)), cmap="viridis", shading="nearest")
     fig.colorbar(im, ax=ax, label="delay mismatch (ms)")
     ax.plot(*truth, "o", mfc="none", mec="cyan", ms=12, mew=2, label="truth")
     markers = {"gradient": ("x", "lime"), "exhaustive": ("+", "white")}
@@ -84,7 +100,7 @@ def plot_cost_surface(ranges_m, depths_m, mismatch_s, truth, estimates: dict, pa
     ax.set_xlabel("range (m)")
     ax.set_ylabel("depth (m)")
     ax.legend(fontsize=7, loc="lower right")
-    ax.set_title("cost surface: sum of capped |observed - nearest predicted delay|", fontsize=9)
+    ax.set_title("cost surface: sum of |observed - nearest predicted delay|", fontsize=9)
     fig.tight_layout()
     fig.savefig(path, dpi=110)
     plt.close(fig)

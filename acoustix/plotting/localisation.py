@@ -110,8 +110,8 @@ def plot_scenario_comparison(summary: dict, path: Path):
     x = np.arange(len(pts))
     fig, axes = plt.subplots(3, 1, figsize=(max(6, 0.7 * len(pts)), 8), sharex=True)
     for j, name in enumerate(("gradient", "exhaustive")):
-        rmse = [p.get(name, {}).get("rmse_m") if p.get(name, {}).get("applicable", True) else None for p in pts]
-        fail = [p.get(name, {}).get("fail_pct") if p.get(name, {}).get("applicable", True) else None for p in pts]
+        rmse = [p.get(name, {}).get("rmse_m") for p in pts]
+        fail = [p.get(name, {}).get("fail_pct") for p in pts]
         off = (j - 0.5) * 0.38
         axes[0].bar(x + off, [v if v is not None else 0 for v in rmse], width=0.38, label=name)
         axes[1].bar(x + off, [v if v is not None else 0 for v in fail], width=0.38, label=name)

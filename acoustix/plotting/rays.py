@@ -8,7 +8,8 @@ import numpy as np
 
 
 def plot_rays(trajectories, env, source_depth_m: float, max_range_m: float, path: Path, *, title: str = "") -> str:
-    """Draw ``trajectories`` ([n_rays, n_steps+1] RayState) colored by bounce pattern; write a PNG."""
+    """Draw ``trajectories`` ([n_rays, n_steps+1] RayState) coloured by their reflections (a legend
+    names each colour), with surface, bottom and source; write a PNG. Ranges and depths in m."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -19,9 +20,14 @@ def plot_rays(trajectories, env, source_depth_m: float, max_range_m: float, path
     ns = np.asarray(trajectories.n_surface)[:, -1]
     nb = np.asarray(trajectories.n_bottom)[:, -1]
     fig, ax = plt.subplots(figsize=(9, 4.5))
+    classes = {"no reflection": "k", "surface only": "tab:blue", "bottom only": "tab:brown", "surface and bottom": "tab:purple"}
+    drawn = set()
     for i in range(r.shape[0]):
-        color = "k" if ns[i] == nb[i] == 0 else ("tab:blue" if nb[i] == 0 else ("tab:brown" if ns[i] == 0 else "tab:purple"))
-        ax.plot(r[i], z[i], lw=0.6, color=color)
+        kind = ("no reflection" if ns[i] == nb[i] == 0 else "surface only" if nb[i] == 0 else "bottom only" if ns[i] == 0
+                else "surface and bottom")
+        # one legend entry per class of ray, however many rays it has
+        ax.plot(r[i], z[i], lw=0.6, color=classes[kind], label=None if kind in drawn else f"rays: {kind}")
+        drawn.add(kind)
     br = np.asarray(env.bathymetry.range_m)
     bd = np.asarray(env.bathymetry.depth_m)
     xs = np.concatenate([[0.0], br[(br > 0) & (br < max_range_m)], [max_range_m]])

@@ -166,3 +166,32 @@ def test_bellhop_env_gradient_fix_to_centimetres(tmp_path, cli):
     assert abs(best["range_m"] - r) < 0.01 and abs(best["depth_m"] - z) < 0.01
     assert 0 < best["std_range_m"] < 0.01 and 0 < best["std_depth_m"] < 0.01
     assert data["runtime_s"] > 0 and data["coarse_grid_s"] > 0
+
+
+# One receiver at (100 m, 40 m): the search box must still be the whole water column out to RBOX
+# (0.2 km), not that single receiver.
+ONE_RECEIVER_ENV = ISO_ENV.replace("3\n20.0 80.0 /\n3\n0.1 0.15 /", "1\n40.0 /\n1\n0.1 /").replace("0.0  110.0  0.21", "0.0  110.0  0.2")
+
+
+def test_bellhop_env_search_box_is_the_water_column_to_rbox(tmp_path, cli):
+    from acoustix.rays.image import image_arrivals
+
+    assert "1\n40.0 /\n1\n0.1 /" in ONE_RECEIVER_ENV
+    (tmp_path / "one.env").write_text(ONE_RECEIVER_ENV)
+    r, z = 99.6, 25.0
+    d = np.sort(np.asarray(image_arrivals(65.0, r, z, 100.0, 1500.0, max_bounces=2).delay_s)).tolist()
+    delays = write(tmp_path, "d.json", {"delays_s": d})
+    res = cli("localise", str(tmp_path / "one.env"), "--delays", str(delays), cwd=tmp_path)
+    assert res.returncode == 0, res.stderr
+    data = json.loads(res.stdout)
+    assert data["search_box"]["ranges_m"] == [1.0, 200.0] and data["search_box"]["depths_m"] == [0.0, 100.0]
+    assert data["converged"] is True
+    best = data["solutions"][0]
+    assert abs(best["range_m"] - r) < 0.01 and abs(best["depth_m"] - z) < 0.01
+    # an explicit box replaces it (and one that excludes the receiver finds nothing there)
+    res = cli("localise", str(tmp_path / "one.env"), "--delays", str(delays), "--search-ranges", "120,180", "--search-depths", "0,100",
+              cwd=tmp_path)
+    assert res.returncode == 0, res.stderr
+    data = json.loads(res.stdout)
+    assert data["search_box"]["ranges_m"] == [120.0, 180.0]
+    assert all(s["range_m"] >= 119.0 for s in data["solutions"])

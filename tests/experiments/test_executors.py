@@ -22,8 +22,9 @@ distributed = pytest.importorskip("distributed")
 
 from acoustix.errors import AcoustixError  # noqa: E402
 from acoustix.experiments.config import load_config  # noqa: E402
-from acoustix.experiments.executors import TASK_SLEEP_ENV, DaskExecutor, _bind  # noqa: E402
+from acoustix.experiments.executors import DaskExecutor, _bind  # noqa: E402
 from acoustix.experiments.runner import run_experiment  # noqa: E402
+from tests.experiments.slow import slow_chunks_env  # noqa: E402
 
 TOML = """
 name = "dask-test"
@@ -64,15 +65,23 @@ def reference(config_path, tmp_path_factory) -> Path:
 def cluster():
     import logging
 
+    # Worker processes (and any a nanny restarts) inherit this environment when they are spawned, so
+    # the test-only start-up hook slows their chunks.
+    saved = {k: os.environ.get(k) for k in slow_chunks_env(TASK_SLEEP_S)}
+    os.environ.update(slow_chunks_env(TASK_SLEEP_S))
     cl = distributed.LocalCluster(
         n_workers=2, threads_per_worker=1, processes=True, host="127.0.0.1", scheduler_port=0,
-        dashboard_address=None, scheduler_kwargs={"dashboard_address": "127.0.0.1:0"},
-        env={TASK_SLEEP_ENV: TASK_SLEEP_S}, silence_logs=logging.ERROR,
+        dashboard_address=None, scheduler_kwargs={"dashboard_address": "127.0.0.1:0"}, silence_logs=logging.ERROR,
     )
     try:
         yield cl
     finally:
         cl.close(timeout=30)
+        for k, v in saved.items():
+            if v is None:
+                os.environ.pop(k, None)
+            else:
+                os.environ[k] = v
 
 
 def _same_results(run: Path, reference: Path) -> None:
@@ -161,7 +170,7 @@ def _alive(pid: int) -> bool:
 def test_client_killed_then_rerun_resumes_identically(tmp_path, config_path, reference, cluster, how):
     out = tmp_path / "run"
     args = [sys.executable, "-m", "acoustix.cli.main", "run", str(config_path), "--workers", "2", "--out", str(out), "--no-progress"]
-    env = dict(os.environ, JAX_PLATFORMS="cpu", **{TASK_SLEEP_ENV: TASK_SLEEP_S})
+    env = dict(os.environ, JAX_PLATFORMS="cpu", **slow_chunks_env(TASK_SLEEP_S))
     # its own session, so Ctrl-C can be sent as a terminal does: SIGINT to the whole process group
     proc = subprocess.Popen(args, cwd=tmp_path, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
                             start_new_session=True)

@@ -67,6 +67,6 @@ def test_unsynchronised_both_localisers(tmp_path):
     p = json.loads((tmp_path / "run" / "summary.json").read_text())["result"]["points"][0]
     assert p["gradient"]["fail_pct"] == 0.0 and p["gradient"]["mean_abs_e_r_m"] < 1e-3
     ex = p["exhaustive"]
-    assert ex.get("applicable", True) and ex["n_fixes"] == 12
+    assert ex["n_fixes"] == 12
     # 100 rays at ds = 1 m: the synchronised search's resolution is a few metres, so is this one's
     assert ex["fail_pct"] < 50 and ex["max_abs_e_r_m"] < 6 and ex["max_abs_e_z_m"] < 6

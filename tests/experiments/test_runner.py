@@ -15,6 +15,7 @@ from acoustix.errors import AcoustixError
 from acoustix.experiments.config import load_config
 from acoustix.experiments.runner import run_experiment
 from acoustix.rays.image import image_arrivals
+from tests.experiments.slow import slow_chunks_env
 
 SWEEP_TOML = """
 name = "sweep-test"
@@ -77,7 +78,7 @@ def test_rerun_with_out_resumes_and_other_config_is_refused(tmp_path):
 
 
 def _start(config: Path, out: Path, cwd: Path, sleep_s: str) -> subprocess.Popen:
-    env = dict(os.environ, ACOUSTIX_TEST_CHUNK_SLEEP_S=sleep_s, JAX_PLATFORMS="cpu")
+    env = dict(os.environ, JAX_PLATFORMS="cpu", **slow_chunks_env(sleep_s))
     args = [sys.executable, "-m", "acoustix.cli.main", "run", str(config), "--no-progress"]
     if out is not None:
         args += ["--out", str(out)]

@@ -21,6 +21,8 @@ import numpy as np
 _JOB_MODULES = ("acoustix.experiments.jobs.arrivals", "acoustix.experiments.jobs.signal_study", "acoustix.experiments.jobs.localise")
 _REGISTRY: dict[str, "Job"] = {}
 
+__all__ = ["Job", "PointResult", "get_job", "job_names", "register"]
+
 
 @dataclass(frozen=True)
 class PointResult:

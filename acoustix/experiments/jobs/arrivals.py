@@ -80,17 +80,12 @@ def _image_amplitude(cfg, length, arrival_rad, n_s, n_b):
 
 
 def _compute_rays(cfg, r, z, all_ranges):
-    from acoustix.environment import from_config
-    from acoustix.environment.config_bridge import fan_from_config
+    from acoustix.experiments import build
     from acoustix.rays.arrivals import receiver_arrivals
-    from acoustix.rays.trace import steps_for
-    env = from_config(cfg)
-    rc = cfg.rays
-    fan = fan_from_config(cfg)
-    n_steps = rc.max_steps or steps_for(env, cfg.source.depth_m, float(np.max(all_ranges)), rc.ds_m, float(np.max(np.abs(fan))))
-    arr, _ = receiver_arrivals(env, cfg.source.depth_m, r, z, launch_angles_rad=jnp.asarray(fan), ds_m=rc.ds_m, n_steps=n_steps,
-                               n_max=rc.max_arrivals, order=rc.order, min_boundary_amplitude=rc.min_boundary_amplitude,
-                               sample_ranges_m=all_ranges)
+
+    env = build.environment(cfg)
+    tracer = build.tracer_settings(cfg, env, float(np.max(all_ranges)))
+    arr, _ = receiver_arrivals(env, cfg.source.depth_m, r, z, sample_ranges_m=all_ranges, **tracer.arrivals_kwargs())
     n_s, n_b = np.asarray(arr.n_surface, np.int32), np.asarray(arr.n_bottom, np.int32)
     valid = np.asarray(arr.valid) & (n_s + n_b <= cfg.arrivals.max_bounces)
     return {

@@ -13,7 +13,6 @@ With ``method = "both"`` the two run in parallel threads. Errors follow the thes
 
 from __future__ import annotations
 
-import math
 import time
 from functools import partial
 from pathlib import Path
@@ -23,6 +22,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from acoustix.errors import ConfigError
+from acoustix.experiments import build
 from acoustix.experiments.jobs import Job, PointResult, register
 
 # Thesis Table 7.1 (ds m, ray_amount) -> its row: fail %, max (r, z) solved, mean e_r, mean e_z,
@@ -44,9 +44,7 @@ def _check(cfg) -> None:
     loc = cfg.localise
     if cfg.arrivals.method != "image":
         raise ConfigError(f"job localise synthesises delays with the image method; got arrivals.method = {cfg.arrivals.method!r}", key="arrivals.method")
-    from acoustix.localisation.models import image_model_applies
-
-    if not image_model_applies(cfg):
+    if not build.image_model_applies(cfg):
         raise ConfigError("job localise synthesises the observed delays with the image method, which needs isovelocity water "
                           "and a flat bottom (environment.ssp.kind = 'isovelocity', no environment.bathymetry)", key="environment")
     lo, hi = loc.search_ranges_m
@@ -129,22 +127,9 @@ def _cached(fn):
 
 @_cached
 def _gradient_parts(cfg):
-    from acoustix.localisation.gradient import GradientSettings, search_box
-    from acoustix.localisation.models import eigenray_model_from_config, image_model_from_config
-
-    loc = cfg.localise
-    if loc.delay_model == "eigenrays":
-        model = eigenray_model_from_config(cfg, loc.model_max_bounces)
-    else:
-        model = image_model_from_config(cfg, loc.model_max_bounces)
-    depths = loc.search_depths_m or (0.0, cfg.environment.water_depth_m)
-    box = search_box(loc.search_ranges_m, depths, loc.grid_step_m)
-    st = GradientSettings(
-        sigma_s=noise_sigma_s(loc), gate_sigmas=loc.gate_sigmas, n_starts=loc.n_starts,
-        n_iterations=loc.n_iterations, max_outliers=loc.max_outliers, unsynchronised=loc.unsynchronised,
-    )
-    truth_model = image_model_from_config(cfg, cfg.arrivals.max_bounces)
-    return model, box, st, truth_model
+    """(delay model, search box, settings, the truth's image model for the CRLB) of a point."""
+    st = build.gradient_settings(cfg, sigma_s=noise_sigma_s(cfg.localise))
+    return build.delay_model(cfg), build.search_box(cfg), st, build.image_delay_model(cfg, cfg.arrivals.max_bounces)
 
 
 @_cached
@@ -169,30 +154,8 @@ def max_delay_s(cfg, first: bool = False) -> float:
 
 @_cached
 def _exhaustive_parts(cfg):
-    from acoustix.environment.environment import isovelocity_waveguide
-    from acoustix.localisation import exhaustive as ex
-
-    from acoustix.localisation.models import image_model_applies, tracer_environment
-
-    loc, env = cfg.localise, cfg.environment
-    span = tuple(math.radians(a) for a in loc.angle_span_deg)
-    ang, valid = ex.launch_fan(loc.exhaustive_ray_amount, span, pad_to=max(loc.exhaustive_ray_amount, loc.pad_rays_to))
-    if image_model_applies(cfg):
-        wave = jax.jit(isovelocity_waveguide)(env.water_depth_m, env.sound_speed_m_s)  # one compiled call, not ~20 eager ones
-        c_max = c_ref = env.sound_speed_m_s
-    else:  # (acoustix localise with a config's sound-speed profile or bathymetry)
-        from acoustix.environment.ssp import sound_speed
-
-        wave = tracer_environment(cfg)
-        c = np.asarray(jax.jit(sound_speed)(wave.ssp, np.linspace(0.0, float(np.max(np.asarray(wave.bathymetry.depth_m))), 256)))
-        c_max, c_ref = float(c.max()), float(c.min())
-    # Steps for the finer of ds and 1 m, so ds = 10 m and ds = 1 m fans share one compiled shape.
-    n_steps = ex.fan_steps(max_delay_s(cfg) + 2e-3, min(loc.exhaustive_ds_m, 1.0), c_max, env.water_depth_m, max(abs(a) for a in span))
-    fan = ex.fan_table(wave, jnp.asarray(cfg.source.depth_m, dtype=float), jnp.asarray(ang), jnp.asarray(loc.exhaustive_ds_m, dtype=float), n_steps, jnp.asarray(valid))
-    d_t = loc.delay_threshold_s if loc.delay_threshold_s is not None else loc.exhaustive_ds_m / (2.0 * c_ref)
-    st = ex.ExhaustiveSettings(intersection_threshold_m=jnp.asarray(loc.intersection_threshold_m), delay_threshold_s=jnp.asarray(d_t),
-                               mirror_separation_m=jnp.asarray(10.0))
-    return fan, st
+    """The exhaustive localiser's fan (traced as far as the box's latest eigenray) and settings."""
+    return build.exhaustive_fan(cfg, max_delay_s(cfg))
 
 
 def _n_items(cfg) -> int:
@@ -221,11 +184,10 @@ def _compute(cfg, idx: np.ndarray) -> dict[str, np.ndarray]:
             exhaustive = pool.submit(_exhaustive_fixes, cfg, obs, mask, len(idx))
             out.update(_gradient_fixes(cfg, idx, obs, mask, path_mask))
             out.update(exhaustive.result())
+    elif loc.method == "gradient":
+        out.update(_gradient_fixes(cfg, idx, obs, mask, path_mask))
     else:
-        if loc.method in ("gradient", "both"):
-            out.update(_gradient_fixes(cfg, idx, obs, mask, path_mask))
-        if loc.method in ("exhaustive", "both"):
-            out.update(_exhaustive_fixes(cfg, obs, mask, len(idx)))
+        out.update(_exhaustive_fixes(cfg, obs, mask, len(idx)))
     return out
 
 
@@ -276,7 +238,7 @@ def _exhaustive_fixes(cfg, obs, mask, n: int) -> dict[str, np.ndarray]:
     fix = jax.tree_util.tree_map(np.asarray, fix)
     conv = fix.converged
     return dict(
-        exhaustive_converged=conv, exhaustive_applicable=np.ones(n, bool),
+        exhaustive_converged=conv,
         exhaustive_range_m=np.asarray(fix.range_m[:, 0]), exhaustive_depth_m=np.asarray(fix.depth_m[:, 0]),
         exhaustive_emission_s=np.asarray(fix.emission_s[:, 0]),
         exhaustive_ambiguous=np.asarray(fix.ambiguous),
@@ -294,9 +256,6 @@ def localiser_stats(arrays: dict[str, np.ndarray], name: str) -> dict | None:
     """Table 7.1's columns (and more) for one localiser over one sweep point."""
     if f"{name}_converged" not in arrays:
         return None
-    if name == "exhaustive" and not bool(np.all(arrays["exhaustive_applicable"])):
-        # (runs made before the exhaustive localiser had an unsynchronised mode)
-        return {"applicable": False, "reason": "the thesis algorithm needs delays since emission (synchronised clocks)"}
     ok = arrays[f"{name}_converged"].astype(bool)
     r, z = arrays["true_range_m"], arrays["true_depth_m"]
     e_r = r - arrays[f"{name}_range_m"]
@@ -364,8 +323,7 @@ def _figures(cfg, points: list[PointResult], run_dir: Path) -> list[str]:
     short = lambda k: k.split(".")[-1].removeprefix("exhaustive_")  # noqa: E731
     label = lambda p: ", ".join(f"{short(k)}={v}" for k, v in p.values.items()) or cfg.name  # noqa: E731
     for name in ("gradient", "exhaustive"):
-        panels = [(label(p), p.arrays) for p in points
-                  if f"{name}_converged" in p.arrays and (name == "gradient" or np.all(p.arrays["exhaustive_applicable"]))]
+        panels = [(label(p), p.arrays) for p in points if f"{name}_converged" in p.arrays]
         if not panels:
             continue
         if len(panels) > 1 and all(_same_fixes(panels[0][1], arr, name) for _, arr in panels[1:]):
@@ -391,9 +349,6 @@ def _report(summary: dict) -> str:
         for name in ("gradient", "exhaustive"):
             s = p.get(name)
             if s is None:
-                continue
-            if not s.get("applicable", True):
-                lines.append(f"  {name:<11} {params[:42]:<42} n/a ({s['reason']})")
                 continue
             mx = f"({_fmt(s['max_r_solved_m'], '.0f')},{_fmt(s['max_z_solved_m'], '.0f')})"
             lines.append(
