@@ -2,8 +2,12 @@
 
 3116 received signals (the thesis receiver box) of 10 ms at 1 MHz, correlated with a 10 ms Gold/BPSK
 template (100 chips of 100 us), on the same data (same seed) in each case. Cases: acoustix float64 and
-float32, scipy ``fftconvolve`` float64 and float32, and the acoustix envelope; each runs in its own
-process (protocol: acoustix.experiments.bench), cold = with compile, warm = median of 5.
+float32, scipy ``fftconvolve`` float64 and float32, and the acoustix envelope (float64, float32);
+each runs in its own process (protocol: acoustix.experiments.bench), cold = with compile, warm =
+median of 5. Accuracy: the first 64 signals against scipy ``fftconvolve`` in float64 (correlation)
+and ``scipy.signal.hilbert`` of the zero-padded correlation (envelope); ``max_rel_diff`` is relative
+to the largest reference value. Targets (issue 18): >= 2x scipy in both precisions, max_abs_diff
+<= 1e-12 (float64), max_rel_diff <= 1e-5 (float32), peak memory <= 1 GB.
 
     .venv/bin/python experiments/bench_correlation.py [--out DIR] [--case NAME] [--list]
 """
@@ -61,14 +65,37 @@ def _scipy_run(state):
     return scipy.signal.fftconvolve(state["y_np"], state["rev"], mode="full", axes=1)
 
 
-def _jax_accuracy(state, out):
+def _reference(state):
     import scipy.signal
 
     x = state["x_np"].astype(float)
     ref = scipy.signal.fftconvolve(state["y_np"][:64].astype(float), x[::-1][None, :], mode="full", axes=1)
-    ref = ref[:, len(x) - 1:len(x) - 1 + N_SAMPLES] / np.sum(x**2)
+    return ref / np.sum(x**2)  # lags -(n_x - 1) .. n_y - 1
+
+
+def _jax_accuracy(state, out):
+    n_x = len(state["x_np"])
+    ref = _reference(state)[:, n_x - 1:n_x - 1 + N_SAMPLES]
+    err = np.max(np.abs(np.asarray(out)[:64] - ref))
     return {"vs": "scipy.signal.fftconvolve float64 (first 64 signals)",
-            "max_abs_diff": float(np.max(np.abs(np.asarray(out)[:64] - ref)))}
+            "max_abs_diff": float(err), "max_rel_diff": float(err / np.max(np.abs(ref)))}
+
+
+def _envelope_accuracy(state, out):
+    import scipy.signal
+
+    from acoustix.signals.correlation import plan
+
+    n_x = len(state["x_np"])
+    n_fft = plan(N_SAMPLES, n_x).n_fft
+    full = _reference(state)
+    circ = np.zeros((full.shape[0], n_fft))
+    lags = np.arange(-(n_x - 1), N_SAMPLES)
+    circ[:, lags % n_fft] = full
+    ref = np.abs(scipy.signal.hilbert(circ, axis=1))[:, :N_SAMPLES]
+    err = np.max(np.abs(np.asarray(out)[:64] - ref))
+    return {"vs": "|scipy.signal.hilbert| of the zero-padded float64 correlation (first 64 signals)",
+            "max_abs_diff": float(err), "max_rel_diff": float(err / np.max(ref))}
 
 
 _P = {"n_signals": N_SIGNALS, "signal_samples": N_SAMPLES, "template_samples": 10_000, "sample_rate_hz": FS_HZ}
@@ -82,8 +109,27 @@ CASES = [
     bench.Case("correlation_scipy_float32", "scipy.signal.fftconvolve, float32",
                _scipy_setup(np.float32), _scipy_run, params={**_P, "precision": "float32"}),
     bench.Case("envelope_jax_float64", "acoustix analytic-signal envelope of the correlation, float64",
-               _jax_setup(np.float64, "envelope"), _jax_run, params={**_P, "precision": "float64"}),
+               _jax_setup(np.float64, "envelope"), _jax_run, accuracy=_envelope_accuracy,
+               params={**_P, "precision": "float64"}),
+    bench.Case("envelope_jax_float32", "acoustix analytic-signal envelope of the correlation, float32",
+               _jax_setup(np.float32, "envelope"), _jax_run, accuracy=_envelope_accuracy,
+               params={**_P, "precision": "float32"}),
 ]
 
+def finish(records: list[dict], out_dir) -> list[str]:
+    """Add ``speedup_vs_scipy`` (scipy warm median / ours, same precision, same run) to each acoustix record."""
+    import sys
+
+    warm = {r["case"]: r.get("warm_s_median") for r in records}
+    for r in records:
+        if r["case"].startswith("correlation_jax_"):
+            ref = warm.get(r["case"].replace("_jax_", "_scipy_"))
+            if ref and r.get("warm_s_median"):
+                r["speedup_vs_scipy"] = ref / r["warm_s_median"]
+                print(f"[bench_correlation] {r['case']}: {r['speedup_vs_scipy']:.2f}x scipy fftconvolve "
+                      f"(load {r.get('loadavg_1_5_15')})", file=sys.stderr)
+    return []
+
+
 if __name__ == "__main__":
-    raise SystemExit(bench.main(CASES, __file__))
+    raise SystemExit(bench.main(CASES, __file__, finish=finish))
