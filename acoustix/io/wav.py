@@ -1,10 +1,16 @@
 """WAV files: read recordings (thesis ch. 8, the SR-1 hydrophone at 101 562 Hz) and write simulated ones.
 
-Reading is our own RIFF parser (no dependency): PCM integer 8/16/24/32-bit, IEEE float 32/64-bit,
-and WAVE_FORMAT_EXTENSIBLE carrying either; mono or multichannel. Samples come back as float64 in
-[-1, 1) for integers (divided by 2^(bits-1); 8-bit is unsigned with offset 128) and as stored for
-floats. Every malformed input is an :class:`~acoustix.errors.AcoustixError` naming the file: empty,
-not RIFF/WAVE, no ``fmt``/``data`` chunk, truncated data, unsupported encoding, silent.
+Reading goes through ``scipy.io.wavfile`` (RIFF, RIFX and RF64; PCM integer 8/16/24/32/64-bit,
+IEEE float 32/64-bit, WAVE_FORMAT_EXTENSIBLE; mono or multichannel), memory-mapped where scipy can
+(every encoding but 24-bit), so opening a long recording costs no memory. Samples come back as
+float64 in [-1, 1) for integers (divided by 2^(bits-1); 8-bit is unsigned with offset 128) and as
+stored for floats. Every malformed input is an :class:`~acoustix.errors.AcoustixError` naming the
+file: empty, not RIFF/WAVE, no ``fmt``/``data`` chunk, truncated data, unsupported encoding, silent,
+NaN/infinite samples.
+
+:func:`read_wav` decodes a whole file; :func:`open_wav` returns a :class:`WavReader` whose
+:meth:`WavReader.read` decodes one block of frames at a time from the file (plain reads at the data
+offset, so the memory in use is one block whatever the file's length).
 
 Resampling to the template's rate is band-limited Fourier interpolation onto the exact new grid
 (:func:`resample`).
@@ -13,6 +19,7 @@ Resampling to the template's rate is band-limited Fourier interpolation onto the
 from __future__ import annotations
 
 import struct
+import warnings
 from dataclasses import dataclass
 from fractions import Fraction
 from pathlib import Path
@@ -20,6 +27,8 @@ from pathlib import Path
 import numpy as np
 
 from acoustix.errors import AcoustixError
+
+__all__ = ["Wav", "WavReader", "open_wav", "read_wav", "write_wav", "select_channel", "resample"]
 
 _PCM = 1
 _FLOAT = 3
@@ -44,96 +53,158 @@ class Wav:
         return self.samples.shape[0] / self.sample_rate_hz
 
 
-def read_wav(path: str | Path, *, allow_silent: bool = False) -> Wav:
-    """Decode a WAV file (see the module docstring). Raises AcoustixError for bad files."""
+@dataclass(frozen=True)
+class WavReader:
+    """An opened WAV file, decoded block by block (see :func:`open_wav`).
+
+    ``dtype`` is the stored sample type (e.g. ``<i2``); ``offset`` the byte offset of the first frame
+    (``None`` when the samples are held in ``_data``: 24-bit files, which scipy cannot memory-map).
+    """
+
+    path: Path
+    sample_rate_hz: float
+    bits: int
+    encoding: str
+    n_frames: int
+    n_channels: int
+    dtype: np.dtype
+    offset: int | None
+    _data: np.ndarray | None = None
+
+    @property
+    def duration_s(self) -> float:
+        return self.n_frames / self.sample_rate_hz
+
+    def raw(self, start: int, stop: int) -> np.ndarray:
+        """Stored frames ``start:stop`` [n, n_channels] (clipped to the file)."""
+        start, stop = max(0, start), min(self.n_frames, stop)
+        if stop <= start:
+            return np.zeros((0, self.n_channels), self.dtype)
+        if self._data is not None:
+            return self._data[start:stop]
+        count = (stop - start) * self.n_channels
+        with open(self.path, "rb") as f:
+            x = np.fromfile(f, dtype=self.dtype, count=count, offset=self.offset + start * self.n_channels * self.dtype.itemsize)
+        if x.size < count:
+            raise AcoustixError(f"{self.path}: truncated file: frames {start}..{stop} are not all present")
+        return x.reshape(-1, self.n_channels)
+
+    def read(self, start: int, stop: int, channel: int | str = 0) -> np.ndarray:
+        """Frames ``start:stop`` of one channel (index) or the ``"mean"`` of all, float64 [n]
+        (scaled as in the module docstring). Raises AcoustixError on NaN/infinite samples."""
+        c = _channel_index(channel, self.n_channels)
+        raw = self.raw(start, stop)
+        x = _scale(raw if c is None else raw[:, c])
+        if c is None:
+            x = x.mean(axis=1)
+        if not np.all(np.isfinite(x)):
+            raise AcoustixError(f"{self.path}: contains NaN or infinite samples (frames {start}..{stop})")
+        return x
+
+
+def _channel_index(channel, n_channels: int):
+    if channel == "mean":
+        return None
+    try:
+        c = int(channel)
+    except (TypeError, ValueError):
+        raise AcoustixError(f"channel: expected an index or 'mean', got {channel!r}") from None
+    if not 0 <= c < n_channels:
+        raise AcoustixError(f"channel: the file has {n_channels} channel(s) (0..{n_channels - 1}), got {c}")
+    return c
+
+
+def _scale(raw: np.ndarray) -> np.ndarray:
+    """Stored samples -> float64 (integers to [-1, 1); scipy returns 24-bit samples as int32 << 8)."""
+    kind, size = raw.dtype.kind, raw.dtype.itemsize
+    if kind == "f":
+        return raw.astype(np.float64)
+    if kind == "u":  # 8-bit PCM is unsigned with offset 128
+        return (raw.astype(np.float64) - 128.0) / 128.0
+    return raw.astype(np.float64) / 2.0 ** (8 * size - 1)
+
+
+def open_wav(path: str | Path) -> WavReader:
+    """Parse a WAV file's header (through ``scipy.io.wavfile``, memory-mapped) without decoding its
+    samples. Raises AcoustixError naming the file for anything malformed (see the module docstring)."""
+    from scipy.io import wavfile
+
     path = Path(path)
     name = str(path)
     try:
-        data = path.read_bytes()
+        size = path.stat().st_size
+        if path.is_dir():
+            raise IsADirectoryError
     except FileNotFoundError:
         raise AcoustixError(f"{name}: no such file") from None
     except IsADirectoryError:
         raise AcoustixError(f"{name}: is a directory, expected a WAV file") from None
     except OSError as exc:
         raise AcoustixError(f"{name}: cannot read: {exc.strerror}") from None
-    if len(data) == 0:
+    if size == 0:
         raise AcoustixError(f"{name}: empty file, expected a WAV recording")
-    if len(data) < 12 or data[:4] not in (b"RIFF", b"RIFX") or data[8:12] != b"WAVE":
-        raise AcoustixError(f"{name}: not a WAV file (no RIFF/WAVE header; starts with {data[:12]!r})")
-    if data[:4] == b"RIFX":
-        raise AcoustixError(f"{name}: big-endian RIFX WAV files are not supported")
-    fmt = None
-    pcm = None
-    pos = 12
-    while pos + 8 <= len(data):
-        cid = data[pos:pos + 4]
-        size = struct.unpack_from("<I", data, pos + 4)[0]
-        body = data[pos + 8:pos + 8 + size]
-        if cid == b"fmt ":
-            if len(body) < 16:
-                raise AcoustixError(f"{name}: truncated fmt chunk ({len(body)} of at least 16 bytes)")
-            fmt = body
-        elif cid == b"data":
-            if len(body) < size:
-                if fmt is None:
-                    raise AcoustixError(f"{name}: truncated file: data chunk before fmt and cut short")
-                pcm = _truncated(name, body, size, fmt)
-            else:
-                pcm = body
-            break
-        pos += 8 + size + (size & 1)  # chunks are word aligned
-    if fmt is None:
-        raise AcoustixError(f"{name}: no fmt chunk: not a valid WAV file (truncated?)")
-    if pcm is None:
-        raise AcoustixError(f"{name}: no data chunk: truncated or not a WAV recording")
-    tag, channels, rate, _, block, bits = struct.unpack_from("<HHIIHH", fmt, 0)
-    if tag == _EXTENSIBLE:
-        if len(fmt) < 40:
-            raise AcoustixError(f"{name}: truncated WAVE_FORMAT_EXTENSIBLE fmt chunk")
-        tag = struct.unpack_from("<H", fmt, 24)[0]  # first two bytes of the SubFormat GUID
-    if channels < 1 or rate < 1:
-        raise AcoustixError(f"{name}: invalid header: {channels} channels at {rate} Hz")
-    width = bits // 8
-    if tag == _PCM and bits in (8, 16, 24, 32):
-        encoding = "pcm"
-    elif tag == _FLOAT and bits in (32, 64):
-        encoding = "float"
-    else:
-        raise AcoustixError(f"{name}: unsupported WAV encoding (format tag {tag}, {bits} bits); "
-                            "expected PCM 8/16/24/32-bit or IEEE float 32/64-bit")
-    if block != channels * width:
-        raise AcoustixError(f"{name}: inconsistent header: block align {block}, expected {channels} x {width} bytes")
-    n_frames = len(pcm) // block
+    with open(path, "rb") as f:
+        head = f.read(12)
+    if len(head) < 12 or head[:4] not in (b"RIFF", b"RIFX", b"RF64") or head[8:12] != b"WAVE":
+        raise AcoustixError(f"{name}: not a WAV file (no RIFF/WAVE header; starts with {head!r})")
+    bits24 = False
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always", wavfile.WavFileWarning)
+        try:
+            try:
+                rate, data = wavfile.read(path, mmap=True)
+            except ValueError as exc:
+                if "3-byte" not in str(exc):
+                    raise
+                bits24 = True  # scipy cannot map 3-byte samples: decode them in memory
+                rate, data = wavfile.read(path, mmap=False)
+        except ValueError as exc:
+            raise AcoustixError(_explain(name, str(exc))) from None
+        except (struct.error, EOFError):
+            raise AcoustixError(f"{name}: truncated file: the header is cut short") from None
+        except UnboundLocalError:  # scipy reached the end without a data chunk
+            raise AcoustixError(f"{name}: no data chunk: truncated or not a WAV recording") from None
+    for w in caught:
+        if "EOF" in str(w.message):
+            raise AcoustixError(f"{name}: truncated file: {w.message}")
+    if data.ndim == 1:
+        data = data[:, None]
+    n_frames, n_channels = data.shape
     if n_frames == 0:
         raise AcoustixError(f"{name}: the data chunk holds no samples (empty recording)")
-    raw = np.frombuffer(pcm[: n_frames * block], dtype=np.uint8)
-    x = _decode(raw, encoding, bits).reshape(n_frames, channels)
+    if rate < 1:
+        raise AcoustixError(f"{name}: invalid header: {n_channels} channels at {rate} Hz")
+    encoding = "float" if data.dtype.kind == "f" else "pcm"
+    bits = 24 if bits24 else 8 * data.dtype.itemsize
+    if isinstance(data, np.memmap):
+        reader = WavReader(path, float(rate), bits, encoding, n_frames, n_channels, data.dtype, int(data.offset))
+        del data  # unmap: blocks are read with plain file reads
+        return reader
+    return WavReader(path, float(rate), bits, encoding, n_frames, n_channels, data.dtype, None, data)
+
+
+def _explain(name: str, msg: str) -> str:
+    low = msg.lower()
+    if "mmap length is greater than file size" in low or "end of file" in low:
+        return f"{name}: truncated file: the data chunk declares more bytes than the file holds"
+    if "no fmt chunk" in low:
+        return f"{name}: no fmt chunk: not a valid WAV file (truncated?)"
+    if "unknown wave file format" in low or "unsupported bit depth" in low or "unsupported" in low:
+        return f"{name}: unsupported WAV encoding ({msg}); expected PCM 8/16/24/32-bit or IEEE float 32/64-bit"
+    if "not understood" in low or "not a wav" in low:
+        return f"{name}: not a WAV file ({msg})"
+    return f"{name}: malformed WAV file: {msg}"
+
+
+def read_wav(path: str | Path, *, allow_silent: bool = False) -> Wav:
+    """Decode a whole WAV file (see the module docstring). Raises AcoustixError for bad files."""
+    r = open_wav(path)
+    x = _scale(r.raw(0, r.n_frames))
     if not np.all(np.isfinite(x)):
-        raise AcoustixError(f"{name}: contains NaN or infinite samples")
+        raise AcoustixError(f"{path}: contains NaN or infinite samples")
     if not allow_silent and not np.any(x):
-        raise AcoustixError(f"{name}: the recording is silent (all {n_frames} samples are zero)")
-    return Wav(x, float(rate), bits, encoding)
-
-
-def _truncated(name: str, body: bytes, size: int, fmt: bytes) -> bytes:
-    # A recorder killed mid-write leaves a short data chunk: refuse it rather than guess.
-    raise AcoustixError(f"{name}: truncated file: the data chunk declares {size} bytes but only {len(body)} are present")
-
-
-def _decode(raw: np.ndarray, encoding: str, bits: int) -> np.ndarray:
-    if encoding == "float":
-        return raw.view("<f4" if bits == 32 else "<f8").astype(np.float64)
-    if bits == 8:
-        return (raw.astype(np.float64) - 128.0) / 128.0
-    if bits == 16:
-        return raw.view("<i2").astype(np.float64) / 2.0**15
-    if bits == 32:
-        return raw.view("<i4").astype(np.float64) / 2.0**31
-    # 24-bit: three little-endian bytes, sign-extended
-    b = raw.reshape(-1, 3).astype(np.int32)
-    v = b[:, 0] | (b[:, 1] << 8) | (b[:, 2] << 16)
-    v = np.where(v >= 1 << 23, v - (1 << 24), v)
-    return v.astype(np.float64) / 2.0**23
+        raise AcoustixError(f"{path}: the recording is silent (all {r.n_frames} samples are zero)")
+    return Wav(x, r.sample_rate_hz, r.bits, r.encoding)
 
 
 def write_wav(path: str | Path, samples, sample_rate_hz: float, *, bits: int = 16, encoding: str = "pcm",
@@ -192,15 +263,8 @@ def write_wav(path: str | Path, samples, sample_rate_hz: float, *, bits: int = 1
 
 def select_channel(wav: Wav, channel: int | str = 0) -> np.ndarray:
     """One channel [n_frames] (index), or ``"mean"`` of all channels."""
-    if channel == "mean":
-        return wav.samples.mean(axis=1)
-    try:
-        c = int(channel)
-    except (TypeError, ValueError):
-        raise AcoustixError(f"channel: expected an index or 'mean', got {channel!r}") from None
-    if not 0 <= c < wav.n_channels:
-        raise AcoustixError(f"channel: the file has {wav.n_channels} channel(s) (0..{wav.n_channels - 1}), got {c}")
-    return wav.samples[:, c]
+    c = _channel_index(channel, wav.n_channels)
+    return wav.samples.mean(axis=1) if c is None else wav.samples[:, c]
 
 
 def resample(x: np.ndarray, from_hz: float, to_hz: float) -> np.ndarray:

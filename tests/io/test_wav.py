@@ -87,3 +87,26 @@ def test_resample_exact_grid_band_limited():
     np.testing.assert_allclose(y, g(tt), atol=1e-6)
     back = wav.resample(y, fs_out, fs_in)
     np.testing.assert_allclose(back[:n], g(t), atol=1e-6)
+
+
+@pytest.mark.parametrize("dtype,scale", [("<i2", 2.0**15), ("<i4", 2.0**31), ("<f4", 1.0), ("<f8", 1.0)])
+def test_files_written_by_scipy(tmp_path, dtype, scale):
+    # scipy.io.wavfile.write is an independent writer; integers decode to stored / 2^(bits-1)
+    from scipy.io import wavfile
+
+    rng = np.random.default_rng(3)
+    x = rng.uniform(-0.9, 0.9, (700, 2))
+    stored = (x * scale).astype(dtype) if scale != 1.0 else x.astype(dtype)
+    p = tmp_path / "s.wav"
+    wavfile.write(p, 101562, stored)
+    r = wav.read_wav(p)
+    assert r.sample_rate_hz == 101562 and r.samples.shape == (700, 2)
+    assert r.encoding == ("float" if dtype[1] == "f" else "pcm") and r.bits == 8 * np.dtype(dtype).itemsize
+    np.testing.assert_array_equal(r.samples, stored.astype(np.float64) / scale)
+    # block reads at the data offset give the same samples, per channel and as the channel mean
+    rd = wav.open_wav(p)
+    assert rd.offset is not None and rd.n_frames == 700
+    np.testing.assert_array_equal(rd.read(100, 350, 1), r.samples[100:350, 1])
+    np.testing.assert_array_equal(rd.read(650, 900, "mean"), r.samples[650:, :].mean(axis=1))
+    with pytest.raises(AcoustixError, match="2 channel"):
+        rd.read(0, 10, 5)
