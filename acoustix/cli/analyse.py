@@ -1,11 +1,19 @@
 """``acoustix analyse REC.wav --code ... --modulation ...``: a recording through the receiver chain
 (thesis ch. 8): its spectrum (2048-point FFT, like fig. 8.1), the matched-filter correlation with the
-code's template (like fig. 8.2) and the detected arrivals as JSON.
+code's template (like fig. 8.2) and the detected arrivals as JSON, grouped per code repetition.
+
+The recording is processed block by block (read from the file in blocks, overlap-save correlation
+across them), so its length costs time but no memory; progress goes to stderr on long files. The
+detection threshold is set for a false-alarm probability over the whole recording (``--pfa``,
+default 1e-3: noise alone gives no arrival 999 times in 1000) from the noise floor (CFAR, see
+``acoustix.signals.stream``); ``--threshold-db`` sets a fixed threshold above the median floor instead.
 
 The template is the transmitted signal built by the same model as the simulator (``--waveform``
 ideal or hardware), at ``--sample-rate`` (default: the file's rate; a different rate resamples the
-recording). Without synchronisation the emission time is unknown: delays are times in the
-recording, and ``relative_delay_s`` is measured from the first arrival.
+recording, which is then read whole). Without synchronisation the emission time is unknown: delays
+are times in the recording; arrivals closer than ``--group-gap-s`` (default: one code duration) to
+the previous one belong to the same repetition, and ``relative_delay_s`` is measured from its first
+arrival.
 """
 
 from __future__ import annotations
@@ -39,9 +47,14 @@ def add_parser(sub) -> None:
     p.add_argument("--sample-rate", type=float, help="rate of the template and the analysis (default: the file's)")
     p.add_argument("--channel", default="0", help="channel index, or 'mean' (default 0)")
     p.add_argument("--detector", choices=("correlation", "envelope"), help="default correlation")
-    p.add_argument("--threshold-db", type=float, help="peak threshold above the median floor (default 12)")
+    p.add_argument("--pfa", type=float, default=1e-3, metavar="P",
+                   help="false-alarm probability over the whole recording for the CFAR threshold (default 1e-3)")
+    p.add_argument("--threshold-db", type=float, help="fixed peak threshold above the median floor instead of --pfa")
+    p.add_argument("--group-gap-s", type=float, metavar="S",
+                   help="arrivals closer than this to the previous one form one code repetition (default: the code's duration)")
     p.add_argument("--min-separation-s", type=float, help="minimum time between peaks (default one chip)")
-    p.add_argument("--max-peaks", type=int, help="most arrivals reported (default 16)")
+    p.add_argument("--max-peaks", type=int, help="most arrivals reported per repetition, the strongest (default 16)")
+    p.add_argument("--quiet", action="store_true", help="no progress lines on stderr")
     p.add_argument("--out", type=Path, help="output folder (default: <recording>-analysis/)")
     p.add_argument("--no-figures", action="store_true", help="write only arrivals.json")
     p.set_defaults(func=_main)
@@ -80,62 +93,134 @@ def _signal_settings(args):
     return replace(sig, code=code, **over)
 
 
-def analyse_recording(path: Path, sig, *, sample_rate_hz: float | None = None, channel="0") -> dict:
-    """Read, (resample), correlate, pick peaks. Returns a dict with the arrays and the arrivals."""
-    import warnings
+def analyse_recording(path: Path, sig, *, sample_rate_hz: float | None = None, channel="0", p_fa: float = 1e-3,
+                      threshold_db: float | None = None, group_gap_s: float | None = None,
+                      progress: bool = False, figures: bool = False, block_samples: int = 1 << 20) -> dict:
+    """Stream a recording through the receiver (see the module docstring).
 
-    import jax.numpy as jnp
+    Returns a dict: ``summary`` (JSON-able: file, settings, CFAR threshold, ``repetitions`` and the flat
+    ``arrivals`` list) and, with ``figures``, ``excerpt`` (samples around the strongest repetition),
+    ``excerpt_start`` (its first sample), ``fs``, ``template`` and ``spectrum`` (freq_hz, power_db).
+    """
+    import sys
+    import time
+    import warnings
+    from dataclasses import replace
+
     import numpy as np
 
     from acoustix.errors import AcoustixError
     from acoustix.experiments.jobs.signal_study import chips_for, template_for
-    from acoustix.io.wav import read_wav, resample, select_channel
-    from acoustix.signals import codes, receiver
-    from acoustix.signals.correlation import correlate
+    from acoustix.io.wav import open_wav, resample
+    from acoustix.signals import codes, stream
 
-    wav = read_wav(path)
-    x = select_channel(wav, channel)
+    if not 0.0 < p_fa < 1.0:
+        raise AcoustixError(f"--pfa: expected a false-alarm probability in (0, 1), got {p_fa:g}")
+    wav = open_wav(path)
+    wav.read(0, 1, channel)  # a bad channel fails here, before any work
     fs = float(sample_rate_hz or wav.sample_rate_hz)
     if fs != wav.sample_rate_hz:
-        x = resample(x, wav.sample_rate_hz, fs)
+        whole = resample(wav.read(0, wav.n_frames, channel), wav.sample_rate_hz, fs)
+        n = whole.size
+
+        def read(a, b):
+            return whole[a:b]
+    else:
+        n = wav.n_frames
+
+        def read(a, b):
+            return wav.read(a, b, channel)
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always", codes.CodeWarning)
         chips = chips_for(sig.code)
-    from dataclasses import replace
     template = template_for(replace(sig, sample_rate_hz=fs), chips, sig.modulation)
-    if x.size < template.size:
-        raise AcoustixError(f"{path}: the recording ({x.size / fs * 1e3:.3g} ms) is shorter than the code "
+    if n < template.size:
+        raise AcoustixError(f"{path}: the recording ({n / fs * 1e3:.3g} ms) is shorter than the code "
                             f"({template.size / fs * 1e3:.3g} ms)")
-    sep = int(round(sig.min_separation_s * fs))
-    y = jnp.asarray(x / np.max(np.abs(x)))
-    t = jnp.asarray(template)
-    peaks = receiver.detect(y, t, detector=sig.detector, threshold_db=sig.threshold_db, min_separation=sep,
-                            max_peaks=sig.max_peaks)
-    valid = np.asarray(peaks.valid)
-    idx = np.asarray(peaks.index)[valid]
-    amp = np.asarray(peaks.amplitude)[valid]
-    delays = idx / fs
-    first = delays.min() if delays.size else 0.0
-    arrivals = [{"delay_s": float(d), "relative_delay_s": float(d - first), "amplitude": float(a),
-                 "amplitude_db_re_strongest": float(20 * np.log10(a / amp.max()))} for d, a in zip(delays, amp)]
-    return {
-        "x": x, "fs": fs, "template": template, "chips": chips,
-        "corr": np.asarray(correlate(y, t)),
-        "detector": np.asarray(receiver.detector_output(y, t, sig.detector)),
-        "summary": {
-            "recording": str(path), "file_sample_rate_hz": wav.sample_rate_hz, "analysis_sample_rate_hz": fs,
-            "channels": wav.n_channels, "channel": channel, "bits": wav.bits, "encoding": wav.encoding,
-            "duration_s": wav.duration_s, "code": sig.code.kind, "n_chips": int(len(chips)),
-            "modulation": sig.modulation, "waveform": sig.waveform, "detector": sig.detector,
-            "threshold_db": sig.threshold_db, "noise_floor": float(peaks.floor), "threshold": float(peaks.threshold),
-            "warnings": [str(w.message) for w in caught],
-            "arrivals": arrivals,
-        },
+    gap = int(round((group_gap_s if group_gap_s is not None else template.size / fs) * fs))
+    settings = stream.StreamSettings(detector=sig.detector, p_fa=p_fa, threshold_db=threshold_db,
+                                     min_separation=int(round(sig.min_separation_s * fs)), group_gap=gap,
+                                     block_samples=block_samples)
+    peak_abs = [0.0]
+
+    def read_checked(a, b):
+        x = read(a, b)
+        if x.size:
+            peak_abs[0] = max(peak_abs[0], float(np.max(np.abs(x))))
+        return x
+
+    t0 = time.perf_counter()
+    last = [t0]
+
+    def report(done, total, n_found):
+        now = time.perf_counter()
+        if progress and total > 4 * block_samples and (now - last[0] >= 2.0 or done == total):
+            last[0] = now
+            print(f"acoustix analyse: {path.name}: {100 * done / total:5.1f} % ({done / fs:.0f} of {total / fs:.0f} s), "
+                  f"{n_found} candidate(s), {now - t0:.0f} s", file=sys.stderr, flush=True)
+
+    res = stream.detect_stream(read_checked, n, template, settings, progress=report)
+    if peak_abs[0] == 0.0:
+        raise AcoustixError(f"{path}: the recording is silent (all {n} samples are zero)")
+    reps, flat = [], []
+    for ri, rep in enumerate(res.repetitions):
+        arr = sorted(rep.arrivals, key=lambda a: -a.amplitude)[:sig.max_peaks]
+        arr = sorted(arr, key=lambda a: a.index)
+        first, strongest = arr[0].index / fs, max(a.amplitude for a in arr)
+        items = [{"repetition": ri, "delay_s": a.index / fs, "relative_delay_s": a.index / fs - first,
+                  "amplitude": a.amplitude, "amplitude_db_re_strongest": float(20 * np.log10(a.amplitude / strongest))}
+                 for a in arr]
+        reps.append({"index": ri, "time_s": first, "strongest_amplitude": strongest, "arrivals": items})
+        flat += items
+    summary = {
+        "recording": str(path), "file_sample_rate_hz": wav.sample_rate_hz, "analysis_sample_rate_hz": fs,
+        "channels": wav.n_channels, "channel": channel, "bits": wav.bits, "encoding": wav.encoding,
+        "duration_s": wav.duration_s, "code": sig.code.kind, "n_chips": int(len(chips)),
+        "modulation": sig.modulation, "waveform": sig.waveform, "detector": sig.detector,
+        "threshold_mode": "fixed_db" if threshold_db is not None else "cfar",
+        "threshold_db": threshold_db, "false_alarm_probability": None if threshold_db is not None else p_fa,
+        "threshold_factor_re_floor": res.factor, "independent_cells": res.n_cells,
+        "noise_floor": float(np.median(res.floors)), "threshold": float(np.median(res.thresholds)),
+        "blocks": len(res.floors), "blocks_over_candidate_limit": res.overflow_blocks,
+        "group_gap_s": gap / fs,
+        "warnings": [str(w.message) for w in caught],
+        "repetitions": reps,
+        "arrivals": flat,
     }
+    out = {"summary": summary, "fs": fs, "template": template, "chips": chips}
+    if figures:
+        n_x = template.size
+        if reps:
+            best = max(reps, key=lambda r: r["strongest_amplitude"])
+            a0 = int(best["arrivals"][0]["delay_s"] * fs)
+            a1 = int(best["arrivals"][-1]["delay_s"] * fs)
+            e0, e1 = max(0, a0 - n_x), min(n, a1 + 2 * n_x)
+        else:
+            e0, e1 = 0, min(n, max(4 * n_x, int(fs)))
+        out["excerpt_start"] = e0
+        out["excerpt"] = read(e0, e1 + n_x)
+        out["spectrum"] = spectrum_excerpts(read, n, fs)
+    return out
 
 
-def spectrum_db(x, fs: float, n_fft: int = 2048):
-    """Averaged 2048-point FFT (Welch: Hann window, 50 % overlap), in dB re its maximum.
+def spectrum_excerpts(read, n: int, fs: float, n_excerpts: int = 32, excerpt: int = 1 << 16):
+    """:func:`spectrum_db` averaged over up to ``n_excerpts`` evenly spaced excerpts of ``excerpt``
+    samples (the whole recording when it is shorter): a long recording's spectrum at bounded cost."""
+    import numpy as np
+
+    if n <= n_excerpts * excerpt:
+        return spectrum_db(read(0, n), fs)
+    starts = np.linspace(0, n - excerpt, n_excerpts).astype(int)
+    acc = None
+    for s0 in starts:
+        f, p = spectrum_db(read(int(s0), int(s0) + excerpt), fs, normalise=False)
+        acc = p if acc is None else acc + p
+    return f, 10 * np.log10(np.maximum(acc / acc.max(), 1e-30))
+
+
+def spectrum_db(x, fs: float, n_fft: int = 2048, normalise: bool = True):
+    """Averaged 2048-point FFT (Welch: Hann window, 50 % overlap), in dB re its maximum (``normalise``;
+    else the linear power spectral density).
 
     Returns: (freq_hz [n_fft // 2 + 1], power_db [n_fft // 2 + 1]).
     """
@@ -144,6 +229,8 @@ def spectrum_db(x, fs: float, n_fft: int = 2048):
 
     nper = min(n_fft, len(x))
     f, pxx = welch(x, fs=fs, nperseg=nper, nfft=n_fft, window="hann")
+    if not normalise:
+        return f, pxx
     return f, 10 * np.log10(np.maximum(pxx / pxx.max(), 1e-30))
 
 
@@ -152,33 +239,53 @@ def _main(args) -> int:
 
     t0 = time.perf_counter()
     sig = _signal_settings(args)
-    res = analyse_recording(args.recording, sig, sample_rate_hz=args.sample_rate, channel=args.channel)
+    res = analyse_recording(args.recording, sig, sample_rate_hz=args.sample_rate, channel=args.channel, p_fa=args.pfa,
+                            threshold_db=args.threshold_db, group_gap_s=args.group_gap_s, progress=not args.quiet,
+                            figures=not args.no_figures)
     out = args.out or args.recording.with_name(args.recording.stem + "-analysis")
     out.mkdir(parents=True, exist_ok=True)
     summary = res["summary"]
     files = ["arrivals.json"]
     if not args.no_figures:
-        from acoustix.plotting.signals import plot_correlation, plot_spectrum
+        import jax.numpy as jnp
 
-        f, p = spectrum_db(res["x"], res["fs"])
+        from acoustix.plotting.signals import plot_correlation, plot_spectrum
+        from acoustix.signals import receiver
+        from acoustix.signals.correlation import correlate
+
+        f, p = res["spectrum"]
         marks = [sig.freq_one_hz] + ([sig.freq_zero_hz] if sig.modulation == "bfsk" else [])
         plot_spectrum(f, p, out / "spectrum.png", marks_hz=marks,
                       title=f"{args.recording.name}: 2048-point FFT ({res['fs']:g} Hz)")
+        x, t, e0 = res["excerpt"], jnp.asarray(res["template"]), res["excerpt_start"]
+        n_show = max(1, x.size - t.size)
+        corr = np.asarray(correlate(jnp.asarray(x), t))[:n_show]
+        det = np.asarray(receiver.detector_output(jnp.asarray(x), t, sig.detector))[:n_show]
         delays = np.array([a["delay_s"] for a in summary["arrivals"]])
-        plot_correlation(res["corr"], res["fs"], out / "correlation.png",
-                         detector=res["detector"] if sig.detector == "envelope" else None,
-                         detected_delays_s=delays, threshold=summary["threshold"],
+        delays = delays[(delays * res["fs"] >= e0) & (delays * res["fs"] < e0 + n_show)]
+        n_rep = len(summary["repetitions"])
+        plot_correlation(corr, res["fs"], out / "correlation.png",
+                         detector=det if sig.detector == "envelope" else None,
+                         detected_delays_s=delays, threshold=summary["threshold"], lag0=-e0,
                          title=f"{args.recording.name}: {sig.code.kind} {sig.modulation.upper()}, "
-                               f"{len(delays)} arrival(s) above the threshold")
+                               f"{len(summary['arrivals'])} arrival(s) in {n_rep} repetition(s)"
+                               + (" (the strongest shown)" if n_rep > 1 else ""))
         files += ["spectrum.png", "correlation.png"]
     summary["elapsed_s"] = time.perf_counter() - t0
     (out / "arrivals.json").write_text(json.dumps(summary, indent=2))
     for w in summary["warnings"]:
         print(f"acoustix: warning: {w}")
-    print(f"{args.recording}: {summary['duration_s'] * 1e3:.1f} ms, {summary['channels']} channel(s) at "
-          f"{summary['file_sample_rate_hz']:g} Hz; {len(summary['arrivals'])} arrival(s):")
-    for a in summary["arrivals"]:
-        print(f"  t = {a['delay_s'] * 1e3:9.4f} ms  (+{a['relative_delay_s'] * 1e3:8.4f} ms)  amplitude {a['amplitude']:.3f} "
-              f"({a['amplitude_db_re_strongest']:+.1f} dB)")
+    mode = (f"CFAR, false-alarm probability {summary['false_alarm_probability']:g} over the recording"
+            if summary["threshold_mode"] == "cfar" else f"{summary['threshold_db']:g} dB above the median floor")
+    print(f"{args.recording}: {summary['duration_s']:.3f} s, {summary['channels']} channel(s) at "
+          f"{summary['file_sample_rate_hz']:g} Hz; threshold {summary['threshold']:.4g} ({mode}); "
+          f"{len(summary['arrivals'])} arrival(s) in {len(summary['repetitions'])} repetition(s):")
+    for rep in summary["repetitions"][:50]:
+        print(f"  repetition {rep['index']} at t = {rep['time_s']:.6f} s:")
+        for a in rep["arrivals"]:
+            print(f"    t = {a['delay_s'] * 1e3:12.4f} ms  (+{a['relative_delay_s'] * 1e3:8.4f} ms)  amplitude {a['amplitude']:.4g} "
+                  f"({a['amplitude_db_re_strongest']:+.1f} dB)")
+    if len(summary["repetitions"]) > 50:
+        print(f"  ... {len(summary['repetitions']) - 50} more repetition(s) in arrivals.json")
     print(f"wrote {', '.join(str(out / f) for f in files)}")
     return 0

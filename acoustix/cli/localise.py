@@ -72,10 +72,17 @@ def _main(args) -> int:
     if args.wav is not None:
         from acoustix.cli.analyse import analyse_recording
 
-        rec = analyse_recording(args.wav, cfg.signal)
-        arrivals = [a for a in rec["summary"]["arrivals"] if a["amplitude_db_re_strongest"] >= -args.relative_threshold_db]
+        rec = analyse_recording(args.wav, cfg.signal, progress=True)
+        reps = rec["summary"]["repetitions"]
+        if not reps:
+            from acoustix.errors import AcoustixError
+
+            raise AcoustixError(f"{args.wav}: no arrival above the CFAR threshold (false-alarm probability 1e-3)")
+        # one fix from one ping: the repetition holding the strongest arrival
+        rep = max(reps, key=lambda r: r["strongest_amplitude"])
+        arrivals = [a for a in rep["arrivals"] if a["amplitude_db_re_strongest"] >= -args.relative_threshold_db]
         delays = [a["delay_s"] for a in arrivals]
-        where = f"{args.wav}: detected peaks"
+        where = f"{args.wav}: detected peaks (repetition {rep['index']} of {len(reps)})"
     else:
         delays = read_delays(args.delays)
         where = f"{args.delays}: delays_s"

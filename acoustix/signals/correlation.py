@@ -106,10 +106,11 @@ def plan(n_y: int, n_x: int, lags: str = "causal") -> Plan:
     if lags == "full":
         # one frame reads the negative lags from the wrapped end of the circular correlation
         best = best._replace(n_fft=next_fast_len(n_y + n_x - 1))
-    best_cost = _cost(1, best.n_fft) * 1.05  # framing has overheads: prefer one FFT when close
+    single = best.n_fft
+    best_cost = _cost(1, single) * 1.05  # framing has overheads: prefer one FFT when close
     for k in (2, 3, 4, 6, 8, 12, 16, 24, 32, 48, 64, 96, 128):
         n_fft = next_fast_len(k * n_x)
-        if n_fft >= best.n_fft:
+        if n_fft >= single:
             break
         hop = n_fft - n_x + 1
         n_frames = -(-n_out // hop)
