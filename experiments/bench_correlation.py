@@ -30,8 +30,13 @@ def _data(dtype):
     template = modulation.modulate(codes.gold(n_chips=100), "bpsk", FS_HZ)  # 10000 samples
     rng = np.random.default_rng(0)
     delays = rng.uniform(0, 5e-3, (N_SIGNALS, 1))  # a copy at a random delay plus noise
-    received = np.asarray(channel.synthesize(template, FS_HZ, delays, n_out=N_SAMPLES)) + rng.standard_normal((N_SIGNALS, N_SAMPLES))
-    return received.astype(dtype), np.asarray(template).astype(dtype)
+    noise = rng.standard_normal((N_SIGNALS, N_SAMPLES))
+    received = np.empty((N_SIGNALS, N_SAMPLES), dtype)
+    for i in range(0, N_SIGNALS, 256):  # in blocks: the synthesis must not set the peak memory measured
+        clean = np.asarray(channel.synthesize(template, FS_HZ, delays[i:i + 256], n_out=N_SAMPLES))
+        received[i:i + 256] = clean + noise[i:i + 256]
+    del noise
+    return received, np.asarray(template).astype(dtype)
 
 
 def _jax_setup(dtype, what="correlate"):

@@ -129,7 +129,7 @@ def analyse_recording(path: Path, sig, *, sample_rate_hz: float | None = None, c
         n = wav.n_frames
 
         def read(a, b):
-            return wav.read(a, b, channel)
+            return wav.read(a, b, channel, dtype=np.float32)
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always", codes.CodeWarning)
         chips = chips_for(sig.code)
@@ -141,14 +141,6 @@ def analyse_recording(path: Path, sig, *, sample_rate_hz: float | None = None, c
     settings = stream.StreamSettings(detector=sig.detector, p_fa=p_fa, threshold_db=threshold_db,
                                      min_separation=int(round(sig.min_separation_s * fs)), group_gap=gap,
                                      block_samples=block_samples)
-    peak_abs = [0.0]
-
-    def read_checked(a, b):
-        x = read(a, b)
-        if x.size:
-            peak_abs[0] = max(peak_abs[0], float(np.max(np.abs(x))))
-        return x
-
     t0 = time.perf_counter()
     last = [t0]
 
@@ -159,8 +151,8 @@ def analyse_recording(path: Path, sig, *, sample_rate_hz: float | None = None, c
             print(f"acoustix analyse: {path.name}: {100 * done / total:5.1f} % ({done / fs:.0f} of {total / fs:.0f} s), "
                   f"{n_found} candidate(s), {now - t0:.0f} s", file=sys.stderr, flush=True)
 
-    res = stream.detect_stream(read_checked, n, template, settings, progress=report)
-    if peak_abs[0] == 0.0:
+    res = stream.detect_stream(read, n, template, settings, progress=report)
+    if res.peak_abs == 0.0:
         raise AcoustixError(f"{path}: the recording is silent (all {n} samples are zero)")
     reps, flat = [], []
     for ri, rep in enumerate(res.repetitions):

@@ -89,12 +89,12 @@ class WavReader:
             raise AcoustixError(f"{self.path}: truncated file: frames {start}..{stop} are not all present")
         return x.reshape(-1, self.n_channels)
 
-    def read(self, start: int, stop: int, channel: int | str = 0) -> np.ndarray:
-        """Frames ``start:stop`` of one channel (index) or the ``"mean"`` of all, float64 [n]
+    def read(self, start: int, stop: int, channel: int | str = 0, dtype=np.float64) -> np.ndarray:
+        """Frames ``start:stop`` of one channel (index) or the ``"mean"`` of all, [n] of ``dtype``
         (scaled as in the module docstring). Raises AcoustixError on NaN/infinite samples."""
         c = _channel_index(channel, self.n_channels)
         raw = self.raw(start, stop)
-        x = _scale(raw if c is None else raw[:, c])
+        x = _scale(raw if c is None else raw[:, c], dtype)
         if c is None:
             x = x.mean(axis=1)
         if not np.all(np.isfinite(x)):
@@ -114,14 +114,18 @@ def _channel_index(channel, n_channels: int):
     return c
 
 
-def _scale(raw: np.ndarray) -> np.ndarray:
-    """Stored samples -> float64 (integers to [-1, 1); scipy returns 24-bit samples as int32 << 8)."""
+def _scale(raw: np.ndarray, dtype=np.float64) -> np.ndarray:
+    """Stored samples -> ``dtype`` (integers to [-1, 1); scipy returns 24-bit samples as int32 << 8)."""
     kind, size = raw.dtype.kind, raw.dtype.itemsize
     if kind == "f":
-        return raw.astype(np.float64)
+        return raw.astype(dtype)
+    x = raw.astype(dtype)
     if kind == "u":  # 8-bit PCM is unsigned with offset 128
-        return (raw.astype(np.float64) - 128.0) / 128.0
-    return raw.astype(np.float64) / 2.0 ** (8 * size - 1)
+        x -= 128.0
+        x *= 1.0 / 128.0
+        return x
+    x *= 2.0 ** -(8 * size - 1)
+    return x
 
 
 def open_wav(path: str | Path) -> WavReader:

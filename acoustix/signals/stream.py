@@ -10,19 +10,21 @@ recording's length. The correlation inside a block is itself overlap-save
 (:func:`~acoustix.signals.correlation.plan`).
 
 **CFAR threshold.** For a stated false-alarm probability ``p_fa`` over the whole recording (the
-chance that noise alone gives one detection or more), the per-cell probability is ``p_fa / n_cells``
-(union bound), with ``n_cells = n_lags / w`` independent cells and ``w = sum_k rho[k]^2`` the
-correlation length (in samples) of matched-filtered white noise (``rho``: the template's normalised
-autocorrelation). The noise level comes from the median of the detector output over each block
-(robust: a few arrivals do not move it), and the threshold from the noise distribution:
+chance that noise alone gives one detection or more), the threshold ``T = z sigma`` is the level the
+noise envelope crosses upwards ``p_fa`` times on average over the recording (Rice's formula for the
+envelope of narrowband Gaussian noise, Rice 1945 sec. 3.8; e.g. Lindgren, *Stationary Stochastic
+Processes*, 2012, ch. 8)::
 
-* ``detector="correlation"``: ``r`` of Gaussian noise is Gaussian, ``|r|`` half-normal with median
-  ``0.6745 sigma``; ``P(|r| > T) = erfc(T / (sigma sqrt 2))``;
-* ``detector="envelope"``: the envelope of complex Gaussian noise is Rayleigh with median
-  ``sigma sqrt(2 ln 2)``; ``P(env > T) = exp(-T^2 / (2 sigma^2))`` (e.g. Richards, *Fundamentals of
-  Radar Signal Processing*, 2005, sec. 6.2, 6.5).
+    E[upcrossings] = n_lags sqrt(2 pi) f_rms z exp(-z^2 / 2) = p_fa,
 
-So the threshold is ``median * factor(p_fa / n_cells)`` (:func:`cfar_factor`). Alternatively a fixed
+``f_rms`` (cycles/sample) being the rms bandwidth of matched-filtered white noise, whose spectrum is
+``|X(f)|^2`` (:func:`noise_rms_bandwidth`); ``P(any crossing) <= E[crossings]``, so the bound holds.
+``n_lags sqrt(2 pi) f_rms z`` is reported as the number of independent cells (``n_cells
+exp(-z^2/2) = p_fa``). The envelope's exceedance is Rayleigh, ``P(env > z sigma) = exp(-z^2/2)``;
+``|r|`` never exceeds the envelope, so the same ``T`` serves the ``"correlation"`` detector. The noise
+level ``sigma`` comes from the median of the detector output over each block (robust: a few arrivals
+do not move it): ``median |r| = 0.6745 sigma`` (half-normal), ``median env = sigma sqrt(2 ln 2)``
+(Rayleigh). The threshold is ``median * factor`` (:func:`cfar_factor`). Alternatively a fixed
 ``threshold_db`` above the median (the thesis's rule) can be asked for.
 
 **Peaks and repetitions.** Local maxima above the threshold are candidates (at most
@@ -45,9 +47,9 @@ import jax.numpy as jnp
 import numpy as np
 
 from acoustix.signals import correlation
-from acoustix.signals.peaks import parabolic_refine
 
-__all__ = ["StreamSettings", "Arrival", "Repetition", "StreamResult", "cfar_factor", "noise_correlation_length",
+__all__ = ["StreamSettings", "Arrival", "Repetition", "StreamResult", "cfar_factor", "noise_rms_bandwidth", "threshold_sigma",
+           "median_over_sigma",
            "detect_stream", "group_repetitions"]
 
 DETECTORS = ("correlation", "envelope")
@@ -103,7 +105,8 @@ class Repetition:
 class StreamResult:
     """What :func:`detect_stream` found. ``floors``/``thresholds`` [n_blocks] per block; ``n_cells``
     the independent cells the CFAR threshold accounts for; ``overflow_blocks``: blocks with more
-    candidates than ``max_candidates`` (the weakest of those are lost)."""
+    candidates than ``max_candidates`` (the weakest of those are lost); ``peak_abs`` the largest
+    input magnitude (0: a silent recording)."""
 
     repetitions: tuple[Repetition, ...]
     floors: np.ndarray
@@ -112,6 +115,7 @@ class StreamResult:
     n_cells: float
     n_lags: int
     overflow_blocks: int = 0
+    peak_abs: float = 0.0
     settings: StreamSettings = field(default_factory=StreamSettings)
 
     @property
@@ -119,31 +123,38 @@ class StreamResult:
         return tuple(a for r in self.repetitions for a in r.arrivals)
 
 
-def noise_correlation_length(template: np.ndarray, detector: str = "correlation") -> float:
-    """``w = sum_k rho[k]^2`` (samples, >= 1): the correlation length of white noise after the matched
-    filter, with ``rho`` the template's normalised autocorrelation (its analytic version, ``|rho_a|``,
-    for the envelope)."""
+def noise_rms_bandwidth(template: np.ndarray) -> float:
+    """RMS bandwidth ``f_rms`` (cycles/sample) of white noise after the matched filter: the standard
+    deviation of frequency under the output spectrum ``|X(f)|^2`` (positive frequencies)."""
     x = np.asarray(template, dtype=np.float64)
-    n = len(x)
-    m = 1 << (2 * n - 1).bit_length()
-    X = np.fft.rfft(x, m)
-    p = np.abs(X) ** 2
-    if detector == "envelope":
-        p[1:-1] *= 2.0  # analytic: negative frequencies folded onto the positive ones
-        rho = np.abs(np.fft.ifft(np.concatenate([p, np.zeros(m - len(p))])))
-    else:
-        rho = np.abs(np.fft.irfft(p, m))
-    rho = rho / rho[0]
-    return max(1.0, float(np.sum(rho**2)))
+    m = 1 << (4 * len(x) - 1).bit_length()
+    p = np.abs(np.fft.rfft(x, m)) ** 2
+    f = np.arange(p.size) / m
+    f0 = np.sum(f * p) / np.sum(p)
+    return float(np.sqrt(np.sum((f - f0) ** 2 * p) / np.sum(p)))
 
 
-def cfar_factor(detector: str, p_cell: float) -> float:
-    """Threshold / median of the noise-only detector output for a per-cell false-alarm probability."""
-    from scipy.special import erfcinv
+def threshold_sigma(n_lags: int, rms_bandwidth: float, p_fa: float) -> float:
+    """``z`` (threshold / noise sigma) with ``n_lags sqrt(2 pi) f_rms z exp(-z^2/2) = p_fa`` (>= 1)."""
+    c = math.log(max(n_lags, 1) * math.sqrt(2 * math.pi) * max(rms_bandwidth, 1e-12)) - math.log(p_fa)
+    lo, hi = 1.0, 60.0
+    if c + math.log(lo) - lo * lo / 2 <= 0:
+        return lo
+    for _ in range(100):  # ln z - z^2/2 + c decreases for z > 1
+        mid = 0.5 * (lo + hi)
+        lo, hi = (mid, hi) if c + math.log(mid) - mid * mid / 2 > 0 else (lo, mid)
+    return 0.5 * (lo + hi)
 
-    if detector == "envelope":
-        return math.sqrt(math.log(1.0 / p_cell) / math.log(2.0))
-    return math.sqrt(2.0) * float(erfcinv(p_cell)) / _HALF_NORMAL_MEDIAN
+
+def median_over_sigma(detector: str) -> float:
+    """Median of the noise-only detector output in units of the noise sigma (half-normal / Rayleigh)."""
+    return math.sqrt(2 * math.log(2)) if detector == "envelope" else _HALF_NORMAL_MEDIAN
+
+
+def cfar_factor(detector: str, n_lags: int, rms_bandwidth: float, p_fa: float) -> tuple[float, float]:
+    """(threshold / median of the noise-only detector output, equivalent independent cells)."""
+    z = threshold_sigma(n_lags, rms_bandwidth, p_fa)
+    return z / median_over_sigma(detector), n_lags * math.sqrt(2 * math.pi) * rms_bandwidth * z
 
 
 @partial(jax.jit, static_argnames=("detector", "max_candidates", "floor_stride"))
@@ -151,7 +162,7 @@ def _block(buf, template, n_valid, factor, fixed_floor, *, detector, max_candida
     """Detector output of one block's buffer (lags s - 1 .. s + L), its floor and candidates.
 
     Returns: (floor, threshold, n_candidates, idx [K] (1..L, lag = s - 1 + idx), is_candidate [K],
-    left, mid, right [K]).
+    left, mid, right [K], max |buf|).
     """
     if detector == "envelope":
         out = correlation.envelope(buf, template, lags="valid")
@@ -170,7 +181,7 @@ def _block(buf, template, n_valid, factor, fixed_floor, *, detector, max_candida
     # the strongest candidates (XLA's top_k is far cheaper than a sort or nonzero on CPU)
     score, idx = jax.lax.top_k(jnp.where(cand, inner, -jnp.inf), max_candidates)
     idx = idx + 1
-    return floor, thr, count, idx, jnp.isfinite(score), out[idx - 1], out[idx], out[idx + 1]
+    return floor, thr, count, idx, jnp.isfinite(score), out[idx - 1], out[idx], out[idx + 1], jnp.max(jnp.abs(buf))
 
 
 def _masked_median(v, ok, n_iter: int = 40):
@@ -210,44 +221,60 @@ def detect_stream(read: Callable[[int, int], np.ndarray], n_samples: int, templa
     L = int(min(st.block_samples, max(n_samples, 1)))
     L = max(L, 2 * n_x)
     n_buf = L + n_x + 1
-    w = noise_correlation_length(x, st.detector)
-    n_cells = max(1.0, n_samples / w)
     if st.threshold_db is not None:
-        factor = 10.0 ** (st.threshold_db / 20.0)
+        factor, n_cells = 10.0 ** (st.threshold_db / 20.0), float("nan")
     else:
-        factor = cfar_factor(st.detector, st.p_fa / n_cells)
+        factor, n_cells = cfar_factor(st.detector, n_samples, noise_rms_bandwidth(x), st.p_fa)
     tj = jnp.asarray(x, dtype)
     n_blocks = -(-n_samples // L)
     floors, thrs = np.zeros(n_blocks), np.zeros(n_blocks)
     cand_idx, cand_amp, cand_delta = [], [], []
-    overflow = 0
-    prev_floor = 0.0
-    for k in range(n_blocks):
+    state = {"overflow": 0, "prev_floor": 0.0, "peak": 0.0, "n_cand": 0}
+
+    def dispatch(k):
         s = k * L
         lo, hi = s - 1, s - 1 + n_buf
         seg = np.asarray(read(max(lo, 0), min(hi, n_samples)), dtype=dtype)
         buf = np.zeros(n_buf, dtype)
         buf[max(0, -lo):max(0, -lo) + seg.size] = seg
         n_valid = min(L, n_samples - s)
-        # a short last block estimates its floor badly: it keeps the previous block's
-        fixed = prev_floor if (n_valid < L // 4 and k > 0) else 0.0
-        floor, thr, count, idx, good, yl, ym, yr = _block(
-            jnp.asarray(buf), tj, n_valid, jnp.asarray(factor, dtype), jnp.asarray(fixed, dtype),
-            detector=st.detector, max_candidates=st.max_candidates, floor_stride=st.floor_stride)
+        # a short last block estimates its floor badly: it keeps the previous block's (known by then:
+        # the last block is dispatched after the one before it was collected)
+        fixed = state["prev_floor"] if (n_valid < L // 4 and k > 0) else 0.0
+        return _block(jnp.asarray(buf), tj, n_valid, jnp.asarray(factor, dtype), jnp.asarray(fixed, dtype),
+                      detector=st.detector, max_candidates=st.max_candidates, floor_stride=st.floor_stride)
+
+    def collect(k, res):
+        floor, thr, count, idx, good, yl, ym, yr, peak = res
         floors[k], thrs[k] = float(floor), float(thr)
-        prev_floor = floors[k]
+        state["prev_floor"] = floors[k]
+        state["peak"] = max(state["peak"], float(peak))
         count = int(count)
         if count > st.max_candidates:
-            overflow += 1
+            state["overflow"] += 1
         if count:
             good = np.asarray(good)  # top_k pads with non-candidates
-            delta, amp = parabolic_refine(np.asarray(yl, np.float64)[good], np.asarray(ym, np.float64)[good],
-                                          np.asarray(yr, np.float64)[good])
-            cand_idx.append(s - 1 + np.asarray(idx)[good])
-            cand_amp.append(np.asarray(amp))
-            cand_delta.append(np.asarray(delta))
+            delta, amp = _refine(np.asarray(yl, np.float64)[good], np.asarray(ym, np.float64)[good],
+                                 np.asarray(yr, np.float64)[good])
+            cand_idx.append(k * L - 1 + np.asarray(idx)[good])
+            cand_amp.append(amp)
+            cand_delta.append(delta)
+            state["n_cand"] += int(good.sum())
         if progress is not None:
-            progress(min(s + L, n_samples), n_samples, sum(len(c) for c in cand_idx))
+            progress(min((k + 1) * L, n_samples), n_samples, state["n_cand"])
+
+    # one block in flight while the next is read (JAX dispatches asynchronously)
+    pending = None
+    for k in range(n_blocks):
+        if k == n_blocks - 1 and pending is not None:
+            collect(k - 1, pending)  # the last block may need the previous floor
+            pending = None
+        res = dispatch(k)
+        if pending is not None:
+            collect(k - 1, pending)
+        pending = res
+    collect(n_blocks - 1, pending)
+    overflow = state["overflow"]
     if cand_idx:
         idx = np.concatenate(cand_idx)
         amp = np.concatenate(cand_amp)
@@ -258,7 +285,15 @@ def detect_stream(read: Callable[[int, int], np.ndarray], n_samples: int, templa
     keep = _suppress(idx, amp, st.min_separation)
     arrivals = [Arrival(float(idx[i] + delta[i]), float(amp[i])) for i in keep]
     return StreamResult(group_repetitions(arrivals, st.group_gap), floors, thrs, float(factor), float(n_cells),
-                        int(n_samples), overflow, st)
+                        int(n_samples), overflow, state["peak"], st)
+
+
+def _refine(yl, ym, yr):
+    """:func:`acoustix.signals.peaks.parabolic_refine` in numpy (a few values per block: no dispatch)."""
+    den = yl - 2.0 * ym + yr
+    safe = np.where(den == 0, 1.0, den)
+    delta = np.clip(np.where(den < 0, 0.5 * (yl - yr) / safe, 0.0), -0.5, 0.5)
+    return delta, ym - 0.25 * (yl - yr) * delta
 
 
 def _suppress(idx: np.ndarray, amp: np.ndarray, min_separation: int) -> list[int]:

@@ -82,3 +82,49 @@ def test_chunked_batches_equal_unchunked():
     e2 = np.asarray(correlation.envelope(y, x, lags="full", block_bytes=1 << 22))
     np.testing.assert_allclose(e1, e2, atol=1e-12)
     assert a.shape == (2, 5, 300) and e1.shape == (2, 5, 349)
+
+
+def _direct(y, x, lags):
+    """Direct sums r[l] = sum_n y[n + l] x[n] / sum x^2 (numpy), y zero outside, for the given lags."""
+    e = np.sum(x.astype(float) ** 2)
+    full = np.correlate(y.astype(float), x.astype(float), mode="full") / e   # lags -(n_x-1) .. n_y-1
+    n_x, n_y = len(x), len(y)
+    if lags == "full":
+        return full
+    if lags == "causal":
+        return full[n_x - 1:]
+    return full[n_x - 1:n_x - 1 + n_y - n_x + 1]
+
+
+def test_float32_complex64_path_matches_direct_sum():
+    import jax.numpy as jnp
+
+    rng = np.random.default_rng(7)
+    y = rng.standard_normal((5, 900)).astype(np.float32)
+    x = rng.standard_normal(300).astype(np.float32)
+    r = correlation.correlate(jnp.asarray(y), jnp.asarray(x))
+    assert r.dtype == jnp.float32
+    ra = correlation.analytic_correlate(jnp.asarray(y), jnp.asarray(x))
+    assert ra.dtype == jnp.complex64
+    for b in range(5):
+        ref = _direct(y[b], x, "causal")
+        np.testing.assert_allclose(np.asarray(r[b]), ref, atol=1e-5 * np.max(np.abs(ref)))
+        np.testing.assert_allclose(np.asarray(ra[b].real), ref, atol=1e-5 * np.max(np.abs(ref)))
+
+
+def test_overlap_save_long_signal_all_lag_ranges():
+    rng = np.random.default_rng(8)
+    y = rng.standard_normal((3, 6000))
+    x = rng.standard_normal(90)
+    for lags in ("causal", "full", "valid"):
+        p = correlation.plan(6000, 90, lags)
+        assert p.n_frames > 1 and p.n_fft < 6000     # framed: overlap-save is cheaper than one big FFT
+        r = np.asarray(correlation.correlate(y, x, lags=lags))
+        ra = np.asarray(correlation.analytic_correlate(y, x, lags=lags))
+        assert r.shape == (3, correlation.n_lags(6000, 90, lags))
+        for b in range(3):
+            np.testing.assert_allclose(r[b], _direct(y[b], x, lags), atol=1e-12)
+            np.testing.assert_allclose(ra[b].real, r[b], atol=1e-12)
+    # odd batch, one signal, single-frame plan
+    r1 = np.asarray(correlation.correlate(y[0], x[:80], lags="valid"))
+    np.testing.assert_allclose(r1, _direct(y[0], x[:80], "valid"), atol=1e-12)
