@@ -30,12 +30,10 @@ def _data(dtype):
     template = modulation.modulate(codes.gold(n_chips=100), "bpsk", FS_HZ)  # 10000 samples
     rng = np.random.default_rng(0)
     delays = rng.uniform(0, 5e-3, (N_SIGNALS, 1))  # a copy at a random delay plus noise
-    noise = rng.standard_normal((N_SIGNALS, N_SAMPLES))
     received = np.empty((N_SIGNALS, N_SAMPLES), dtype)
     for i in range(0, N_SIGNALS, 256):  # in blocks: the synthesis must not set the peak memory measured
         clean = np.asarray(channel.synthesize(template, FS_HZ, delays[i:i + 256], n_out=N_SAMPLES))
-        received[i:i + 256] = clean + noise[i:i + 256]
-    del noise
+        received[i:i + 256] = clean + rng.standard_normal(clean.shape)
     return received, np.asarray(template).astype(dtype)
 
 
@@ -47,7 +45,9 @@ def _jax_setup(dtype, what="correlate"):
 
         y, x = _data(dtype)
         fn = getattr(correlation, what)
-        return {"fn": fn, "y": jnp.asarray(y), "x": jnp.asarray(x), "y_np": y, "x_np": x}
+        yj = jnp.asarray(y)
+        # only what the accuracy check needs stays on the host: the batch is held once
+        return {"fn": fn, "y": yj, "x": jnp.asarray(x), "y_np": y[:64].copy(), "x_np": x}
 
     return setup
 

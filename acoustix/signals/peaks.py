@@ -3,7 +3,7 @@ refinement. Returns delays and amplitudes per peak (the arrivals a localiser con
 
 Procedure, per signal (vmapped over leading axes, jitted, fixed output size ``max_peaks``):
 
-1. **Noise floor**: the median of the envelope. For a noise-only envelope (Rayleigh distributed)
+1. **Noise floor**: the median of the envelope (exact; by bisection, see :func:`noise_floor`). For a noise-only envelope (Rayleigh distributed)
    the median is ``sigma sqrt(2 ln 2) = 1.18 sigma``; with a strong signal the median is still set
    by the background (noise plus code sidelobes) because peaks are few. The threshold is
    ``floor * 10^(threshold_db / 20)``.
@@ -41,8 +41,32 @@ class Peaks(NamedTuple):
 
 
 def noise_floor(env: jnp.ndarray) -> jnp.ndarray:
-    """Median of the envelope over the last axis. Returns: floor [...]."""
-    return jnp.median(env, axis=-1)
+    """Median of the envelope over the last axis (exact, as ``jnp.median``). Returns: floor [...].
+
+    Computed by bisection on the value (counting passes) and the order statistics recovered exactly
+    from the final bracket: XLA's CPU sort, which ``jnp.median`` uses, is ~10x slower."""
+    flat = env.reshape((-1, env.shape[-1]))
+    return jax.lax.map(_median_1d, flat).reshape(env.shape[:-1])
+
+
+def _median_1d(v):
+    n = v.shape[-1]
+    k_lo, k_hi = (n - 1) // 2, n // 2          # the two middle order statistics (equal for odd n)
+    lo, hi = jnp.min(v), jnp.max(v)
+    n_iter = 64 if v.dtype == jnp.float64 else 34
+
+    def step(_, lohi):
+        lo, hi = lohi
+        mid = 0.5 * (lo + hi)
+        up = jnp.sum(v <= mid) >= k_lo + 1      # the k_lo-th smallest is <= mid
+        return jnp.where(up, lo, mid), jnp.where(up, mid, hi)
+
+    _, hi = jax.lax.fori_loop(0, n_iter, step, (lo, hi))
+    # hi >= the k_lo-th value and the bracket holds no other value: the largest v <= hi is it
+    a = jnp.max(jnp.where(v <= hi, v, -jnp.inf))
+    n_le = jnp.sum(v <= a)
+    b = jnp.where(n_le >= k_hi + 1, a, jnp.min(jnp.where(v > a, v, jnp.inf)))
+    return 0.5 * (a + b)
 
 
 def parabolic_refine(y_left, y_mid, y_right):
@@ -66,18 +90,20 @@ def _pick_one(env, threshold, max_peaks, min_separation):
     score = jnp.where(is_peak, env, -jnp.inf)
     pos = jnp.arange(n)
 
-    def body(i, carry):
-        score, idx, ok = carry
+    def body(carry):
+        i, score, idx, ok, _ = carry
         k = jnp.argmax(score)
         good = jnp.isfinite(score[k])
         idx = idx.at[i].set(k.astype(jnp.int32))
         ok = ok.at[i].set(good)
         score = jnp.where(jnp.abs(pos - k) <= min_separation, -jnp.inf, score)
-        return score, idx, ok
+        return i + 1, score, idx, ok, good
 
     idx0 = jnp.zeros((max_peaks,), jnp.int32)
     ok0 = jnp.zeros((max_peaks,), bool)
-    _, idx, ok = jax.lax.fori_loop(0, max_peaks, body, (score, idx0, ok0))
+    # stops at the first empty pick (no candidate left): the later slots would all be invalid
+    _, _, idx, ok, _ = jax.lax.while_loop(lambda c: (c[0] < max_peaks) & c[4], body,
+                                          (0, score, idx0, ok0, jnp.array(True)))
     yl = env[jnp.clip(idx - 1, 0, n - 1)]
     ym = env[idx]
     yr = env[jnp.clip(idx + 1, 0, n - 1)]

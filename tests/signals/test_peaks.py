@@ -52,3 +52,16 @@ def test_gold_bpsk_four_copies_found_exactly(form):
     a = np.asarray(p.amplitude)
     top4 = np.sort(np.asarray(p.index)[np.argsort(-a)[:4]])
     np.testing.assert_allclose(top4, delays * 1e6, atol=0.05)
+
+
+def test_noise_floor_is_the_exact_median():
+    # bisection median == numpy's median bit for bit: odd/even lengths, ties, float32 and float64
+    import jax.numpy as jnp
+
+    rng = np.random.default_rng(0)
+    for n in (1, 2, 3, 10, 1001, 1000):
+        for dt in (np.float64, np.float32):
+            v = np.abs(rng.standard_normal((3, n))).astype(dt)
+            v[0, : n // 2] = 0.5
+            got = np.asarray(peaks.noise_floor(jnp.asarray(v))).astype(dt)
+            assert np.array_equal(got, np.median(v, axis=-1).astype(dt)), (n, dt)
