@@ -184,13 +184,14 @@ def read_env(path) -> BellhopCase:
     rr = _vector(lines, "receiver ranges (km)") * 1000.0
     toks, ln = lines.next("the run type")
     run_type = toks[0].strip("'")[:1] if toks else ""
-    if run_type not in ("R", "E", "A", "a"):
-        raise lines.err(ln, f"unsupported run type {run_type!r}; supported: R, E, A")
+    if run_type not in ("R", "E", "A", "a", "C", "S", "I"):
+        raise lines.err(ln, f"unsupported run type {run_type!r}; supported: R, E, A, a, C, S, I")
+    run_options = toks[0].strip("'") if toks else ""
     (nbeams, *_), ln = lines.numbers("NBEAMS")
     ang, ln = lines.numbers("ALPHA1 ALPHA2 (degrees)", 2)
     box, ln = lines.numbers("STEP ZBOX RBOX", 3)
     step = box[0] if box[0] > 0 else float(np.max(np.asarray(bathy.depth_m))) / 10.0  # Bellhop's default
-    return BellhopCase(title, env, sd, rd, rr, run_type.upper(), int(nbeams), ang[0], ang[1], step, box[1], box[2] * 1000.0)
+    return BellhopCase(title, env, sd, rd, rr, run_type if run_type == 'a' else run_type.upper(), int(nbeams), ang[0], ang[1], step, box[1], box[2] * 1000.0)
 
 
 def arrivals_to_records(eig, ranges_m, depths_m) -> list[dict]:
