@@ -1,10 +1,9 @@
-"""Bellhop file formats: read 2-D ``.env`` (+ ``.bty``) inputs, write arrivals as ASCII ``.arr`` and JSON.
+"""Bellhop file formats: read 2-D ``.env`` (+ ``.bty``, ``.ati``, ``.sbp``) inputs, write arrivals as
+ASCII ``.arr`` and JSON. (``.shd``: :mod:`acoustix.io.shd`; ``.ray``, binary ``.arr``, ``.prt``:
+:mod:`acoustix.io.bellhop_out`.)
 
-Supported ``.env`` subset (Acoustics Toolbox conventions): one medium; SSP options C (C-linear),
-P (PCHIP), S (spline) and A (analytic Munk); top options V, R, A; bottom options V, R, A, with ``*``
-for a ``.bty`` file (piecewise linear, 'L'); attenuation in dB/wavelength (W); run types R, E, A;
-rectilinear receivers (depths in m, ranges in km). Anything else is an :class:`AcoustixError` naming
-the file, the line and the option.
+The ``.env`` subset read is listed in :func:`read_env`; anything else is an :class:`AcoustixError`
+naming the file, the line and the option.
 """
 
 from __future__ import annotations
@@ -21,7 +20,13 @@ from acoustix.errors import AcoustixError
 
 @dataclass(frozen=True)
 class BellhopCase:
-    """A parsed ``.env``: the environment plus the run settings."""
+    """A parsed ``.env``: the environment plus the run settings.
+
+    run_type: Bellhop's first RunType letter (R, E, A, a, C, S, I); run_options: the whole RunType
+    string; beam: 'hat' (beam types G, g) or 'gaussian' (B, b); receiver_grid: 'rectilinear' or
+    'irregular' (receiver i at depth i and range i); source_pattern: (angles_deg [n], level_db [n])
+    from the ``.sbp`` file, or None; notes: lines for the ``.prt`` log (what was read, how).
+    """
 
     title: str
     environment: object  # acoustix.environment.Environment
@@ -35,6 +40,16 @@ class BellhopCase:
     step_m: float
     zbox_m: float
     rbox_m: float
+    run_options: str = ""
+    beam: str = "hat"
+    receiver_grid: str = "rectilinear"
+    source_pattern: tuple | None = None
+    notes: tuple = ()
+
+    @property
+    def coherence(self) -> str:
+        """'coherent', 'semicoherent' or 'incoherent' for run types C, S, I."""
+        return {"C": "coherent", "S": "semicoherent", "I": "incoherent"}.get(self.run_type, "coherent")
 
 
 class _Lines:
@@ -92,58 +107,135 @@ def _vector(lines: _Lines, what: str) -> np.ndarray:
     return _fill(vals, n)
 
 
-def read_bty(path: Path):
-    """``.bty``: option ('L' linear), count, then ``range_km depth_m`` lines -> (range_m, depth_m)."""
+def read_bty(path: Path, what: str = "bathymetry"):
+    """``.bty`` / ``.ati``: option ('L' linear), count, then ``range_km depth_m`` lines -> (range_m, depth_m)."""
     lines = _Lines(path)
-    toks, ln = lines.next("the bathymetry option")
+    toks, ln = lines.next(f"the {what} option")
     opt = toks[0].strip("'") if toks else ""
     if not opt.startswith("L"):
-        raise lines.err(ln, f"unsupported bathymetry option {opt!r}; expected 'L' (piecewise linear)")
+        raise lines.err(ln, f"unsupported {what} option {opt!r}; expected 'L' (piecewise linear; curvilinear 'C' is not modelled)")
     (n,), _ = lines.numbers("the number of points")
     pts = [lines.numbers("range (km) and depth (m)", 2)[0][:2] for _ in range(int(n))]
     arr = np.asarray(pts, float)
     return arr[:, 0] * 1000.0, arr[:, 1]
 
 
+def read_sbp(path: Path):
+    """``.sbp`` source beam pattern: count, then ``angle_deg level_db`` lines -> (angles_deg, level_db)."""
+    lines = _Lines(path)
+    (n, *_), ln = lines.numbers("the number of beam-pattern points")
+    pts = np.asarray([lines.numbers("angle (deg) and level (dB)", 2)[0][:2] for _ in range(int(n))], float)
+    if pts.shape[0] < 1:
+        raise lines.err(ln, "expected at least one beam-pattern point")
+    order = np.argsort(pts[:, 0], kind="stable")
+    return pts[order, 0], pts[order, 1]
+
+
+# 20 log10(e): dB per neper.
+_DB_PER_NEPER = 8.685889638065035
+
+
+def attenuation_db_per_wavelength(value: float, unit: str, sound_speed_m_s: float, frequency_hz: float) -> float:
+    """Convert a half-space attenuation in Bellhop's unit (N, F, M, W, Q, L; Porter, *The BELLHOP
+    Manual*, and the toolbox's ``CRCI``) to dB per wavelength at ``frequency_hz``.
+
+    N: nepers/m; F: dB/(km Hz); M: dB/m; W: dB/wavelength; Q: quality factor (loss tangent
+    ``1/(2Q)``); L: loss tangent. With ``delta`` the loss tangent, dB/wavelength is ``2 pi 8.686 delta``.
+    """
+    lam = sound_speed_m_s / frequency_hz
+    if unit == "W":
+        return value
+    if unit == "M":
+        return value * lam
+    if unit == "N":
+        return value * _DB_PER_NEPER * lam
+    if unit == "F":
+        return value * frequency_hz / 1000.0 * lam
+    if unit == "Q":
+        return 0.0 if value == 0 else 2.0 * np.pi * _DB_PER_NEPER / (2.0 * value)
+    if unit == "L":
+        return 2.0 * np.pi * _DB_PER_NEPER * value
+    raise ValueError(unit)
+
+
+_SSP_KINDS = {"C": "c-linear", "P": "pchip", "S": "spline", "A": "munk"}
+_BEAMS = {"G": "hat", "g": "hat", "^": "hat", " ": "hat", "B": "gaussian", "b": "gaussian"}
+
+
 def read_env(path) -> BellhopCase:
-    """Read a Bellhop 2-D ``.env`` file into a :class:`BellhopCase` (see module docstring)."""
-    from acoustix.environment import bathymetry, boundaries, make_environment, ssp
+    """Read a Bellhop 2-D ``.env`` file into a :class:`BellhopCase`.
+
+    Reads: one medium; SSP interpolation C, P, S (spline) or A (analytic Munk); top V, R or A
+    (half-space); attenuation units N, F, M, W, Q, L; volume attenuation T (Thorp) or none; flat
+    altimetry (``*`` with an all-zero ``.ati``); bottom V, R or A (fluid half-space), ``*``/``~`` for a
+    piecewise-linear ``.bty``; several source and receiver depths; run types R, E, A, a, C, S, I;
+    beam types G, g (geometric hat), B, b (Gaussian); a ``.sbp`` source beam pattern (``*`` as the
+    third run-type letter); point source; rectilinear or irregular receiver grids. Everything else
+    (elastic half-spaces, several media, reflection-coefficient files, line sources, 3-D runs,
+    Cerveny beams, ...) is refused with an :class:`AcoustixError` naming the file, line and option.
+    """
+    from acoustix.environment import absorption, bathymetry, boundaries, make_environment, ssp
 
     path = Path(path)
     if not path.exists():
         raise AcoustixError(f"{path}: no such file")
+    notes = []
     lines = _Lines(path)
     toks, _ = lines.next("the title")
     title = " ".join(toks)
-    (freq, *_), _ = lines.numbers("the frequency (Hz)")
+    (freq, *_), ln = lines.numbers("the frequency (Hz)")
+    if not freq > 0:
+        raise lines.err(ln, f"frequency must be > 0 Hz, got {freq}")
     (nmedia, *_), ln = lines.numbers("NMEDIA")
     if int(nmedia) != 1:
         raise lines.err(ln, f"NMEDIA = {int(nmedia)}: only one medium is supported")
     toks, ln = lines.next("the SSP options (e.g. 'CVW')")
-    opt = toks[0].strip("'") if toks else ""
-    if len(opt) < 2:
-        raise lines.err(ln, f"expected an option string like 'CVW', got {opt!r}")
-    interp = {"C": "c-linear", "P": "pchip", "S": "spline", "A": "munk"}.get(opt[0])
+    opt = (toks[0].strip("'") if toks else "").ljust(6)
+    if not opt.strip() or len(opt.rstrip()) < 2:
+        raise lines.err(ln, f"expected an option string like 'CVW', got {opt.strip()!r}")
+    interp = _SSP_KINDS.get(opt[0])
     if interp is None:
-        raise lines.err(ln, f"unsupported SSP interpolation option {opt[0]!r}; supported: C, P, S, A")
+        hint = " (2-D/3-D range-dependent SSPs are not supported)" if opt[0] in "QH" else ""
+        raise lines.err(ln, f"unsupported SSP interpolation option {opt[0]!r}{hint}; supported: C, P, S, A")
     top = opt[1]
     if top not in "VRA":
-        raise lines.err(ln, f"unsupported top boundary option {top!r}; supported: V, R, A")
-    if len(opt) > 2 and opt[2] not in "W ":
-        raise lines.err(ln, f"unsupported attenuation unit {opt[2]!r}; supported: W (dB/wavelength)")
-    if len(opt) > 3 and opt[3].strip() and opt[3] not in " ":
-        raise lines.err(ln, f"unsupported volume-attenuation option {opt[3]!r}")
+        hint = " (a reflection-coefficient file .trc is not supported)" if top == "F" else ""
+        raise lines.err(ln, f"unsupported top boundary option {top!r}{hint}; supported: V, R, A")
+    unit = opt[2] if opt[2] != " " else "W"
+    if unit not in "NFMWQL":
+        raise lines.err(ln, f"unsupported attenuation unit {unit!r}; supported: N, F, M, W, Q, L")
+    vol = opt[3]
+    if vol not in " T":
+        what = {"F": "Francois-Garrison", "B": "biological"}.get(vol, "")
+        raise lines.err(ln, f"unsupported volume-attenuation option {vol!r}{' (' + what + ')' if what else ''}; supported: T (Thorp) or none")
+    alt = opt[4]
+    if alt not in " *~":
+        raise lines.err(ln, f"unsupported altimetry option {alt!r}; supported: '*' (an .ati file) or none")
+    if alt in "*~":
+        ati = path.with_suffix(".ati")
+        if not ati.exists():
+            raise lines.err(ln, f"SSP option {opt.strip()!r} asks for an altimetry file, but {ati} does not exist")
+        ar, ad = read_bty(ati, "altimetry")
+        if np.any(ad != 0):
+            raise lines.err(ln, f"{ati}: a non-flat surface (altimetry up to {np.max(np.abs(ad)):g} m) is not modelled "
+                                "by the acoustix tracer; only a flat surface (all depths 0) is accepted")
+        notes.append(f"altimetry {ati.name}: flat surface")
     top_params = None
     if top == "A":
-        top_params, _ = lines.numbers("the top half-space (depth cp cs rho ap)", 4)
+        top_params, ln = lines.numbers("the top half-space (depth cp cs rho ap)", 4)
+        if len(top_params) > 2 and top_params[2] != 0.0:
+            raise lines.err(ln, f"elastic top half-space (cs = {top_params[2]}) is not supported; expected cs = 0 (fluid)")
     (nmesh, sigma, depth), ln = lines.numbers("NMESH SIGMA Z(NSSP)", 3)
-    z, c = [], []
+    z, c, ap = [], [], []
     while True:
         vals, ln = lines.numbers("an SSP point (depth c)", 1)
         if len(vals) < 2 and interp != "munk":
             raise lines.err(ln, f"expected an SSP point 'depth c', got {vals}")
+        if len(vals) > 2 and vals[2] != 0.0:
+            raise lines.err(ln, f"shear speed {vals[2]} in the water column is not supported")
         z.append(vals[0])
         c.append(vals[1] if len(vals) > 1 else 0.0)
+        ap.append(vals[4] if len(vals) > 4 else 0.0)
         if vals[0] >= depth:
             break
     if interp == "munk":
@@ -152,46 +244,97 @@ def read_env(path) -> BellhopCase:
         if len(z) < 2:
             raise lines.err(ln, "expected at least two SSP points")
         prof = ssp.tabulated(z, c, interp)
+    absorb_db_km = 0.0
+    if any(v != 0.0 for v in ap):
+        if len(set(ap)) > 1:
+            raise lines.err(ln, "depth-dependent water attenuation is not supported (give one value at every SSP point)")
+        absorb_db_km = attenuation_db_per_wavelength(ap[0], unit, float(np.mean(c)), freq) / (float(np.mean(c)) / freq) * 1000.0
+        notes.append(f"water attenuation {ap[0]:g} ({unit}) = {absorb_db_km:.6g} dB/km")
+    if vol == "T":
+        absorb_db_km += float(absorption.thorp_db_per_km(freq))
+        notes.append(f"Thorp volume attenuation: {float(absorption.thorp_db_per_km(freq)):.6g} dB/km at {freq:g} Hz")
     toks, ln = lines.next("the bottom option (e.g. 'A' 0.0)")
-    bopt = toks[0].strip("'") if toks else ""
-    if not bopt or bopt[0] not in "VRA":
-        raise lines.err(ln, f"unsupported bottom boundary option {bopt[:1]!r}; supported: V, R, A")
+    bopt = (toks[0].strip("'") if toks else "").ljust(2)
+    if bopt[0] not in "VRA":
+        hint = {"F": " (reflection-coefficient file .brc)", "G": " (grain size)", "P": " (precalculated)"}.get(bopt[0], "")
+        raise lines.err(ln, f"unsupported bottom boundary option {bopt[:1]!r}{hint}; supported: V, R, A")
     bathy = bathymetry.flat(depth)
-    if len(bopt) > 1 and bopt[1] == "*":
+    if bopt[1] in "*~":
         bty = path.with_suffix(".bty")
         if not bty.exists():
-            raise lines.err(ln, f"bottom option {bopt!r} asks for a bathymetry file, but {bty} does not exist")
+            raise lines.err(ln, f"bottom option {bopt.strip()!r} asks for a bathymetry file, but {bty} does not exist")
         br, bd = read_bty(bty)
         bathy = bathymetry.piecewise_linear(br, bd)
-    elif len(bopt) > 1 and bopt[1].strip() and bopt[1] != " ":
-        raise lines.err(ln, f"unsupported bottom option {bopt!r}")
+        notes.append(f"bathymetry {bty.name}: {len(br)} points, piecewise linear")
+    elif bopt[1] != " ":
+        raise lines.err(ln, f"unsupported bottom option {bopt.strip()!r}")
+    if len(toks) > 1:
+        try:
+            rough = float(toks[1])
+        except ValueError:
+            rough = 0.0
+        if rough != 0.0:
+            notes.append(f"bottom roughness {rough:g} m ignored (as Bellhop does)")
     kinds = {"V": "vacuum", "R": "rigid", "A": "fluid"}
-    if bopt[0] == "A":
-        vals, ln = lines.numbers("the bottom half-space (depth cp cs rho ap)", 4)
+
+    def half_space(vals, where, ln_):
         cs_ = vals[2] if len(vals) > 2 else 0.0
         if cs_ != 0.0:
-            raise lines.err(ln, f"elastic bottom (cs = {cs_}) is not supported; expected cs = 0 (fluid)")
-        bottom = boundaries.boundary("fluid", vals[1], vals[3], vals[4] if len(vals) > 4 else 0.0)
+            raise lines.err(ln_, f"elastic {where} (cs = {cs_} m/s) is not supported; expected cs = 0 (fluid half-space)")
+        ap_ = vals[4] if len(vals) > 4 else 0.0
+        rho = vals[3] if len(vals) > 3 else 1.0
+        return boundaries.boundary("fluid", vals[1], rho, attenuation_db_per_wavelength(ap_, unit, vals[1], freq))
+
+    if bopt[0] == "A":
+        vals, ln = lines.numbers("the bottom half-space (depth cp cs rho ap)", 2)
+        bottom = half_space(vals, "bottom", ln)
     else:
         bottom = boundaries.boundary(kinds[bopt[0]])
-    if top == "A":
-        surface = boundaries.boundary("fluid", top_params[1], top_params[3], top_params[4] if len(top_params) > 4 else 0.0)
-    else:
-        surface = boundaries.boundary(kinds[top])
-    env = make_environment(prof, bathy, surface, bottom, frequency_hz=freq)
+    surface = half_space(top_params, "top half-space", ln) if top == "A" else boundaries.boundary(kinds[top])
+    env = make_environment(prof, bathy, surface, bottom, frequency_hz=freq, absorption_db_per_km=absorb_db_km)
     sd = _vector(lines, "source depths (m)")
     rd = _vector(lines, "receiver depths (m)")
     rr = _vector(lines, "receiver ranges (km)") * 1000.0
     toks, ln = lines.next("the run type")
-    run_type = toks[0].strip("'")[:1] if toks else ""
+    run_options = toks[0].strip("'") if toks else ""
+    ro = run_options.ljust(6)
+    run_type = ro[0]
     if run_type not in ("R", "E", "A", "a", "C", "S", "I"):
         raise lines.err(ln, f"unsupported run type {run_type!r}; supported: R, E, A, a, C, S, I")
-    run_options = toks[0].strip("'") if toks else ""
+    beam = _BEAMS.get(ro[1])
+    if beam is None:
+        raise lines.err(ln, f"unsupported beam type {ro[1]!r} in RunType {run_options!r}; supported: G, g (geometric hat), B, b (Gaussian)")
+    if ro[3] not in " R":
+        raise lines.err(ln, f"unsupported source type {ro[3]!r} in RunType {run_options!r}; only a point source ('R') is supported")
+    if ro[4] not in " RI":
+        raise lines.err(ln, f"unsupported receiver grid {ro[4]!r} in RunType {run_options!r}; supported: R (rectilinear), I (irregular)")
+    if ro[5] not in " 2":
+        raise lines.err(ln, f"RunType {run_options!r} asks for a 3-D run ({ro[5]!r}); only 2-D runs are supported")
+    grid = "irregular" if ro[4] == "I" else "rectilinear"
+    if grid == "irregular" and len(rd) != len(rr):
+        raise lines.err(ln, f"irregular receiver grid needs as many depths as ranges, got {len(rd)} and {len(rr)}")
+    pattern = None
+    if ro[2] == "*":
+        sbp = path.with_suffix(".sbp")
+        if not sbp.exists():
+            raise lines.err(ln, f"RunType {run_options!r} asks for a source beam pattern, but {sbp} does not exist")
+        pattern = read_sbp(sbp)
+        notes.append(f"source beam pattern {sbp.name}: {len(pattern[0])} points")
+    elif ro[2] != " ":
+        raise lines.err(ln, f"unsupported beam-pattern option {ro[2]!r} in RunType {run_options!r}; expected '*' or blank")
     (nbeams, *_), ln = lines.numbers("NBEAMS")
     ang, ln = lines.numbers("ALPHA1 ALPHA2 (degrees)", 2)
     box, ln = lines.numbers("STEP ZBOX RBOX", 3)
-    step = box[0] if box[0] > 0 else float(np.max(np.asarray(bathy.depth_m))) / 10.0  # Bellhop's default
-    return BellhopCase(title, env, sd, rd, rr, run_type if run_type == 'a' else run_type.upper(), int(nbeams), ang[0], ang[1], step, box[1], box[2] * 1000.0)
+    bmax = float(np.max(np.asarray(bathy.depth_m)))
+    step = box[0] if box[0] > 0 else bmax / 10.0  # Bellhop's default
+    nbeams = int(nbeams)
+    if nbeams <= 0:
+        # Bellhop's default fan: 0.3 r_max f / c0 beams, at least 300
+        c0 = float(np.asarray(ssp.sound_speed(prof, float(sd[0]))))
+        nbeams = max(int(0.3 * float(np.max(rr)) * freq / c0), 300)
+        notes.append(f"NBEAMS = 0: {nbeams} beams (Bellhop's default)")
+    return BellhopCase(title, env, sd, rd, rr, run_type, nbeams, ang[0], ang[1], step, box[1], box[2] * 1000.0,
+                       run_options=run_options, beam=beam, receiver_grid=grid, source_pattern=pattern, notes=tuple(notes))
 
 
 def arrivals_to_records(eig, ranges_m, depths_m) -> list[dict]:

@@ -62,7 +62,7 @@ class FieldSettings:
     beam: str = "hat"
     coherence: str = "coherent"
     min_boundary_amplitude: float = 0.005
-    ray_chunk: int = 64
+    ray_chunk: int = 128
     order: int = 4
 
     def __post_init__(self):
@@ -165,29 +165,37 @@ def _contributions(env: Environment, settings: FieldSettings, d_alpha, t, zr, us
     return power * jnp.sqrt(2.0 * jnp.pi) if settings.beam == "gaussian" else power
 
 
-def _trace_terms(env, settings, source_depth_m, launch, depths_m, ranges_m, ds_m, n_steps):
-    """Trace the fan, sample it at the receiver ranges: (terms [n], window start [n], window count [n],
-    launch-angle spacing, unfinished rays)."""
+def _trace_samples(env, source_depth_m, launch, ranges_m, ds_m, n_steps, min_boundary_amplitude, ray_chunk, order):
+    """Trace the fan and sample it at the receiver ranges: (samples [n_rays, n_r], unfinished rays).
+    Samples a ray never reached (and ranges <= 0, which get zero pressure, as in Bellhop) are inactive."""
     pos = ranges_m > 0
     tiny = 1e-6 * jnp.maximum(jnp.max(ranges_m), 1.0)
-    sample_r = jnp.where(pos, ranges_m, tiny)  # ranges <= 0 get zero pressure (as in Bellhop)
+    sample_r = jnp.where(pos, ranges_m, tiny)
     fan = trace_fan(env, source_depth_m, launch, ds_m, n_steps, mode="carry", stop_range_m=jnp.max(sample_r),
-                    sample_ranges_m=sample_r, min_boundary_amplitude=settings.min_boundary_amplitude, order=settings.order,
-                    ray_chunk=settings.ray_chunk, devices=1)
+                    sample_ranges_m=sample_r, min_boundary_amplitude=min_boundary_amplitude, order=order,
+                    ray_chunk=ray_chunk, devices=1)
     s = fan.samples
     # samples a ray never reached hold arbitrary numbers: make them harmless (their amplitude is zeroed)
     ok = s.active & pos[None, :]
     safe = {k: jnp.where(ok, getattr(s, k), 0) for k in RayState.__dataclass_fields__}
-    safe.update(q=jnp.where(ok, s.q, 1.0), active=ok)
-    s = RayState(**safe)
-    t = _sample_terms(env, settings, source_depth_m, launch, s, sample_r)
+    safe.update(q=jnp.where(ok, s.q, 1.0), active=ok, range_m=jnp.broadcast_to(sample_r[None, :], s.range_m.shape))
+    unfinished = jnp.sum(fan.final.active & (fan.final.range_m < jnp.max(sample_r)))
+    return RayState(**safe), unfinished.astype(jnp.int32)
+
+
+def _prepare(env, settings, source_depth_m, launch, s, depths_m, source_level_db):
+    """Per-sample terms of the beam sums and the receiver-depth window each beam reaches:
+    (terms [n], window start [n], window count [n], launch-angle spacing)."""
+    t = _sample_terms(env, settings, source_depth_m, launch, s, s.range_m[0])
+    if source_level_db is not None:
+        gain = jnp.broadcast_to((10.0 ** (jnp.asarray(source_level_db, launch.dtype) / 20.0))[:, None], s.q.shape)
+        t = dict(t, amp=t["amp"] * gain.reshape(-1))
     n_rays = launch.shape[0]
     d_alpha = jnp.abs(launch[-1] - launch[0]) / max(n_rays - 1, 1)
     reach = _reach_m(env, settings, d_alpha, t)
     lo = jnp.searchsorted(depths_m, t["depth"] - reach, side="left").astype(jnp.int32)
     hi = jnp.searchsorted(depths_m, t["depth"] + reach, side="right").astype(jnp.int32)
-    unfinished = jnp.sum(fan.final.active & (fan.final.range_m < jnp.max(sample_r)))
-    return t, lo, jnp.maximum(hi - lo, 0), d_alpha, unfinished.astype(jnp.int32)
+    return t, lo, jnp.maximum(hi - lo, 0), d_alpha
 
 
 def _accumulate(env, settings, t, lo, count, d_alpha, depths_m, n_r, window: int, n_wide: int, block: int):
@@ -233,18 +241,8 @@ def _accumulate(env, settings, t, lo, count, d_alpha, depths_m, n_r, window: int
     return acc[:, :n_z]
 
 
-@partial(jax.jit, static_argnames=("n_steps", "settings"))
-def _traced(env, source_depth_m, launch, depths_m, ranges_m, ds_m, source_level_db, *, n_steps, settings):
-    return _trace_terms_level(env, settings, source_depth_m, launch, depths_m, ranges_m, ds_m, n_steps, source_level_db)
-
-
-def _trace_terms_level(env, settings, source_depth_m, launch, depths_m, ranges_m, ds_m, n_steps, source_level_db):
-    t, lo, count, d_alpha, unfinished = _trace_terms(env, settings, source_depth_m, launch, depths_m, ranges_m, ds_m, n_steps)
-    if source_level_db is not None:
-        gain = jnp.broadcast_to((10.0 ** (jnp.asarray(source_level_db, launch.dtype) / 20.0))[:, None],
-                                (launch.shape[0], ranges_m.shape[0])).reshape(-1)
-        t = dict(t, amp=t["amp"] * gain)
-    return t, lo, count, d_alpha, unfinished
+_traced = jax.jit(_trace_samples, static_argnames=("n_steps", "min_boundary_amplitude", "ray_chunk", "order"))
+_prepared = jax.jit(_prepare, static_argnames=("settings",))
 
 
 @partial(jax.jit, static_argnames=("settings", "window", "n_wide", "block"))
@@ -305,20 +303,23 @@ def pressure_field(env: Environment, source_depth_m, launch_angles_rad, depths_m
     dt = launch.dtype
     depths_m = jnp.asarray(depths_m, dt)
     ranges_m = jnp.asarray(ranges_m, dt)
+    ds_m = jnp.asarray(ds_m, dt)
     if window is None or n_wide is None:
-        t, lo, count, d_alpha, _ = _traced(env, source_depth_m, launch, depths_m, ranges_m, jnp.asarray(ds_m, dt),
-                                           source_level_db, n_steps=n_steps, settings=settings)
+        smp, _ = _traced(env, source_depth_m, launch, ranges_m, ds_m, n_steps=n_steps,
+                         min_boundary_amplitude=settings.min_boundary_amplitude, ray_chunk=settings.ray_chunk, order=settings.order)
+        t, lo, count, d_alpha = _prepared(env, settings, source_depth_m, launch, smp, depths_m, source_level_db)
         window, n_wide = _plan(np.asarray(count), int(depths_m.shape[0]))
         return _summed(env, t, lo, count, d_alpha, depths_m, ranges_m, source_depth_m, settings=settings, window=window,
                        n_wide=n_wide, block=block)
-    return _field_one_program(env, source_depth_m, launch, depths_m, ranges_m, jnp.asarray(ds_m, dt), source_level_db,
-                              n_steps=n_steps, settings=settings, window=window, n_wide=n_wide, block=block)
+    return _field_one_program(env, source_depth_m, launch, depths_m, ranges_m, ds_m, source_level_db, n_steps=n_steps,
+                              settings=settings, window=window, n_wide=n_wide, block=block)
 
 
 @partial(jax.jit, static_argnames=("n_steps", "settings", "window", "n_wide", "block"))
 def _field_one_program(env, source_depth_m, launch, depths_m, ranges_m, ds_m, source_level_db, *, n_steps, settings, window,
                        n_wide, block):
-    t, lo, count, d_alpha, _ = _trace_terms_level(env, settings, source_depth_m, launch, depths_m, ranges_m, ds_m, n_steps,
-                                                  source_level_db)
+    smp, _ = _trace_samples(env, source_depth_m, launch, ranges_m, ds_m, n_steps, settings.min_boundary_amplitude,
+                            settings.ray_chunk, settings.order)
+    t, lo, count, d_alpha = _prepare(env, settings, source_depth_m, launch, smp, depths_m, source_level_db)
     return _summed(env, t, lo, count, d_alpha, depths_m, ranges_m, source_depth_m, settings=settings, window=window,
                    n_wide=n_wide, block=block)

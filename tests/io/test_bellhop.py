@@ -40,7 +40,7 @@ def test_unsupported_option_names_it_and_the_line(tmp_path):
     bad.write_text(text.replace("1             ! NMEDIA", "2             ! NMEDIA"))
     with pytest.raises(AcoustixError, match="line 3: NMEDIA"):
         read_env(bad)
-    bad.write_text(text.replace("'A'           ! RunType", "'C'           ! RunType"))
+    bad.write_text(text.replace("'A'           ! RunType", "'Z'           ! RunType"))
     with pytest.raises(AcoustixError, match="run type"):
         read_env(bad)
 
