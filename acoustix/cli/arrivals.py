@@ -26,7 +26,8 @@ def load_case(path: Path) -> dict:
         fan = np.radians(np.linspace(case.angle_min_deg, case.angle_max_deg, case.n_beams))
         return dict(env=case.environment, source_depth_m=float(case.source_depths_m[0]), ranges_m=case.receiver_ranges_m,
                     depths_m=case.receiver_depths_m, fan=fan, ds_m=case.step_m, n_max=64, min_amp=0.005, order=4, n_steps=0,
-                    frequency_hz=float(case.environment.frequency_hz), rbox_m=case.rbox_m)
+                    frequency_hz=float(case.environment.frequency_hz), rbox_m=case.rbox_m,
+                    source_depths_m=[float(v) for v in case.source_depths_m], bellhop=case)
     if path.suffix == ".toml":
         from acoustix.environment import from_config
         from acoustix.environment.config_bridge import fan_from_config

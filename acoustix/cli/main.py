@@ -15,7 +15,7 @@ import argparse
 import importlib
 import sys
 
-COMMANDS = ("demo", "run", "validate", "arrivals", "rays", "sequence", "analyse", "localise")
+COMMANDS = ("demo", "run", "validate", "arrivals", "rays", "tl", "bellhop", "sequence", "analyse", "localise")
 
 
 def build_parser() -> argparse.ArgumentParser:

@@ -1,0 +1,104 @@
+"""``acoustix tl ENV_OR_CONFIG [--shd OUT.shd] [--plot tl.png]``: transmission loss on the receiver grid."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+# Knot memory of the tracer is n_steps x ray_chunk states: cap the step budget (rays still travelling
+# then stop there, as Bellhop's rays stop at its MaxN steps).
+MAX_TL_STEPS = 16000
+
+
+def add_parser(sub) -> None:
+    p = sub.add_parser("tl", help="transmission loss (coherent / incoherent / semi-coherent beam sums) of a Bellhop .env or an acoustix config")
+    p.add_argument("input", type=Path, help="a Bellhop 2-D .env file or an acoustix config (.toml)")
+    p.add_argument("--shd", type=Path, help="write the field as a Bellhop .shd file")
+    p.add_argument("--plot", type=Path, help="write a TL image here (PNG)")
+    p.add_argument("--npz", type=Path, help="write tl_db, pressure, depths and ranges as .npz")
+    p.add_argument("--coherence", choices=("coherent", "incoherent", "semicoherent"),
+                   help="default: the .env run type (C, I, S), else coherent")
+    p.add_argument("--beam", choices=("hat", "gaussian"), help="default: the .env beam type (G: hat, B: gaussian), else hat")
+    p.add_argument("--step-m", type=float, default=0.0, help="tracer step (default: the file's step or a tenth of the water depth, the longer)")
+    p.set_defaults(func=_main)
+
+
+def tl_step_m(step_m: float, env) -> float:
+    """Tracer step for TL: the file's step, but not below a tenth of the shallowest water depth (Bellhop's
+    default step). RK4 with exactly located boundary events and dense output at the receiver ranges is
+    exact for straight rays and 4th-order otherwise, so Bellhop's fine steps buy nothing here."""
+    import numpy as np
+
+    return max(float(step_m), float(np.min(np.asarray(env.bathymetry.depth_m))) / 10.0)
+
+
+def compute_field(env, source_depth_m: float, fan_rad, depths_m, ranges_m, ds_m: float, *, beam: str = "hat",
+                  coherence: str = "coherent", source_pattern=None):
+    """Field of one source on the grid (host-side assembly around :func:`acoustix.tl.pressure_field`):
+    returns (PressureField, n_steps used)."""
+    import jax
+    import jax.numpy as jnp
+    import numpy as np
+
+    jax.config.update("jax_enable_x64", True)
+    from acoustix.rays.trace import steps_for
+    from acoustix.tl import FieldSettings, pressure_field
+
+    ranges_m = np.asarray(ranges_m, float)
+    depths_m = np.asarray(depths_m, float)
+    pos = ranges_m[ranges_m > 0]
+    r_max = float(pos.max()) if pos.size else 1.0
+    fan = np.asarray(fan_rad, float)
+    n_steps = min(steps_for(env, source_depth_m, r_max, ds_m, float(np.max(np.abs(fan)))), MAX_TL_STEPS)
+    level = None
+    if source_pattern is not None:
+        ang, db = source_pattern
+        level = jnp.asarray(np.interp(np.degrees(fan), ang, db))
+    order = np.argsort(depths_m, kind="stable")
+    f = pressure_field(env, source_depth_m, jnp.asarray(fan), jnp.asarray(depths_m[order]), jnp.asarray(ranges_m), ds_m,
+                       n_steps=n_steps, settings=FieldSettings(beam=beam, coherence=coherence), source_level_db=level)
+    if not np.all(order == np.arange(order.size)):
+        inv = np.argsort(order)
+        f = type(f)(f.pressure[inv], jnp.asarray(depths_m), f.ranges_m, f.source_depth_m, f.frequency_hz)
+    return f, n_steps
+
+
+def _main(args) -> int:
+    import numpy as np
+
+    from acoustix.cli.arrivals import load_case
+    from acoustix.errors import AcoustixError
+
+    case = load_case(args.input)
+    beam, coherence, pattern, title = "hat", "coherent", None, args.input.stem
+    bc = case.get("bellhop")
+    if bc is not None:
+        beam, coherence, pattern, title = bc.beam, bc.coherence, bc.source_pattern, bc.title
+        if bc.receiver_grid == "irregular":
+            raise AcoustixError(f"{args.input}: acoustix tl writes rectilinear grids; use `acoustix bellhop` for an irregular grid")
+    beam = args.beam or beam
+    coherence = args.coherence or coherence
+    if args.step_m < 0:
+        raise AcoustixError(f"--step-m: expected a step > 0 m, got {args.step_m}")
+    ds = args.step_m or tl_step_m(case["ds_m"], case["env"])
+    sources = case.get("source_depths_m", [case["source_depth_m"]])
+    fields = [compute_field(case["env"], float(zs), case["fan"], case["depths_m"], case["ranges_m"], ds, beam=beam,
+                            coherence=coherence, source_pattern=pattern)[0] for zs in sources]
+    p = np.stack([np.asarray(f.pressure) for f in fields])
+    tl = np.stack([np.asarray(f.tl_db) for f in fields])
+    if args.shd:
+        from acoustix.io.shd import write_shd
+
+        write_shd(args.shd, title, case["frequency_hz"], sources, case["depths_m"], case["ranges_m"], p)
+    if args.npz:
+        np.savez(args.npz, tl_db=tl, pressure=p, receiver_depths_m=np.asarray(case["depths_m"]),
+                 receiver_ranges_m=np.asarray(case["ranges_m"]), source_depths_m=np.asarray(sources), frequency_hz=case["frequency_hz"])
+    if args.plot:
+        from acoustix.plotting.tl import plot_tl
+
+        plot_tl(fields[0], env=case["env"], path=args.plot, title=f"{title} ({coherence}, {beam} beams)")
+    finite = tl[np.isfinite(tl)]
+    span = f"TL {finite.min():.1f}..{finite.max():.1f} dB" if finite.size else "no field"
+    outs = [str(x) for x in (args.shd, args.plot, args.npz) if x]
+    print(f"{len(sources)} source(s) x {len(case['depths_m'])} depths x {len(case['ranges_m'])} ranges, {coherence}, {beam} beams, "
+          f"step {ds:g} m: {span}" + (" -> " + ", ".join(outs) if outs else ""))
+    return 0
