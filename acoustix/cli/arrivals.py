@@ -33,7 +33,8 @@ def load_case(path: Path) -> dict:
         case = read_env(path)
         return dict(env=case.environment, source_depth_m=float(case.source_depths_m[0]), ranges_m=case.receiver_ranges_m,
                     depths_m=case.receiver_depths_m, tracer=build.bellhop_tracer_settings(case),
-                    frequency_hz=float(case.environment.frequency_hz), rbox_m=case.rbox_m)
+                    frequency_hz=float(case.environment.frequency_hz), rbox_m=case.rbox_m,
+                    source_depths_m=[float(v) for v in case.source_depths_m], bellhop=case)
     if path.suffix == ".toml":
         import numpy as np
 

@@ -22,7 +22,7 @@ import importlib
 import logging
 import sys
 
-COMMANDS = ("demo", "run", "validate", "arrivals", "rays", "sequence", "analyse", "localise")
+COMMANDS = ("demo", "run", "validate", "arrivals", "rays", "tl", "bellhop", "sequence", "analyse", "localise")
 
 
 def build_parser() -> argparse.ArgumentParser:
