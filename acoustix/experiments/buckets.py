@@ -23,7 +23,7 @@ import math
 
 import numpy as np
 
-__all__ = ["bucket", "pad_fan", "pad_ranges", "bucket_steps"]
+__all__ = ["bucket", "pad_fan", "pad_ranges", "bucket_steps", "bucketed_arrivals_kwargs"]
 
 
 def bucket(n: int, *, minimum: int = 8, per_octave: int = 2) -> int:
@@ -71,3 +71,18 @@ def pad_ranges(ranges_m) -> np.ndarray:
 def bucket_steps(n_steps: int) -> int:
     """A static step budget rounded up to a bucket (4 per octave: at most 19 % more)."""
     return bucket(int(n_steps), minimum=16, per_octave=4)
+
+
+def bucketed_arrivals_kwargs(kwargs: dict, receiver_ranges_m) -> dict:
+    """Keyword arguments of :func:`acoustix.rays.arrivals.receiver_arrivals` / ``grid_arrivals``
+    (e.g. ``TracerSettings.arrivals_kwargs()``) with the fan, the step budget and the sample ranges
+    (every receiver range, ``sample_ranges_m`` if given) padded to bucket sizes."""
+    import jax.numpy as jnp
+
+    out = dict(kwargs)
+    fan = np.asarray(out["launch_angles_rad"])
+    out["launch_angles_rad"] = jnp.asarray(pad_fan(fan, ray_chunk=out.get("ray_chunk", 256)), dtype=jnp.asarray(out["launch_angles_rad"]).dtype)
+    out["n_steps"] = bucket_steps(out["n_steps"])
+    ranges = out.get("sample_ranges_m")
+    out["sample_ranges_m"] = pad_ranges(np.asarray(receiver_ranges_m if ranges is None else ranges, dtype=float))
+    return out

@@ -35,10 +35,14 @@ def x64():
 
 def _case(ranges_m, depths_m, n_rays):
     from acoustix.environment import isovelocity_waveguide
+    from acoustix.experiments.build import TracerSettings
+    from acoustix.rays.trace import steps_for
 
+    env = isovelocity_waveguide(100.0)
     fan = np.radians(np.linspace(-60.0, 60.0, n_rays))
-    return dict(env=isovelocity_waveguide(100.0), source_depth_m=65.0, ranges_m=np.asarray(ranges_m, float),
-                depths_m=np.asarray(depths_m, float), fan=fan, ds_m=5.0, n_max=8, min_amp=0.0, order=4, n_steps=0)
+    n_steps = steps_for(env, 65.0, float(np.max(ranges_m)), 5.0, float(np.max(np.abs(fan))))
+    return dict(env=env, source_depth_m=65.0, ranges_m=np.asarray(ranges_m, float), depths_m=np.asarray(depths_m, float),
+                tracer=TracerSettings(fan, 5.0, n_steps, n_max=8, order=4, min_boundary_amplitude=0.0))
 
 
 def test_similar_case_reuses_the_compiled_tracer_and_padding_changes_nothing(x64):
