@@ -33,6 +33,10 @@ def pytest_configure(config):
             folder = tempfile.mkdtemp(prefix="acoustix-test-jax-cache-")
             setattr(config, _OWNED_CACHE, folder)
         os.environ[CACHE_DIR_ENV] = str(Path(folder).absolute())
+        # stage lines ("acoustix: tracing ... ") appear only when a stage passes 2 s, which depends on
+        # the machine's load: off for the suite, so output checks are deterministic; the tests of the
+        # feedback itself set ACOUSTIX_PROGRESS explicitly
+        os.environ.setdefault("ACOUSTIX_PROGRESS", "0")
     enable_compilation_cache(os.environ[CACHE_DIR_ENV])
 
 
