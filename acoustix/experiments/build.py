@@ -26,7 +26,6 @@ the builders create arrays at the precision in force.
 
 from __future__ import annotations
 
-import dataclasses
 import math
 from dataclasses import dataclass
 
@@ -120,7 +119,8 @@ def step_budget(env: Environment, source_depth_m: float, ds_m: float, max_angle_
     ``ds_m``: enough to reach ``max_range_m`` (:func:`acoustix.rays.trace.steps_for`: the slowest
     horizontal progress, every boundary hit, sound-speed node and bathymetry vertex), or, with
     ``max_delay_s``, enough arc length for ``max_delay_s`` of travel at the fastest sound speed of
-    the water column plus one step per boundary hit (:func:`acoustix.localisation.exhaustive.fan_steps`). Exactly one of the two is given."""
+    the water column plus one step per boundary hit (:func:`acoustix.localisation.exhaustive.fan_steps`).
+    Exactly one of the two is given. Host-side (concrete numbers)."""
     if (max_range_m is None) == (max_delay_s is None):
         raise ValueError("step_budget: give exactly one of max_range_m and max_delay_s")
     if max_range_m is not None:

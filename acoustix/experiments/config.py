@@ -84,22 +84,16 @@ class SourceConfig:
     depth_m: float = setting(65.0, unit="m", gt=0, doc="Transmitter depth, below the surface and above the bottom")
 
 
+def _grid_axis(start_m: float, stop_m: float, doc: str):
+    """A receiver-grid axis setting defaulting to ``start_m..stop_m`` in 2 m steps."""
+    return setting(default_factory=lambda: schema._parse_axis({"start": start_m, "stop": stop_m, "step": 2.0}, "", None),
+                   unit="m", ge=0, doc=doc, sweepable=False)
+
+
 @dataclass(frozen=True)
 class ReceiversConfig:
-    ranges_m: Axis | None = setting(
-        default_factory=lambda: schema._parse_axis({"start": 50.0, "stop": 200.0, "step": 2.0}, "", None),
-        unit="m",
-        ge=0,
-        doc="Receiver grid ranges: a list, or {start, stop, step} (stop included) or {start, stop, num}",
-        sweepable=False,
-    )
-    depths_m: Axis | None = setting(
-        default_factory=lambda: schema._parse_axis({"start": 10.0, "stop": 90.0, "step": 2.0}, "", None),
-        unit="m",
-        ge=0,
-        doc="Receiver grid depths (same forms as ranges_m); the grid is depth-major like Bellhop's",
-        sweepable=False,
-    )
+    ranges_m: Axis | None = _grid_axis(50.0, 200.0, "Receiver grid ranges: a list, or {start, stop, step} (stop included) or {start, stop, num}")
+    depths_m: Axis | None = _grid_axis(10.0, 90.0, "Receiver grid depths (same forms as ranges_m); the grid is depth-major like Bellhop's")
     positions_m: tuple[tuple[float, float], ...] | None = setting(
         None,
         unit="m",

@@ -131,10 +131,10 @@ class ExhaustiveSettings:
     mirror_separation_m: a second complete set this far from the first is reported as an alternative;
     offset_step_s: spacing of the candidate emission times in unsynchronised mode (None: ``2 d_t``)."""
 
-    intersection_threshold_m: jnp.ndarray = 3.0
-    delay_threshold_s: jnp.ndarray = 1e-3 / 3.0
-    mirror_separation_m: jnp.ndarray = 10.0
-    offset_step_s: jnp.ndarray | None = None
+    intersection_threshold_m: jnp.ndarray | float = 3.0
+    delay_threshold_s: jnp.ndarray | float = 1e-3 / 3.0
+    mirror_separation_m: jnp.ndarray | float = 10.0
+    offset_step_s: jnp.ndarray | float | None = None
 
 
 @jax.tree_util.register_dataclass

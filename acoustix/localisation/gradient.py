@@ -90,13 +90,13 @@ class GradientSettings:
         unsynchronised: static; estimate the emission time jointly with the position.
     """
 
-    sigma_s: jnp.ndarray = 1e-6
-    gate_sigmas: jnp.ndarray = 5.0
-    coarse_cap_s: jnp.ndarray = 5e-3
-    anneal_start_s: jnp.ndarray = 2e-3
-    start_separation_m: jnp.ndarray = 10.0
-    merge_distance_m: jnp.ndarray = 0.5
-    ambiguity_cost_margin: jnp.ndarray = 6.0
+    sigma_s: jnp.ndarray | float = 1e-6
+    gate_sigmas: jnp.ndarray | float = 5.0
+    coarse_cap_s: jnp.ndarray | float = 5e-3
+    anneal_start_s: jnp.ndarray | float = 2e-3
+    start_separation_m: jnp.ndarray | float = 10.0
+    merge_distance_m: jnp.ndarray | float = 0.5
+    ambiguity_cost_margin: jnp.ndarray | float = 6.0
     n_starts: int = dataclasses.field(default=4, metadata=_static)
     n_iterations: int = dataclasses.field(default=20, metadata=_static)
     max_outliers: int = dataclasses.field(default=1, metadata=_static)

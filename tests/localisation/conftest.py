@@ -1,16 +1,12 @@
-"""These tests compare against closed forms at float64 precision. Other test files (run earlier in the
-same pytest-xdist worker) may switch JAX to float32, so x64 is set per module and per test, not at
-import time."""
+"""These tests compare against closed forms at float64 precision. ``jax.enable_x64`` is a context
+(scoped, restored on exit), so the module and its module-scoped fixtures run in float64 whatever other
+test files in the same worker set globally, and nothing set here leaks out."""
 
 import jax
 import pytest
 
 
 @pytest.fixture(scope="module", autouse=True)
-def x64_module():
-    jax.config.update("jax_enable_x64", True)
-
-
-@pytest.fixture(autouse=True)
-def x64(x64_module):
-    jax.config.update("jax_enable_x64", True)
+def x64():
+    with jax.enable_x64(True):
+        yield

@@ -21,7 +21,7 @@ import numpy as np
 _JOB_MODULES = ("acoustix.experiments.jobs.arrivals", "acoustix.experiments.jobs.signal_study", "acoustix.experiments.jobs.localise")
 _REGISTRY: dict[str, "Job"] = {}
 
-__all__ = ["Job", "PointResult", "get_job", "job_names", "register"]
+__all__ = ["Job", "PointResult", "get_job", "job_names", "per_config_cache", "register"]
 
 
 @dataclass(frozen=True)
@@ -58,6 +58,27 @@ class Job:
     summarise: Callable[[Any, list[PointResult]], dict]
     figures: Callable[[Any, list[PointResult], Path], list[str]] | None = None
     report: Callable[[dict], str] | None = None
+
+
+def per_config_cache(max_entries: int):
+    """Decorator: memoise a function of a config by the config's hash (configs hold dicts, so they are
+    not hashable themselves); chunks of one sweep point then share what it builds (compiled models,
+    traced fans, templates). The store is emptied when it holds more than ``max_entries``."""
+
+    def decorate(fn):
+        store: dict = {}
+
+        def wrapper(cfg):
+            key = cfg.hash()
+            if key not in store:
+                if len(store) > max_entries:
+                    store.clear()
+                store[key] = fn(cfg)
+            return store[key]
+
+        return wrapper
+
+    return decorate
 
 
 def register(job: Job) -> Job:

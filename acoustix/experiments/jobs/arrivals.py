@@ -171,15 +171,5 @@ def _report(summary: dict) -> str:
     return "\n".join(lines)
 
 
-JOB = register(
-    Job(
-        name="arrivals",
-        summary="eigenray delays, angles and bounce counts for every receiver",
-        n_items=_n_items,
-        compute=_compute,
-        table=_table,
-        summarise=_summarise,
-        figures=_figures,
-        report=_report,
-    )
-)
+JOB = register(Job("arrivals", "eigenray delays, angles and bounce counts for every receiver",
+                   _n_items, _compute, _table, _summarise, _figures, _report))

@@ -23,7 +23,7 @@ import numpy as np
 
 from acoustix.errors import ConfigError
 from acoustix.experiments import build
-from acoustix.experiments.jobs import Job, PointResult, register
+from acoustix.experiments.jobs import Job, PointResult, per_config_cache, register
 
 # Thesis Table 7.1 (ds m, ray_amount) -> its row: fail %, max (r, z) solved, mean e_r, mean e_z,
 # max e_r, max e_z (m), mean time per fix (s).
@@ -109,20 +109,8 @@ def observations(cfg, idx: np.ndarray):
     return np.where(mask, obs, 0.0), mask, path_mask, true
 
 
-def _cached(fn):
-    """Memoise per config (configs hold dicts, so key on their hash): chunks of a point share the
-    compiled model and, for the exhaustive localiser, the traced fan."""
-    store: dict = {}
-
-    def wrapper(cfg):
-        key = cfg.hash()
-        if key not in store:
-            if len(store) > 8:
-                store.clear()
-            store[key] = fn(cfg)
-        return store[key]
-
-    return wrapper
+# chunks of a point share the compiled model and, for the exhaustive localiser, the traced fan
+_cached = per_config_cache(max_entries=8)
 
 
 @_cached
@@ -363,15 +351,5 @@ def _report(summary: dict) -> str:
     return "\n".join(lines)
 
 
-JOB = register(
-    Job(
-        name="localise",
-        summary="gradient-refined and exhaustive (thesis 7.1) localisers on every receiver, with noise/dropped/spurious/unsynchronised scenarios",
-        n_items=_n_items,
-        compute=_compute,
-        table=_table,
-        summarise=_summarise,
-        figures=_figures,
-        report=_report,
-    )
-)
+JOB = register(Job("localise", "gradient-refined and exhaustive (thesis 7.1) localisers on every receiver, with noise/dropped/spurious/unsynchronised scenarios",
+                   _n_items, _compute, _table, _summarise, _figures, _report))

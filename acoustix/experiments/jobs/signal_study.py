@@ -26,7 +26,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from acoustix.experiments.jobs import Job, PointResult, register
+from acoustix.experiments.jobs import Job, PointResult, per_config_cache, register
 from acoustix.signals import channel, codes, modulation, receiver
 
 
@@ -71,17 +71,9 @@ def _check(cfg) -> None:
             raise ConfigError(str(exc), key=f"signal_study.codes[{i}]") from None
 
 
-_SETUP_CACHE: dict[str, tuple] = {}
-
-
+@per_config_cache(max_entries=4)
 def _setup(cfg):
-    """Cached by config hash (configs hold dicts, so they are not hashable themselves)."""
-    key = cfg.hash()
-    if key not in _SETUP_CACHE:
-        if len(_SETUP_CACHE) > 4:
-            _SETUP_CACHE.clear()
-        _SETUP_CACHE[key] = _build(cfg)
-    return _SETUP_CACHE[key]
+    return _build(cfg)
 
 
 def _build(cfg):
@@ -311,15 +303,5 @@ def _report(summary: dict) -> str:
     return "\n".join(lines)
 
 
-JOB = register(
-    Job(
-        name="signal_study",
-        summary="thesis ch. 5: codes x BFSK/BPSK, four delayed copies; table + Monte-Carlo detection vs SNR",
-        n_items=_n_items,
-        compute=_compute,
-        table=_table,
-        summarise=_summarise,
-        figures=_figures,
-        report=_report,
-    )
-)
+JOB = register(Job("signal_study", "thesis ch. 5: codes x BFSK/BPSK, four delayed copies; table + Monte-Carlo detection vs SNR",
+                   _n_items, _compute, _table, _summarise, _figures, _report))
