@@ -19,15 +19,14 @@ from pathlib import Path
 def add_parser(sub) -> None:
     import argparse
 
+    from acoustix.cli.sequence import add_register_options
+
     p = sub.add_parser("analyse", help="spectrum, correlation and detected arrivals of a WAV recording",
                        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("recording", type=Path, help="WAV file (mono or multichannel; 8/16/24/32-bit PCM or float)")
     p.add_argument("--config", type=Path, help="take the [signal] section of this config as defaults")
     p.add_argument("--code", choices=("square", "mls", "gold", "kasami"), help="code family (default gold)")
-    p.add_argument("--taps", help="polynomial exponents, e.g. 5,2")
-    p.add_argument("--taps2", help="Gold second polynomial, e.g. 5,4,3,2")
-    p.add_argument("--seed", help="first register's seed, e.g. 01110")
-    p.add_argument("--seed2", help="second register's seed")
+    add_register_options(p, taps_default="the config's, else 5,2", taps2_default="the preferred partner of --taps, else the config's")
     p.add_argument("--member", type=int, help="Kasami set member")
     p.add_argument("--allow-non-preferred", action="store_true", help="Gold: accept a non-preferred pair (thesis pair)")
     p.add_argument("--n-chips", type=int, help="chips transmitted (default 100)")

@@ -12,6 +12,14 @@ import logging
 import warnings
 
 
+def add_register_options(p, *, taps_default: str, taps2_default: str) -> None:
+    """--taps, --taps2, --seed, --seed2: a code's shift registers (shared with ``acoustix analyse``)."""
+    p.add_argument("--taps", help=f"polynomial exponents, e.g. 5,2 for x^5+x^2+1 (default: {taps_default})")
+    p.add_argument("--taps2", help=f"Gold: the second polynomial, e.g. 5,4,3,2 (default: {taps2_default})")
+    p.add_argument("--seed", help="initial register stages s[0]..s[n-1], e.g. 01110 (default 0...01)")
+    p.add_argument("--seed2", help="Gold: the second register's seed")
+
+
 def add_parser(sub) -> None:
     import argparse
 
@@ -22,10 +30,7 @@ def add_parser(sub) -> None:
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
     p.add_argument("kind", choices=("mls", "gold", "kasami", "square"), help="code family")
-    p.add_argument("--taps", help="polynomial exponents, e.g. 5,2 for x^5+x^2+1 (default: from --degree)")
-    p.add_argument("--taps2", help="Gold: the second polynomial, e.g. 5,4,3,2 (default: the preferred partner)")
-    p.add_argument("--seed", help="initial register stages s[0]..s[n-1], e.g. 01110 (default 0...01)")
-    p.add_argument("--seed2", help="Gold: the second register's seed")
+    add_register_options(p, taps_default="from --degree", taps2_default="the preferred partner")
     p.add_argument("--degree", type=int, help="degree when --taps is not given (default 5; Kasami 6)")
     p.add_argument("--n-chips", type=int, help="number of chips (default: one period; square: 100)")
     p.add_argument("--member", type=int, default=0, help="Kasami: which sequence of the small set (default 0)")

@@ -41,7 +41,7 @@ from acoustix.localisation.models import EigenrayDelayModel, ImageDelayModel
 from acoustix.rays.trace import steps_for
 
 __all__ = [
-    "EIGENRAY_MODEL_RAYS", "EIGENRAY_MODEL_SPAN_DEG", "EIGENRAY_MODEL_SLOTS", "TracerSettings", "bellhop_delay_model",
+    "EIGENRAY_MODEL_RAYS", "EIGENRAY_MODEL_SPAN_DEG", "EIGENRAY_MODEL_SLOTS", "TracerSettings", "bellhop_delay_model", "boundary_pair",
     "bellhop_search_box", "bellhop_tracer_settings", "delay_model", "eigenray_delay_model", "environment", "exhaustive_fan",
     "exhaustive_settings", "gradient_settings", "image_delay_model", "image_model_applies", "launch_angles_rad", "search_box",
     "step_budget", "tracer_settings",
@@ -94,8 +94,7 @@ def environment(cfg) -> Environment:
         bathy = bathymetry.piecewise_linear(np.asarray(b.ranges_m) - cfg.source.range_m, np.asarray(b.depths_m))
     else:
         bathy = e.water_depth_m
-    surface = boundaries.boundary(e.surface.kind, wind_speed_m_s=e.surface.wind_speed_m_s)
-    bottom = boundaries.boundary(e.bottom.kind, e.bottom.sound_speed_m_s, e.bottom.density_g_cm3, e.bottom.attenuation_db_per_wavelength)
+    surface, bottom = boundary_pair(cfg)
     if e.absorption == "thorp":
         alpha = float(absorption.thorp_db_per_km(e.frequency_hz))
     elif e.absorption == "francois-garrison":
@@ -103,6 +102,14 @@ def environment(cfg) -> Environment:
     else:
         alpha = 0.0
     return make_environment(prof, bathy, surface, bottom, e.frequency_hz, alpha)
+
+
+def boundary_pair(cfg) -> tuple[boundaries.Boundary, boundaries.Boundary]:
+    """(surface, bottom) :class:`~acoustix.environment.boundaries.Boundary` of ``cfg.environment``."""
+    e = cfg.environment
+    surface = boundaries.boundary(e.surface.kind, wind_speed_m_s=e.surface.wind_speed_m_s)
+    bottom = boundaries.boundary(e.bottom.kind, e.bottom.sound_speed_m_s, e.bottom.density_g_cm3, e.bottom.attenuation_db_per_wavelength)
+    return surface, bottom
 
 
 def launch_angles_rad(cfg) -> np.ndarray:

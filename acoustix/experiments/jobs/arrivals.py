@@ -66,15 +66,14 @@ def _compute(cfg, idx: np.ndarray) -> dict[str, np.ndarray]:
 
 def _image_amplitude(cfg, length, arrival_rad, n_s, n_b):
     """Spherical spreading 1/L times the plane-wave reflection coefficients (Jensen et al. 2011, 3.2)."""
-    from acoustix.environment.boundaries import boundary, reflection_coefficient
+    from acoustix.environment.boundaries import reflection_coefficient
+    from acoustix.experiments.build import boundary_pair
 
     e = cfg.environment
     graze = np.abs(arrival_rad)
-    b = e.bottom
-    rb = np.asarray(reflection_coefficient(boundary(b.kind, b.sound_speed_m_s, b.density_g_cm3, b.attenuation_db_per_wavelength),
-                                           graze, e.sound_speed_m_s, e.frequency_hz))
-    rs = np.asarray(reflection_coefficient(boundary(e.surface.kind, wind_speed_m_s=e.surface.wind_speed_m_s), graze,
-                                           e.sound_speed_m_s, e.frequency_hz))
+    surface, bottom = boundary_pair(cfg)
+    rb = np.asarray(reflection_coefficient(bottom, graze, e.sound_speed_m_s, e.frequency_hz))
+    rs = np.asarray(reflection_coefficient(surface, graze, e.sound_speed_m_s, e.frequency_hz))
     a = rb**n_b * rs**n_s / length
     return np.abs(a), np.angle(rs) * n_s + np.angle(rb) * n_b
 
