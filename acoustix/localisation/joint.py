@@ -32,6 +32,16 @@ around the best (as :func:`~acoustix.localisation.gradient.localise_one`). Many 
 ping is then re-localised in the jointly estimated environment (where its residuals are back at the
 noise level, so the gate and the mirror test work again) and the multi-ping fit is polished from there.
 
+**Exact rivals and the prior.** One ping of the image model has discrete *exact* alternative solutions:
+with the observed delays relabelled among the paths, another (range, depth, sound speed, water depth)
+reproduces them to rounding (in the thesis box, e.g. a receiver at (140, 30) m in 1510 m/s, 101 m water
+is matched exactly by (128.2, 33.0) m in 1382 m/s, 92.5 m water). Noise then picks one at random, and
+more paths do not remove them. Their oceans are far from any plausible one, so a weak prior (tens of
+m/s, metres) decides for the right one while moving a well-determined estimate by a negligible amount;
+candidates compete on data plus prior chi-square, and a rival within ``ambiguity_cost_margin`` is
+flagged (``ambiguous``) and returned (``alt_*``). Several pings at different positions share no rival
+(each ping's rival ocean differs), so a multi-ping fit resolves them without a prior.
+
 **Verdict.** As the gradient localiser, plus: the fit is *identifiable* only if the Fisher information
 of all unknowns (:mod:`acoustix.localisation.identifiability`) has full numerical rank and a condition
 number below ``max_condition``; otherwise the parameters cannot be separated by these delays, and the
@@ -228,6 +238,9 @@ class JointFix:
         null_direction [P * n_pos + K]: the least-determined combination (unit vector in the scaled
             parameters, positions first ping by ping, then the environment).
         ambiguous [P] bool: a distinct second basin explains the ping's delays almost as well.
+        alt_range_m, alt_depth_m, alt_cost [P]; alt_environment [K]: the best distinct rival basin
+            (NaN where there is none); alt_cost includes the prior's chi-square.
+        prior_cost []: the prior's chi-square ``sum ((p - p_nominal) / prior_std)^2`` at the fix.
     """
 
     range_m: jnp.ndarray
@@ -246,6 +259,11 @@ class JointFix:
     condition_number: jnp.ndarray
     null_direction: jnp.ndarray
     ambiguous: jnp.ndarray
+    alt_range_m: jnp.ndarray
+    alt_depth_m: jnp.ndarray
+    alt_cost: jnp.ndarray
+    alt_environment: jnp.ndarray
+    prior_cost: jnp.ndarray
 
 
 @jax.tree_util.register_dataclass
@@ -423,16 +441,21 @@ def _assess_joint(param, st: GradientSettings, js: JointSettings, observed_s, ob
     nan = jnp.asarray(jnp.nan, jac.dtype)
     env_cov = jnp.where(identifiable, env_cov, nan)
     pos_cov = jnp.where(identifiable, pos_cov[:, :2, :2], nan)
-    return cost, n_in, n_obs, pos_cov, known_cov[:, :2, :2], env_cov, ok, identifiable, ident
+    prior_cost = jnp.sum(prior_info * (p - param.nominal()) ** 2)
+    return cost, n_in, n_obs, pos_cov, known_cov[:, :2, :2], env_cov, ok, identifiable, ident, prior_cost
 
 
-def _joint_fix(param, st, js, observed_s, observed_mask, pos, p, pred, valid, jac, ambiguous):
-    cost, n_in, n_obs, pos_cov, known_cov, env_cov, ok, identifiable, ident = _assess_joint(
+def _joint_fix(param, st, js, observed_s, observed_mask, pos, p, pred, valid, jac, ambiguous, alt=None):
+    if alt is None:
+        nan = jnp.full(pos.shape[0], jnp.nan, pos.dtype)
+        alt = (nan, nan, nan, jnp.full(p.shape, jnp.nan, p.dtype))
+    cost, n_in, n_obs, pos_cov, known_cov, env_cov, ok, identifiable, ident, prior_cost = _assess_joint(
         param, st, js, observed_s, observed_mask, pos, p, pred, valid, jac)
     return JointFix(range_m=pos[:, 0], depth_m=pos[:, 1], emission_s=pos[:, 2], environment=p, environment_covariance=env_cov,
                     covariance_m2=pos_cov, covariance_known_m2=known_cov, cost=cost, n_inliers=n_in, n_observed=n_obs, converged=ok,
                     identifiable=identifiable, rank=ident.rank, condition_number=ident.condition_number,
-                    null_direction=ident.null_direction, ambiguous=ambiguous)
+                    null_direction=ident.null_direction, ambiguous=ambiguous, alt_range_m=alt[0], alt_depth_m=alt[1],
+                    alt_cost=alt[2], alt_environment=alt[3], prior_cost=prior_cost)
 
 
 def _prepare(observed_s, observed_mask):
@@ -473,8 +496,10 @@ def joint_localise_one(param, box: SearchBox, st: GradientSettings, js: JointSet
         return _refine_joint(param, box, st, obs1, mask1, t[None], p0, st.n_iterations)
 
     def assess(pos, p, pred, valid, jac):
-        c, n_in, _, _, _, _, ok, _, _ = _assess_joint(param, st, js, obs1, mask1, pos, p, pred, valid, jac)
-        return c[0], n_in[0], ok[0]
+        # candidates compete on data plus prior chi-square (the prior is what rules out the exact
+        # rival solutions of a single ping, see the module docstring)
+        c, n_in, _, _, _, _, ok, _, _, prior = _assess_joint(param, st, js, obs1, mask1, pos, p, pred, valid, jac)
+        return c[0] + prior, n_in[0], ok[0]
 
     h = 0.5 * st.start_separation_m
     ring = jnp.resize(jnp.asarray([[0.0, 1.0, 0.0], [0.0, -1.0, 0.0], [1.0, 0.0, 0.0], [-1.0, 0.0, 0.0]]), (st.n_starts, 3)) * h
@@ -495,9 +520,13 @@ def joint_localise_one(param, box: SearchBox, st: GradientSettings, js: JointSet
     best = jnp.argmin(score)
     # a distinct converged rival (farther than merge distance) within the margin: ambiguous
     d2 = (pos[:, 0, 0] - pos[best, 0, 0]) ** 2 + (pos[:, 0, 1] - pos[best, 0, 1]) ** 2
-    rival = ok & (d2 > st.merge_distance_m**2) & (cost <= cost[best] + st.ambiguity_cost_margin)
-    ambiguous = ok[best] & jnp.any(rival)
-    return _joint_fix(param, st, js, obs1, mask1, pos[best], p[best], pred[best], valid[best], jac[best], ambiguous[None])
+    distinct = ok & (d2 > st.merge_distance_m**2)
+    ambiguous = ok[best] & jnp.any(distinct & (cost <= cost[best] + st.ambiguity_cost_margin))
+    k = jnp.argmin(jnp.where(distinct, cost, jnp.inf))
+    has = jnp.any(distinct)
+    na = lambda a: jnp.where(has, a, jnp.nan)  # noqa: E731
+    alt = (na(pos[k, :, 0]), na(pos[k, :, 1]), na(cost[k][None]), na(p[k]))
+    return _joint_fix(param, st, js, obs1, mask1, pos[best], p[best], pred[best], valid[best], jac[best], ambiguous[None], alt)
 
 
 joint_localise_one_jit = jax.jit(joint_localise_one)
@@ -563,7 +592,10 @@ def joint_localise_pings(param, box: SearchBox, st: GradientSettings, js: JointS
     pos1 = jnp.where(use[:, None], jnp.stack([fix.range_m[:, 0], fix.depth_m[:, 0], fix.emission_s[:, 0]], axis=1),
                      jnp.stack([first.range_m, first.depth_m, first.emission_s], axis=1))
     final = _jit_refine_pings(param, box, st, js, observed_s, observed_mask, pos1, first.environment)
-    return dataclasses.replace(final, ambiguous=fix.ambiguous & use)
+    second = fix.valid[:, 1]
+    na = lambda a: jnp.where(second, a, jnp.nan)  # noqa: E731
+    return dataclasses.replace(final, ambiguous=fix.ambiguous & use, alt_range_m=na(fix.range_m[:, 1]), alt_depth_m=na(fix.depth_m[:, 1]),
+                               alt_cost=na(fix.cost[:, 1]), alt_environment=final.environment)
 
 
 _jit_refine_pings = jax.jit(joint_refine_pings)
