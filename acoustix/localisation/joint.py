@@ -211,7 +211,11 @@ class ProfileParametrisation:
 def image_parametrisation(model, names=("sound_speed", "water_depth"), prior_std=None) -> ImageParametrisation:
     """An :class:`ImageParametrisation`; ``prior_std`` [K] or None (no prior)."""
     names = tuple(names)
-    std = jnp.full(len(names), jnp.inf) if prior_std is None else jnp.asarray(prior_std, dtype=float)
+    # a concrete, strongly typed array either way (a weakly typed one would recompile every user)
+    std = np.full(len(names), np.inf) if prior_std is None else np.asarray(prior_std, dtype=float)
+    if std.shape != (len(names),):
+        raise ValueError(f"image_parametrisation: expected {len(names)} prior stds (one per {names}), got {std.shape}")
+    std = jnp.asarray(std, dtype=jnp.result_type(float))
     return ImageParametrisation(model=model, prior_std=std, names=names)
 
 

@@ -48,10 +48,20 @@ def batch(rows):
     return jnp.asarray(obs), jnp.ones(obs.shape, bool)
 
 
+_batch = jax.jit(J.joint_localise_batch, static_argnames=("batch_size",))
+# one compiled program each (eagerly, every small operation would be compiled on its own)
+_jacobian = jax.jit(J.delays_and_joint_jacobian)
+_fisher = jax.jit(joint_fisher)
+_schur = jax.jit(schur_covariance)
+_ident = jax.jit(identifiability_of)
+
+
 @pytest.fixture(scope="module")
 def fit():
-    f = jax.jit(J.joint_localise_batch, static_argnames=("batch_size",))
-    return lambda obs, mask, st: f(nominal_param(), BOX, st, J.JointSettings(), obs, mask, batch_size=16)
+    def run(obs, mask, st, param=None):
+        param = nominal_param() if param is None else param
+        return jax.tree_util.tree_map(np.asarray, _batch(param, BOX, st, J.JointSettings(), obs, mask, batch_size=16))
+    return run
 
 
 RECEIVERS = [(60.0, 15.0), (120.0, 40.0), (190.0, 88.0), (100.0, 64.0), (75.0, 80.0), (160.0, 25.0)]
@@ -59,7 +69,7 @@ RECEIVERS = [(60.0, 15.0), (120.0, 40.0), (190.0, 88.0), (100.0, 64.0), (75.0, 8
 
 def test_recovers_position_and_ocean_from_exact_delays(fit):
     obs, mask = batch([exact_delays(r, z) for r, z in RECEIVERS])
-    fx = jax.tree_util.tree_map(np.asarray, fit(obs, mask, settings()))
+    fx = fit(obs, mask, settings())
     n = len(RECEIVERS)
     r, z = np.array(RECEIVERS).T
     assert fx.converged[:n, 0].all()
@@ -77,8 +87,7 @@ def test_single_ping_rival_ocean_is_exact_without_prior(fit):
     explains them to rounding. Without a prior the fix reports it as ambiguous; with the weak prior
     the right ocean wins."""
     obs, mask = batch([exact_delays(140.0, 30.0)])
-    f = jax.jit(J.joint_localise_batch, static_argnames=("batch_size",))
-    fx = jax.tree_util.tree_map(np.asarray, f(nominal_param(prior_std=None), BOX, settings(), J.JointSettings(), obs, mask, batch_size=16))
+    fx = fit(obs, mask, settings(), nominal_param(prior_std=None))
     assert fx.ambiguous[0, 0]
     sols = {(round(float(fx.range_m[0, 0]), 1), round(float(fx.environment[0, 0]))), (round(float(fx.alt_range_m[0, 0]), 1), round(float(fx.alt_environment[0, 0])))}
     assert (140.0, 1510) in sols and len(sols) == 2
@@ -86,7 +95,7 @@ def test_single_ping_rival_ocean_is_exact_without_prior(fit):
     rival_pos = (fx.alt_range_m[0, 0], fx.alt_depth_m[0, 0]) if round(float(fx.range_m[0, 0]), 1) == 140.0 else (fx.range_m[0, 0], fx.depth_m[0, 0])
     # independent check of the rival with the closed form: same sorted delays to 1 ns
     np.testing.assert_allclose(np.sort(exact_delays(*rival_pos, c=rival_env[0], D=rival_env[1])), np.sort(exact_delays(140.0, 30.0)), atol=1e-9)
-    with_prior = jax.tree_util.tree_map(np.asarray, fit(obs, mask, settings()))
+    with_prior = fit(obs, mask, settings())
     assert abs(with_prior.range_m[0, 0] - 140.0) < 1e-3 and abs(with_prior.environment[0, 0] - C_TRUE) < 0.01
 
 
@@ -97,7 +106,7 @@ def test_crlb_matches_monte_carlo_rmse(fit):
     rng = np.random.default_rng(7)
     true = exact_delays(r0, z0)
     obs, mask = batch([true + rng.normal(0.0, SIGMA, 5) for _ in range(N_ROWS)])
-    fx = jax.tree_util.tree_map(np.asarray, fit(obs, mask, settings()))
+    fx = fit(obs, mask, settings())
     assert fx.converged.all()
     bound_c = np.sqrt(np.median(fx.environment_covariance[:, 0, 0]))
     bound_pos = np.sqrt(np.median(fx.covariance_m2[:, 0, 0, 0] + fx.covariance_m2[:, 0, 1, 1]))
@@ -113,7 +122,7 @@ def test_fisher_matches_finite_differences():
     param = nominal_param()
     r, z = 130.0, 55.0
     p = param.nominal()
-    d, valid, jac = J.delays_and_joint_jacobian(param, p, r, z)
+    d, valid, jac = _jacobian(param, p, r, z)
     x0 = np.array([r, z, 1500.0, 100.0])
     fd = np.zeros((5, 4))
     for i in range(4):
@@ -124,10 +133,10 @@ def test_fisher_matches_finite_differences():
     order = np.argsort(np.asarray(d))
     fd = fd[np.argsort(exact_delays(r, z, c=1500.0, D=100.0))]
     jac = np.asarray(jac)[order]
-    F = np.asarray(joint_fisher(jnp.asarray(jac[None, :, :2]), jnp.asarray(jac[None, :, 2:]), jnp.ones((1, 5)), SIGMA))
+    F = np.asarray(_fisher(jnp.asarray(jac[None, :, :2]), jnp.asarray(jac[None, :, 2:]), jnp.ones((1, 5)), SIGMA))
     F_fd = fd.T @ fd / SIGMA**2
     np.testing.assert_allclose(F, F_fd, rtol=1e-6)
-    pos_cov, known, env_cov = schur_covariance(jnp.asarray(jac[None, :, :2]), jnp.asarray(jac[None, :, 2:]), jnp.ones((1, 5)), SIGMA)
+    pos_cov, known, env_cov = _schur(jnp.asarray(jac[None, :, :2]), jnp.asarray(jac[None, :, 2:]), jnp.ones((1, 5)), SIGMA)
     inv = np.linalg.inv(F_fd)
     np.testing.assert_allclose(np.asarray(pos_cov[0]), inv[:2, :2], rtol=1e-5)
     np.testing.assert_allclose(np.asarray(env_cov), inv[2:, 2:], rtol=1e-5)
@@ -140,20 +149,20 @@ def test_inseparable_parameters_are_reported():
     direction is that scaling (components proportional to r, z, c, D, zs in unscaled units)."""
     param = nominal_param(("sound_speed", "water_depth", "source_depth"), None)
     r, z = 120.0, 40.0
-    _, _, jac = J.delays_and_joint_jacobian(param, param.nominal(), r, z)
+    _, _, jac = _jacobian(param, param.nominal(), r, z)
     Jp, Je = jac[None, :, :2], jac[None, :, 2:]
-    ident = identifiability_of(Jp, Je, jnp.ones((1, 5)), SIGMA)
+    ident = _ident(Jp, Je, jnp.ones((1, 5)), SIGMA)
     assert int(ident.rank) == 4
     assert not np.isfinite(float(ident.condition_number))
     # back to unscaled units: the null vector is proportional to (r, z, c, D, zs)
-    F = np.asarray(joint_fisher(Jp, Je, jnp.ones((1, 5)), SIGMA))
+    F = np.asarray(_fisher(Jp, Je, jnp.ones((1, 5)), SIGMA))
     v = np.asarray(ident.null_direction) / np.sqrt(np.diag(F))
     expected = np.array([r, z, 1500.0, 100.0, ZS])
     np.testing.assert_allclose(v / v[2], expected / expected[2], rtol=1e-4)
     names = ["range_m", "depth_m", "sound_speed", "water_depth", "source_depth"]
     assert {n for n, _ in describe_null_direction(ident.null_direction, names)} >= {"sound_speed", "water_depth"}
     # without the source depth the same delays separate everything
-    ok = identifiability_of(Jp, Je[..., :2], jnp.ones((1, 5)), SIGMA)
+    ok = _ident(Jp, Je[..., :2], jnp.ones((1, 5)), SIGMA)
     assert int(ok.rank) == 4 and float(ok.condition_number) < 1e6
 
 
@@ -176,7 +185,7 @@ def test_multi_ping_environment_shares_information():
     np.testing.assert_allclose(fx.range_m, r, atol=0.2)
     np.testing.assert_allclose(fx.depth_m, z, atol=0.2)
     # 1/sqrt(N) for N copies of one ping's geometry: the Schur complement of N identical blocks
-    _, _, jac = J.delays_and_joint_jacobian(param, param.nominal(), 120.0, 40.0)
-    one = schur_covariance(jac[None, :, :2], jac[None, :, 2:], jnp.ones((1, 5)), SIGMA)[2]
-    many = schur_covariance(jnp.tile(jac[None, :, :2], (9, 1, 1)), jnp.tile(jac[None, :, 2:], (9, 1, 1)), jnp.ones((9, 5)), SIGMA)[2]
+    _, _, jac = _jacobian(param, param.nominal(), 120.0, 40.0)
+    one = _schur(jac[None, :, :2], jac[None, :, 2:], jnp.ones((1, 5)), SIGMA)[2]
+    many = _schur(jnp.tile(jac[None, :, :2], (9, 1, 1)), jnp.tile(jac[None, :, 2:], (9, 1, 1)), jnp.ones((9, 5)), SIGMA)[2]
     np.testing.assert_allclose(np.sqrt(np.diag(np.asarray(one)) / np.diag(np.asarray(many))), 3.0, rtol=1e-9)
