@@ -19,7 +19,7 @@ geometric half-width (m):
 Each contributes ``A = prod|R| sqrt(c cos(theta0) / (c_s |q_f| r)) 10^(-alpha L/20000) W``
 (point source, cylindrical spreading; Jensen et al. 2011, eq. 3.64) with phase
 ``arg R + (pi/2) n_caustic - omega tau_f``. Coherent: ``p = -sum A exp(i phase)``; incoherent:
-``p = -sqrt(sum A^2)`` (``sqrt(2 pi) A^2`` for Gaussian beams); semi-coherent: incoherent with the
+``p = -sqrt(sum A0^2 W)`` with ``A = A0 W`` (``sqrt(2 pi) A0^2 W`` for Gaussian beams); semi-coherent: incoherent with the
 Lloyd-mirror source pattern ``sqrt(2) |sin(k z_s sin theta0)|`` (Bellhop's 'S'). The overall sign
 ``-1`` is Bellhop's (its ``ScalePressure``), so the pressure written to a ``.shd`` matches Bellhop's.
 
@@ -161,7 +161,10 @@ def _contributions(env: Environment, settings: FieldSettings, d_alpha, t, zr, us
         crossed = (col("q") * qf < 0).astype(amp.dtype) * jnp.sign(ds)
         ph = col("phase") + 0.5 * jnp.pi * crossed - omega * ds / col("c")
         return amp * jax.lax.complex(jnp.cos(ph), jnp.sin(ph))
-    power = amp**2
+    # incoherent: the beam's intensity |A|^2 weighted by W (not W^2), so the weights of neighbouring beams,
+    # which sum to one, share the intensity (Bellhop's ApplyContribution)
+    base = jnp.where(use & (aq > 0), col("amp") * norm / jnp.sqrt(jnp.where(aq > 0, aq, 1.0)), 0.0)
+    power = base**2 * w
     return power * jnp.sqrt(2.0 * jnp.pi) if settings.beam == "gaussian" else power
 
 
