@@ -8,7 +8,9 @@ BPSK. Here every combination of ``signal_study.codes`` x ``signal_study.modulati
   ratio, false peaks above the threshold), in :func:`noise_free_table`, written to summary.json,
   printed, and drawn (``correlation_<code>_<modulation>.png``);
 * with white noise at each ``signal_study.snr_db`` over ``trials`` Monte-Carlo trials: the items the
-  runner batches, chunks and resumes. ``results.csv`` has one row per (code, modulation, SNR): the
+  runner batches, chunks and resumes are (combination, trial) pairs, each evaluated at every SNR in
+  one compiled program (the matched filter is linear: one noise FFT per trial, see
+  :func:`_monte_carlo_fn`). ``results.csv`` has one row per (code, modulation, SNR): the
   probability that every delay is found within ``tolerance_samples`` (``p_detect``), the probability
   that the N strongest peaks are exactly the N delays (``p_strongest``), and the mean number of false
   peaks; ``detection_vs_snr.png`` plots them.
@@ -27,7 +29,8 @@ import jax.numpy as jnp
 import numpy as np
 
 from acoustix.experiments.jobs import Job, PointResult, register
-from acoustix.signals import channel, codes, modulation, receiver
+from acoustix.signals import channel, codes, correlation, modulation, receiver
+from acoustix.signals.peaks import pick_peaks
 
 
 def code_label(code) -> str:
@@ -108,14 +111,52 @@ def _min_sep(sig) -> int:
 
 
 @lru_cache(maxsize=8)
-def _trial_fn(detector: str, threshold_db: float, min_sep: int, max_peaks: int):
-    def one(key, clean, template, sigma):
-        y = clean + sigma * jax.random.normal(key, clean.shape, clean.dtype)
-        p = receiver.detect(y, template, detector=detector, threshold_db=threshold_db,
-                            min_separation=min_sep, max_peaks=max_peaks)
+def _monte_carlo_fn(detector: str, threshold_db: float, min_sep: int, max_peaks: int, n_out: int, n_fft: int):
+    """One compiled program for a chunk of (combination, trial) items, every SNR at once.
+
+    Per item: white noise ``n`` [n_out] from the trial's key, its spectrum (one real FFT), times the
+    combination's template spectrum, one inverse FFT: the noise's matched-filter output ``r_n``. The
+    matched filter is linear, so the detector input at each SNR is ``r_clean + sigma_snr r_n``
+    (``|.|``, or the analytic version's modulus for the envelope), and the peaks of all SNRs are
+    picked in one vmapped pass.
+    """
+    n_half = n_fft // 2 + 1
+    w = np.full(n_half, 2.0)
+    w[0] = 1.0
+    if n_fft % 2 == 0:
+        w[-1] = 1.0
+
+    def item(args, spectra, r_clean):
+        key, combo, sigmas = args
+        noise = jax.random.normal(key, (n_out,), r_clean.real.dtype)
+        prod = jnp.fft.rfft(noise, n=n_fft) * spectra[combo]
+        if detector == "envelope":
+            r_n = jnp.fft.ifft(jnp.pad(prod * w, (0, n_fft - n_half)))[:n_out]
+        else:
+            r_n = jnp.fft.irfft(prod, n=n_fft)[:n_out]
+        det = jnp.abs(r_clean[combo][None, :] + sigmas[:, None] * r_n[None, :])   # [n_snr, n_out]
+        p = pick_peaks(det, threshold_db=threshold_db, max_peaks=max_peaks, min_separation=min_sep)
         return p.index, p.amplitude, p.valid
 
-    return jax.jit(jax.vmap(one))
+    @jax.jit
+    def run(keys, combos, sigmas, spectra, r_clean):
+        return jax.lax.map(lambda a: item(a, spectra, r_clean), (keys, combos, sigmas))
+
+    return run
+
+
+@lru_cache(maxsize=4)
+def _clean_outputs(cfg_hash: str, detector: str):
+    """Template spectra [n_combos, n_fft // 2 + 1] (conjugate, energy-normalised) and the noise-free
+    matched-filter outputs [n_combos, n_out] (complex analytic ones for the envelope)."""
+    templates, clean, _, _ = _SETUP_CACHE[cfg_hash]
+    n_out, n_x = clean.shape[-1], templates.shape[-1]
+    n_fft = correlation.plan(n_out, n_x).n_fft
+    t = jnp.asarray(templates)
+    spectra = jnp.conj(jnp.fft.rfft(t, n=n_fft, axis=-1)) / jnp.sum(t * t, axis=-1, keepdims=True)
+    fn = correlation.analytic_correlate if detector == "envelope" else correlation.correlate
+    r_clean = jnp.stack([fn(jnp.asarray(clean[i]), t[i]) for i in range(len(clean))])
+    return spectra, r_clean, n_fft
 
 
 def score_peaks(index, amplitude, valid, true_lags, tol):
@@ -139,31 +180,35 @@ def score_peaks(index, amplitude, valid, true_lags, tol):
 
 
 def _n_items(cfg) -> int:
-    st = cfg.signal_study
-    return len(combinations(cfg)) * len(st.snr_db) * st.trials
+    """Items are (combination, trial) pairs; each carries every SNR of the sweep."""
+    return len(combinations(cfg)) * cfg.signal_study.trials
 
 
 def _decode(cfg, idx):
-    st = cfg.signal_study
-    n_snr, n_tr = len(st.snr_db), st.trials
-    combo = idx // (n_snr * n_tr)
-    snr_i = (idx // n_tr) % n_snr
-    trial = idx % n_tr
-    return combo, snr_i, trial
+    n_tr = cfg.signal_study.trials
+    return idx // n_tr, idx % n_tr
 
 
 def _compute(cfg, idx: np.ndarray) -> dict[str, np.ndarray]:
+    """Monte-Carlo trials ``idx`` (items, see :func:`_n_items`) at every SNR: arrays [chunk] and
+    [chunk, n_snr].
+
+    The noise of trial ``t`` comes from ``fold_in(PRNGKey(seed), t)`` and is the same for every SNR and
+    every combination (common random numbers: the curves and the code comparison are paired; each
+    (combination, SNR) cell still averages ``trials`` independent noise draws)."""
     sig, st = cfg.signal, cfg.signal_study
     templates, clean, power, true_lags = _setup(cfg)
-    combo, snr_i, trial = _decode(cfg, idx)
-    snr = st.snr_db.to_numpy()[snr_i]
-    sigma = np.sqrt(power[combo] / 10.0 ** (snr / 10.0))
+    spectra, r_clean, n_fft = _clean_outputs(cfg.hash(), sig.detector)
+    combo, trial = _decode(cfg, np.asarray(idx))
+    snr = st.snr_db.to_numpy()
+    sigma = np.sqrt(power[combo][:, None] / 10.0 ** (snr[None, :] / 10.0))          # [chunk, n_snr]
     base = jax.random.PRNGKey(st.seed)
-    keys = jax.vmap(lambda i: jax.random.fold_in(base, i))(jnp.asarray(idx))  # per item: chunking-independent
-    fn = _trial_fn(sig.detector, float(sig.threshold_db), _min_sep(sig), sig.max_peaks)
-    index, amp, valid = fn(keys, jnp.asarray(clean[combo]), jnp.asarray(templates[combo]), jnp.asarray(sigma))
+    keys = jax.vmap(lambda i: jax.random.fold_in(base, i))(jnp.asarray(trial))       # chunking-independent
+    fn = _monte_carlo_fn(sig.detector, float(sig.threshold_db), _min_sep(sig), sig.max_peaks, clean.shape[-1], n_fft)
+    index, amp, valid = fn(keys, jnp.asarray(combo, jnp.int32), jnp.asarray(sigma), spectra, r_clean)
     found, strongest, n_false = score_peaks(index, amp, valid, true_lags, st.tolerance_samples)
-    return {"combo": combo.astype(np.int32), "snr_db": snr, "trial": trial.astype(np.int32),
+    return {"combo": combo.astype(np.int32), "trial": trial.astype(np.int32),
+            "snr_db": np.broadcast_to(snr, sigma.shape).copy(),
             "found_all": found, "strongest": strongest, "n_false": n_false.astype(np.int32)}
 
 
@@ -171,9 +216,10 @@ def _table(cfg, arrays: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
     st = cfg.signal_study
     combos = combinations(cfg)
     rows = {k: [] for k in ("code", "modulation", "snr_db", "trials", "p_detect", "p_strongest", "mean_false_peaks")}
+    snr_all = np.asarray(arrays["snr_db"])
     for ci, (code, mod) in enumerate(combos):
         for snr in st.snr_db.values:
-            sel = (arrays["combo"] == ci) & np.isclose(arrays["snr_db"], snr)
+            sel = (np.asarray(arrays["combo"])[:, None] == ci) & np.isclose(snr_all, snr)   # [items, n_snr]
             n = int(sel.sum())
             rows["code"].append(code_label(code))
             rows["modulation"].append(mod)
