@@ -137,11 +137,12 @@ def _monte_carlo_fn(detector: str, threshold_db: float, min_sep: int, max_peaks:
     return run
 
 
-@lru_cache(maxsize=4)
-def _clean_outputs(cfg_hash: str, detector: str):
+@per_config_cache(max_entries=4)
+def _clean_outputs(cfg):
     """Template spectra [n_combos, n_fft // 2 + 1] (conjugate, energy-normalised) and the noise-free
     matched-filter outputs [n_combos, n_out] (complex analytic ones for the envelope)."""
-    templates, clean, _, _ = _SETUP_CACHE[cfg_hash]
+    templates, clean, _, _ = _setup(cfg)
+    detector = cfg.signal.detector
     n_out, n_x = clean.shape[-1], templates.shape[-1]
     n_fft = correlation.plan(n_out, n_x).n_fft
     t = jnp.asarray(templates)
@@ -190,7 +191,7 @@ def _compute(cfg, idx: np.ndarray) -> dict[str, np.ndarray]:
     (combination, SNR) cell still averages ``trials`` independent noise draws)."""
     sig, st = cfg.signal, cfg.signal_study
     templates, clean, power, true_lags = _setup(cfg)
-    spectra, r_clean, n_fft = _clean_outputs(cfg.hash(), sig.detector)
+    spectra, r_clean, n_fft = _clean_outputs(cfg)
     combo, trial = _decode(cfg, np.asarray(idx))
     snr = st.snr_db.to_numpy()
     sigma = np.sqrt(power[combo][:, None] / 10.0 ** (snr[None, :] / 10.0))          # [chunk, n_snr]
