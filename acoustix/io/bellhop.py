@@ -341,25 +341,30 @@ def arrivals_to_records(eig, ranges_m, depths_m) -> list[dict]:
     """[{range_m, depth_m, arrivals: [...]}] (the JSON layout of ``acoustix arrivals``), sorted by delay."""
     d = {k: np.asarray(getattr(eig, k)) for k in ("delay_s", "amplitude", "phase_rad", "launch_angle_rad", "arrival_angle_rad",
                                                   "n_surface", "n_bottom", "valid")}
+    valid = d["valid"]
+    # each receiver's valid slots in delay order, then every field as Python numbers in one
+    # conversion per field (not one NumPy scalar per value: the same numbers, many times faster)
+    order = np.argsort(np.where(valid, d["delay_s"], np.inf), axis=1, kind="stable")
+    count = valid.sum(axis=1).tolist()
+    take = lambda a: np.take_along_axis(a, order, axis=1).tolist()  # noqa: E731
+    cols = (take(d["delay_s"]), take(d["amplitude"]), take(d["phase_rad"]), take(np.degrees(d["launch_angle_rad"])),
+            take(np.degrees(d["arrival_angle_rad"])), take(d["n_surface"].astype(np.int64)), take(d["n_bottom"].astype(np.int64)))
     out = []
-    for i, (r, z) in enumerate(zip(np.asarray(ranges_m, float), np.asarray(depths_m, float))):
-        v = d["valid"][i]
-        order = np.argsort(np.where(v, d["delay_s"][i], np.inf))
-        arr = [
-            dict(delay_s=float(d["delay_s"][i][j]), amplitude=float(d["amplitude"][i][j]), phase_rad=float(d["phase_rad"][i][j]),
-                 launch_angle_deg=float(np.degrees(d["launch_angle_rad"][i][j])),
-                 arrival_angle_deg=float(np.degrees(d["arrival_angle_rad"][i][j])),
-                 n_surface=int(d["n_surface"][i][j]), n_bottom=int(d["n_bottom"][i][j]))
-            for j in order if v[j]
-        ]
-        out.append(dict(range_m=float(r), depth_m=float(z), arrivals=arr))
+    for i, (r, z) in enumerate(zip(np.asarray(ranges_m, float).tolist(), np.asarray(depths_m, float).tolist())):
+        delay, amp, phase, launch, arrival, n_s, n_b = (c[i] for c in cols)
+        arr = [dict(delay_s=delay[j], amplitude=amp[j], phase_rad=phase[j], launch_angle_deg=launch[j], arrival_angle_deg=arrival[j],
+                    n_surface=n_s[j], n_bottom=n_b[j]) for j in range(count[i])]
+        out.append(dict(range_m=r, depth_m=z, arrivals=arr))
     return out
 
 
 def write_arrivals_json(path, frequency_hz: float, source_depth_m: float, receivers: list[dict]) -> None:
-    """Write ``{frequency_hz, source_depth_m, receivers: [{range_m, depth_m, arrivals: [...]}]}``."""
-    data = dict(frequency_hz=float(frequency_hz), source_depth_m=float(source_depth_m), receivers=receivers)
-    Path(path).write_text(json.dumps(data, indent=1) + "\n")
+    """Write ``{frequency_hz, source_depth_m, receivers: [{range_m, depth_m, arrivals: [...]}]}``, one
+    receiver per line (each line compact JSON: Python's C encoder, where ``indent`` would use the
+    pure-Python one, several times slower on a grid of thousands of receivers)."""
+    head = json.dumps(dict(frequency_hz=float(frequency_hz), source_depth_m=float(source_depth_m)))[:-1]
+    body = ",\n".join(map(json.dumps, receivers))
+    Path(path).write_text(f'{head}, "receivers": [\n{body}\n]}}\n')
 
 
 def write_arr(path, frequency_hz: float, source_depth_m: float, depths_m, ranges_m, receivers: list[dict]) -> None:
