@@ -37,11 +37,11 @@ __all__ = ["CACHE_DIR_ENV", "MIN_COMPILE_ENV", "DISABLE_VALUES", "MIN_COMPILE_TI
 CACHE_DIR_ENV = "ACOUSTIX_CACHE_DIR"
 MIN_COMPILE_ENV = "ACOUSTIX_CACHE_MIN_COMPILE_S"
 DISABLE_VALUES = frozenset({"off", "0", "none", "false", "no"})
-# Programs that compile faster than this are not written (JAX's own default is 1 s, which would miss
-# many of acoustix's mid-sized programs). On a CPU a tracer step loop or a batched localiser compiles
-# in 0.5-60 s and loads from the cache in milliseconds; a single eager operation compiles in ~10 ms and
-# loading its file costs about as much, so those are left out.
-MIN_COMPILE_TIME_S = 0.1
+# Programs that compile faster than this are not written. JAX's own default (1 s) suits slow network
+# file systems; on a local disk even the small programs of eager operations (host-side setup: step
+# budgets, tables) load several times faster than XLA:CPU compiles them: 120 distinct small programs
+# took 14.3 s compiled and 2.5 s loaded (same machine, load 21). A run adds a few KB per program.
+MIN_COMPILE_TIME_S = 0.0
 
 _JAX_DIR = "jax_compilation_cache_dir"
 _JAX_MIN_TIME = "jax_persistent_cache_min_compile_time_secs"
@@ -81,7 +81,7 @@ def enable_compilation_cache(path: str | os.PathLike | None = None, *,
         path: the cache folder; default :func:`cache_dir` (``$ACOUSTIX_CACHE_DIR`` or the user's
             cache directory). With ``$ACOUSTIX_CACHE_DIR=off`` and no ``path`` the cache stays off.
         min_compile_time_s: programs compiling faster than this (seconds) are not written; default
-            ``$ACOUSTIX_CACHE_MIN_COMPILE_S``, else :data:`MIN_COMPILE_TIME_S` (0.1 s).
+            ``$ACOUSTIX_CACHE_MIN_COMPILE_S``, else :data:`MIN_COMPILE_TIME_S` (0: every program).
 
     Returns:
         The folder in use, or None when the cache is disabled or the folder cannot be created (then a
