@@ -131,10 +131,22 @@ def localise_delays(cfg, delays_s, *, method: str = "gradient", unsynchronised: 
         else:
             compile_s, runtime, fix = _timed(ex.localise_one_jit, fan, xst, obs, mask)
         solutions = []
+        # A complete set E' is not yet a fix: its position must explain the delays under the same
+        # gate as the gradient localiser (inliers within gate_sigmas * sigma, at most max_outliers
+        # left over), with sigma widened to the exhaustive search's own resolution (x_t at the
+        # slowest sound speed plus d_t), else e.g. delays no position explains get "converged".
+        c_min = _slowest_speed(cfg, bellhop_case)
+        resolution_s = float(xst.intersection_threshold_m) / c_min + float(xst.delay_threshold_s)
+        gate_st = dataclasses.replace(st, sigma_s=jnp.asarray(max(sigma, resolution_s / float(st.gate_sigmas)), dtype=jnp.asarray(st.sigma_s).dtype))
+        rejected = []
         for k in range(2):
             if bool(fix.found[k]):
                 r, z, t0 = float(fix.range_m[k]), float(fix.depth_m[k]), float(fix.emission_s[k])
                 cost = _cost_at(model, st, obs, mask, r, z, t0)
+                n_in, ok = _gate_at(model, gate_st, obs, mask, r, z, t0)
+                if not ok:
+                    rejected.append((r, z, n_in))
+                    continue
                 # The exhaustive estimate has no noise model of its own: its error is set by x_t and the
                 # ray spacing, so no standard deviation is claimed.
                 sol = {"range_m": r, "depth_m": z, "cost": cost, "std_range_m": None, "std_depth_m": None,
@@ -142,8 +154,9 @@ def localise_delays(cfg, delays_s, *, method: str = "gradient", unsynchronised: 
                 if unsynchronised:
                     sol["emission_offset_s"] = t0
                 solutions.append(sol)
-        converged, ambiguous = bool(fix.converged), bool(fix.ambiguous)
+        converged, ambiguous = bool(solutions), len(solutions) > 1
         best_inliers = None
+        gate_tol_s = float(gate_st.gate_sigmas) * float(gate_st.sigma_s)
     out = {"method": method, "unsynchronised": unsynchronised, "sigma_s": sigma, "n_delays": int(len(d)),
            "solutions": solutions, "ambiguous": ambiguous, "converged": converged, "runtime_s": runtime,
            "compile_s": compile_s, **extra}
@@ -151,6 +164,11 @@ def localise_delays(cfg, delays_s, *, method: str = "gradient", unsynchronised: 
         if method == "gradient":
             out["message"] = (f"no position in the search box explains the delays: the best candidate matches {best_inliers} of {len(d)} "
                               f"within {cfg.localise.gate_sigmas:g} sigma = {cfg.localise.gate_sigmas * sigma:.3g} s "
+                              f"(need at least {max(len(d) - cfg.localise.max_outliers, 4 if unsynchronised else 3)})")
+        elif rejected:
+            r, z, n_in = rejected[0]
+            out["message"] = (f"the exhaustive search's complete set at ({r:.1f} m, {z:.1f} m) does not explain the delays: "
+                              f"{n_in} of {len(d)} lie within {gate_tol_s:.3g} s of its paths "
                               f"(need at least {max(len(d) - cfg.localise.max_outliers, 4 if unsynchronised else 3)})")
         else:
             out["message"] = "no complete set E' of traced rays matches every delay (thesis section 7.1 failure)"
@@ -251,6 +269,30 @@ def _first_arrival_reach_s(cfg, case) -> float:
         r_max = float(np.max(case.receiver_ranges_m))
         c_min = float(np.min(_sound_speeds(env, np.linspace(0.0, depth, 256))))
     return math.hypot(r_max, depth) / c_min
+
+
+def _gate_at(model, st, obs, mask, r, z, emission_s=0.0) -> tuple[int, bool]:
+    """(inlier count, passes the gradient localiser's convergence gate) at one position."""
+    import jax.numpy as jnp
+
+    from acoustix.localisation.gradient import _assess
+
+    _, n_in, _, ok = _assess(model, st, obs, mask, jnp.asarray([r, z, emission_s]))
+    return int(n_in), bool(ok)
+
+
+def _slowest_speed(cfg, case) -> float:
+    """Slowest sound speed of the water column (m/s), for turning distances into delays."""
+    if case is None and (cfg.environment.ssp is None or cfg.environment.ssp.kind == "isovelocity"):
+        return float(cfg.environment.sound_speed_m_s)
+    if case is None:
+        from acoustix.environment import from_config
+
+        env = from_config(cfg)
+    else:
+        env = case.environment
+    depth = float(np.max(np.asarray(env.bathymetry.depth_m)))
+    return float(np.min(_sound_speeds(env, np.linspace(0.0, depth, 256))))
 
 
 def _cost_at(model, st, obs, mask, r, z, emission_s=0.0) -> float:
