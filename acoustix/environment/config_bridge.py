@@ -36,6 +36,10 @@ def environment_from_config(cfg):
     e = cfg.environment
     prof = _profile(e)
     b = e.bathymetry
+    from acoustix.validation import check_profile_column
+
+    check_profile_column(prof, max(e.water_depth_m, max(b.depths_m, default=0.0)), "the sound-speed profile",
+                         key="environment.ssp", config=True)
     if b.ranges_m:
         if len(b.depths_m) != len(b.ranges_m):
             raise ConfigError(f"expected {len(b.ranges_m)} depths, got {len(b.depths_m)}", key="environment.bathymetry.depths_m")

@@ -346,6 +346,9 @@ def check_geometry(cfg: Config, file: str | None = None, where: str = "") -> Non
                 )
     if rec.count() == 0:
         raise ConfigError("expected at least one receiver", file=file, key="receivers")
+    from acoustix.validation import check_config_physics
+
+    check_config_physics(cfg, file, ctx)
 
 
 def _resolve_sweep(raw: Any, file: str | None) -> Sweep:
@@ -398,6 +401,9 @@ def config_from_mapping(data: dict, file: str | None = None) -> Config:
     data = dict(data)
     raw_sweep = data.pop("sweep", None)
     cfg = schema.from_mapping(Config, data, file=file)
+    from acoustix.validation import check_run_name
+
+    check_run_name(cfg.name, file)
     if raw_sweep is not None:
         cfg = replace(cfg, sweep=_resolve_sweep(raw_sweep, file))
     check_geometry(cfg, file)

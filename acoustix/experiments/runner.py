@@ -135,6 +135,9 @@ def resolve_run_dir(cfg: Config, out: Path | None, *, fresh: bool = False) -> tu
             if meta and meta.get("config_hash") == h and meta.get("status") != "complete":
                 return cand, True
     stamp = datetime.now(timezone.utc).strftime("%Y%m%d-%H%M%S")
+    from acoustix.validation import check_run_name
+
+    check_run_name(cfg.name)  # a Config built in code skips load_config: the run folder stays inside output.dir
     run_dir = parent / f"{cfg.name}-{stamp}"
     n = 2
     while run_dir.exists():

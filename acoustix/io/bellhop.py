@@ -40,7 +40,14 @@ class BellhopCase:
 class _Lines:
     def __init__(self, path: Path):
         self.path = path
-        self.lines = path.read_text().splitlines()
+        try:
+            self.lines = path.read_text(encoding="utf-8").splitlines()
+        except UnicodeDecodeError as exc:
+            raise AcoustixError(f"{path}: not UTF-8 text ({exc.reason} at byte {exc.start}); expected a Bellhop input file") from None
+        except IsADirectoryError:
+            raise AcoustixError(f"{path}: is a directory, expected a Bellhop input file") from None
+        except OSError as exc:
+            raise AcoustixError(f"{path}: cannot read: {exc.strerror}") from None
         self.i = 0
 
     def next(self, what: str) -> tuple[list[str], int]:
@@ -85,7 +92,9 @@ def _fill(vals: list[float], n: int) -> np.ndarray:
 
 def _vector(lines: _Lines, what: str) -> np.ndarray:
     head, ln = lines.numbers(f"the number of {what}")
-    n = int(head[0])
+    from acoustix.validation import check_count
+
+    n = check_count(head[0], f"the number of {what}", lo=1, where=f"{lines.path}: line {ln}")
     vals = head[1:]
     if len(vals) == 0:
         vals, _ = lines.numbers(what)
@@ -99,8 +108,11 @@ def read_bty(path: Path):
     opt = toks[0].strip("'") if toks else ""
     if not opt.startswith("L"):
         raise lines.err(ln, f"unsupported bathymetry option {opt!r}; expected 'L' (piecewise linear)")
-    (n,), _ = lines.numbers("the number of points")
-    pts = [lines.numbers("range (km) and depth (m)", 2)[0][:2] for _ in range(int(n))]
+    (n, *_), ln = lines.numbers("the number of points")
+    from acoustix.validation import check_count
+
+    n = check_count(n, "the number of bathymetry points", lo=1, where=f"{path}: line {ln}")
+    pts = [lines.numbers("range (km) and depth (m)", 2)[0][:2] for _ in range(n)]
     arr = np.asarray(pts, float)
     return arr[:, 0] * 1000.0, arr[:, 1]
 
@@ -184,13 +196,20 @@ def read_env(path) -> BellhopCase:
     rr = _vector(lines, "receiver ranges (km)") * 1000.0
     toks, ln = lines.next("the run type")
     run_type = toks[0].strip("'")[:1] if toks else ""
+    if toks and len(toks[0].strip("'")) >= 6 and toks[0].strip("'")[5] == "3":
+        raise lines.err(ln, f"run type {toks[0]!r} asks for a 3-D (BELLHOP3D) run; only 2-D runs are supported")
     if run_type not in ("R", "E", "A", "a"):
         raise lines.err(ln, f"unsupported run type {run_type!r}; supported: R, E, A")
-    (nbeams, *_), ln = lines.numbers("NBEAMS")
+    (nbeams, *_), ln_beams = lines.numbers("NBEAMS")
     ang, ln = lines.numbers("ALPHA1 ALPHA2 (degrees)", 2)
     box, ln = lines.numbers("STEP ZBOX RBOX", 3)
+    from acoustix.validation import check_bellhop_case, check_count
+
+    nbeams = check_count(nbeams, "NBEAMS (0: Bellhop's default)", lo=0, where=f"{path}: line {ln_beams}")
     step = box[0] if box[0] > 0 else float(np.max(np.asarray(bathy.depth_m))) / 10.0  # Bellhop's default
-    return BellhopCase(title, env, sd, rd, rr, run_type.upper(), int(nbeams), ang[0], ang[1], step, box[1], box[2] * 1000.0)
+    case = BellhopCase(title, env, sd, rd, rr, run_type.upper(), nbeams, ang[0], ang[1], step, box[1], box[2] * 1000.0)
+    check_bellhop_case(case, path)
+    return case
 
 
 def arrivals_to_records(eig, ranges_m, depths_m) -> list[dict]:

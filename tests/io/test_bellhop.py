@@ -49,10 +49,10 @@ def test_bty_file_is_read(tmp_path):
     text = (reference_dir() / "bellhop" / "iso_A_2001_step1.env").read_text()
     env = tmp_path / "slope.env"
     env.write_text(text.replace("'A' 0.0", "'A*' 0.0"))
-    (tmp_path / "slope.bty").write_text("'L'\n3\n0.0 100.0\n0.1 80.0\n0.3 120.0\n")
+    (tmp_path / "slope.bty").write_text("'L'\n3\n0.0 100.0\n0.1 95.0\n0.3 120.0\n")
     case = read_env(env)
     np.testing.assert_allclose(np.asarray(case.environment.bathymetry.range_m), [0.0, 100.0, 300.0], rtol=1e-6)
-    np.testing.assert_allclose(np.asarray(case.environment.bathymetry.depth_m), [100.0, 80.0, 120.0], rtol=1e-6)
+    np.testing.assert_allclose(np.asarray(case.environment.bathymetry.depth_m), [100.0, 95.0, 120.0], rtol=1e-6)
 
 
 def test_arr_round_trip(tmp_path):
