@@ -40,6 +40,7 @@ __all__ = [
 
 SOUND_SPEED_BOUNDS_M_S = (300.0, 6000.0)
 MAX_VECTOR_VALUES = 10_000_000
+MAX_SSP_LOOKUP_CELLS = 4_000_000  # a table's uniform lookup grid has span / (shortest gap / 2) int32 cells
 
 
 def _err(msg: str, file, key, config: bool):
@@ -205,8 +206,16 @@ def check_config_physics(cfg, file: str | None = None, ctx: str = "") -> None:
     s = e.ssp
     if s.kind == "table" and s.speeds_m_s:
         check_sound_speeds(s.speeds_m_s, "speeds_m_s", file=file, key="environment.ssp", config=True)
-    if s.kind != "isovelocity" and s.depths_m and np.any(np.diff(np.asarray(s.depths_m, float)) <= 0):
-        raise ConfigError(f"expected strictly increasing depths, got {list(s.depths_m)}", file=file, key="environment.ssp.depths_m")
+    if s.kind not in ("isovelocity", "munk") and len(s.depths_m) > 1:
+        z = np.asarray(s.depths_m, float)
+        gaps = np.diff(z)
+        if np.any(gaps <= 0):
+            raise ConfigError(f"expected strictly increasing depths, got {list(s.depths_m)[:12]}", file=file, key="environment.ssp.depths_m")
+        cells = (z[-1] - z[0]) / (gaps.min() / 2.0)
+        if cells > MAX_SSP_LOOKUP_CELLS:
+            raise ConfigError(f"nodes {gaps.min():.3g} m apart over {z[-1] - z[0]:g} m would need a {cells:.3g}-cell lookup grid "
+                              f"(at most {MAX_SSP_LOOKUP_CELLS:,}); merge nodes closer than {2 * (z[-1] - z[0]) / MAX_SSP_LOOKUP_CELLS:.3g} m",
+                              file=file, key="environment.ssp.depths_m")
     lo, hi = SOUND_SPEED_BOUNDS_M_S
     if not lo <= e.sound_speed_m_s <= hi:
         raise ConfigError(f"expected a sound speed of water in {lo:g}..{hi:g} m/s, got {e.sound_speed_m_s:g}{ctx}",

@@ -26,6 +26,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from acoustix.errors import AcoustixError
+from acoustix.validation import MAX_SSP_LOOKUP_CELLS as _MAX_LOOKUP_CELLS
 
 SSP_KINDS = ("c-linear", "pchip", "spline", "munk")
 
@@ -211,7 +212,12 @@ def tabulated(depth_m, sound_speed_m_s, kind: str = "c-linear") -> SoundSpeedPro
         coef = jnp.stack([c[:-1], m[:-1], a2, a3], axis=-1)
     # Lookup cells of half the shortest segment hold at most one node, so one comparison fixes the index.
     cell = float(np.min(np.diff(z_np))) / 2.0
-    n_cells = int(np.ceil((z_np[-1] - z_np[0]) / cell)) + 2
+    cells = (z_np[-1] - z_np[0]) / cell
+    if not np.isfinite(cells) or cells > _MAX_LOOKUP_CELLS:
+        raise AcoustixError(f"sound-speed table: nodes {2 * cell:.3g} m apart over {z_np[-1] - z_np[0]:g} m would need a "
+                            f"{cells:.3g}-cell lookup grid (at most {_MAX_LOOKUP_CELLS:,}); merge nodes closer than "
+                            f"{2 * (z_np[-1] - z_np[0]) / _MAX_LOOKUP_CELLS:.3g} m")
+    n_cells = int(np.ceil(cells)) + 2
     starts = z_np[0] + cell * np.arange(n_cells)
     lookup = np.clip(np.searchsorted(z_np, starts, side="right") - 1, 0, z_np.size - 2)
     return SoundSpeedProfile(z, coef, jnp.asarray(lookup, dtype=jnp.int32), jnp.zeros(4, c.dtype), kind, cell, float(z_np[0]))

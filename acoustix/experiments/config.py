@@ -248,6 +248,8 @@ class LocaliseConfig:
 class RunConfig:
     chunk_size: int = setting(512, ge=1, doc="Items (receivers) per chunk: the unit of batching, saving and resuming", sweepable=False)
     precision: Literal["float32", "float64"] = setting("float64", doc="JAX floating-point precision", sweepable=False)
+    max_memory_gb: float = setting(8.0, unit="GB", gt=0, doc="Refuse a run whose estimated chunk or results memory exceeds this (--max-memory)", sweepable=False)
+    max_hours: float = setting(2.0, unit="h", gt=0, doc="Refuse a run whose estimated compute time exceeds this (--max-hours); over 10 min it warns", sweepable=False)
 
 
 @dataclass(frozen=True)
@@ -311,6 +313,8 @@ class Config:
         data.pop("output", None)
         data.pop("name", None)
         data.pop("description", None)
+        for limit in ("max_memory_gb", "max_hours"):  # guards, not part of the computation
+            data.get("run", {}).pop(limit, None)
         blob = json.dumps(data, sort_keys=True, default=str).encode()
         return hashlib.sha256(blob).hexdigest()[:16]
 
@@ -407,7 +411,10 @@ def config_from_mapping(data: dict, file: str | None = None) -> Config:
     if raw_sweep is not None:
         cfg = replace(cfg, sweep=_resolve_sweep(raw_sweep, file))
     check_geometry(cfg, file)
-    for point in cfg.sweep.points():
+    # Only swept keys of the environment and the source move the geometry: check their combinations
+    # (a 500 k-point sweep of other keys is checked once, not 500 k times).
+    geometric = Sweep(tuple((k, v) for k, v in cfg.sweep.params if k.startswith(("environment.", "source."))))
+    for point in geometric.points():
         if point:
             check_geometry(cfg.at(point), file, where=", ".join(f"{k}={v}" for k, v in point.items()))
     return cfg

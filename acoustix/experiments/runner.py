@@ -18,7 +18,6 @@ uninterrupted one does.
 from __future__ import annotations
 
 import csv
-import io
 import json
 import os
 import platform
@@ -176,19 +175,28 @@ def _fmt(v) -> str:
     return str(v)
 
 
-def _csv_text(points: list[PointResult], tables: list[dict[str, np.ndarray]]) -> str:
-    buf = io.StringIO()
-    w = csv.writer(buf, lineterminator="\n")
-    param_names = list(points[0].values) if points else []
-    header = None
-    for i, (p, cols) in enumerate(zip(points, tables)):
-        names = list(cols)
-        if header is None:
-            header = ["point", *param_names, *names]
-            w.writerow(header)
-        prefix = [str(i), *(_fmt(p.values[k]) for k in param_names)]
-        w.writerows(prefix + list(row) for row in zip(*(_column_text(cols[k]) for k in names)))
-    return buf.getvalue()
+def _write_csv(path: Path, points: list[PointResult], job: Job, block_rows: int = 65536) -> None:
+    """``results.csv`` streamed to a temporary file in blocks of rows, then renamed into place: the
+    table of one sweep point at a time, never the whole text (several times the arrays' size as
+    Python strings) in memory."""
+    from acoustix.experiments.io import atomic_writer
+
+    with atomic_writer(path) as f:
+        w = csv.writer(f, lineterminator="\n")
+        param_names = list(points[0].values) if points else []
+        header = None
+        for i, p in enumerate(points):
+            cols = job.table(p.config, p.arrays)
+            names = list(cols)
+            if header is None:
+                header = ["point", *param_names, *names]
+                w.writerow(header)
+            prefix = [str(i), *(_fmt(p.values[k]) for k in param_names)]
+            n = len(cols[names[0]]) if names else 0
+            for start in range(0, n, block_rows):
+                block = [_column_text(np.asarray(cols[k])[start:start + block_rows]) for k in names]
+                w.writerows(prefix + list(row) for row in zip(*block))
+            del cols
 
 
 def _column_text(col) -> list[str]:
@@ -226,6 +234,9 @@ def run_experiment(
     stages = dict(extra_stages_s or {})
     jax.config.update("jax_enable_x64", cfg.run.precision == "float64")
     job: Job = get_job(cfg.job)
+    from acoustix.experiments.guards import check_run
+
+    check_run(cfg, log=log)  # refuse before any folder is made or any chunk computed
     run_dir, resuming = resolve_run_dir(cfg, out, fresh=fresh)
     run_dir.mkdir(parents=True, exist_ok=True)
     (run_dir / "chunks").mkdir(exist_ok=True)
@@ -251,10 +262,11 @@ def run_experiment(
 
     points = cfg.sweep.points()
     point_cfgs = [cfg.at(p) for p in points]
-    size = cfg.run.chunk_size
+    counts = [job.n_items(pcfg) for pcfg in point_cfgs]
+    # A chunk is padded to its size: never pad past the largest point (chunk_size = 1e9 is one chunk).
+    size = max(1, min(cfg.run.chunk_size, max(counts, default=1)))
     plan = []  # (point, chunk, indices, n_real)
-    for pi, pcfg in enumerate(point_cfgs):
-        n = job.n_items(pcfg)
+    for pi, (pcfg, n) in enumerate(zip(point_cfgs, counts)):
         for ci, start in enumerate(range(0, n, size)):
             idx = np.arange(start, min(start + size, n))
             plan.append((pi, ci, idx))
@@ -302,8 +314,7 @@ def run_experiment(
             raise AcoustixError(f"{run_dir}: a chunk of point {pi} vanished while assembling; run again to recompute it")
         arrays = {k: np.concatenate([c[k] for c in chunks]) for k in chunks[0]} if chunks else {}
         results.append(PointResult(values=values, config=pcfg, arrays=arrays))
-    tables = [job.table(p.config, p.arrays) for p in results]
-    atomic_write_text(run_dir / "results.csv", _csv_text(results, tables))
+    _write_csv(run_dir / "results.csv", results, job)
     job_summary = job.summarise(cfg, results)
     summary = {
         "name": cfg.name,

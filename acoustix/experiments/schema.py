@@ -28,6 +28,8 @@ import numpy as np
 from acoustix.errors import ConfigError
 
 _MISSING = dataclasses.MISSING
+# Most values one receiver axis may expand to (an axis step of 1e-9 m is refused before it is allocated).
+MAX_AXIS_VALUES = 1_000_000
 
 
 def setting(
@@ -87,7 +89,12 @@ def _parse_axis(value: Any, where: str, file: str | None) -> Axis:
                 raise ConfigError(f"expected step > 0, got {step}", file=file, key=f"{where}.step")
             if stop < start:
                 raise ConfigError(f"expected stop >= start, got start={start}, stop={stop}", file=file, key=where)
-            n = int(math.floor((stop - start) / step + 1e-9)) + 1
+            span = (stop - start) / step
+            if not math.isfinite(span) or span + 1 > MAX_AXIS_VALUES:
+                raise ConfigError(f"{{start = {start:g}, stop = {stop:g}, step = {step:g}}} would make "
+                                  f"{span + 1:.3g} values, more than the {MAX_AXIS_VALUES:,} one axis may hold; use a larger step",
+                                  file=file, key=f"{where}.step")
+            n = int(math.floor(span + 1e-9)) + 1
             vals = start + step * np.arange(n)
             return Axis(tuple(float(v) for v in vals), dict(value))
         if keys == {"start", "stop", "num"}:
@@ -95,6 +102,8 @@ def _parse_axis(value: Any, where: str, file: str | None) -> Axis:
             num = value["num"]
             if not isinstance(num, int) or isinstance(num, bool) or num < 1:
                 raise ConfigError(f"expected an integer >= 1, got {num!r}", file=file, key=f"{where}.num")
+            if num > MAX_AXIS_VALUES:
+                raise ConfigError(f"expected at most {MAX_AXIS_VALUES:,} values on one axis, got {num:,}", file=file, key=f"{where}.num")
             return Axis(tuple(float(v) for v in np.linspace(start, stop, num)), dict(value))
         if keys and keys < {"start", "stop", "step", "num"}:
             missing = sorted({"start", "stop", "step" if "num" not in keys else "num"} - keys)
