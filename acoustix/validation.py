@@ -30,6 +30,7 @@ __all__ = [
     "SOUND_SPEED_BOUNDS_M_S",
     "MAX_VECTOR_VALUES",
     "check_run_name",
+    "load_json",
     "check_count",
     "check_finite_number",
     "check_sound_speeds",
@@ -66,6 +67,38 @@ def check_run_name(name: str, file: str | None = None, key: str = "name") -> str
         raise ConfigError(f"expected a plain folder name (letters, digits, '-', '_', '.'; no '/', no '..'), got {name!r}: {bad}",
                           file=file, key=key)
     return name
+
+
+def load_json(path, what: str = "JSON"):
+    """Parse a JSON file strictly: a clear error for a missing file, a folder, bytes that are not
+    UTF-8, a syntax error, NaN/Infinity tokens, integers too long to convert, or nesting deeper
+    than Python's recursion limit (100 k brackets)."""
+    import json
+    from pathlib import Path
+
+    p = Path(path)
+    try:
+        text = p.read_text(encoding="utf-8")
+    except FileNotFoundError:
+        raise AcoustixError(f"{p}: no such file") from None
+    except IsADirectoryError:
+        raise AcoustixError(f"{p}: is a directory, expected a {what} file") from None
+    except UnicodeDecodeError as exc:
+        raise AcoustixError(f"{p}: not UTF-8 text ({exc.reason} at byte {exc.start}); expected a {what} file") from None
+    except OSError as exc:
+        raise AcoustixError(f"{p}: cannot read: {exc.strerror}") from None
+
+    def constant(name):
+        raise ValueError(f"{name} is not a JSON number")
+
+    try:
+        return json.loads(text, parse_constant=constant)
+    except json.JSONDecodeError as exc:
+        raise AcoustixError(f"{p}: not valid JSON ({exc})") from None
+    except RecursionError:
+        raise AcoustixError(f"{p}: not valid JSON (nested too deeply)") from None
+    except ValueError as exc:  # NaN/Infinity tokens, integers past Python's digit limit
+        raise AcoustixError(f"{p}: not valid JSON ({exc})") from None
 
 
 def check_count(value, what: str, *, lo: int = 0, hi: int = MAX_VECTOR_VALUES, where: str = "") -> int:

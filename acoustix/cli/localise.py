@@ -31,6 +31,7 @@ def add_parser(sub) -> None:
     p.add_argument("--unsynchronised", action="store_true", help="delays carry an unknown emission time; estimate it jointly")
     p.add_argument("--sigma", type=float, metavar="S", help="assumed delay noise std in seconds (default: localise.sigma_s of the config)")
     p.add_argument("--json", type=Path, metavar="OUT.json", help="write the result here (it is printed as well)")
+    p.add_argument("--max-memory", type=float, metavar="GB", help="refuse work estimated past this memory (default: run.max_memory_gb, 8)")
     p.set_defaults(func=_main)
 
 
@@ -50,12 +51,9 @@ def load_environment(path: str):
 def read_delays(path: Path) -> list:
     from acoustix.errors import AcoustixError
 
-    try:
-        data = json.loads(Path(path).read_text(encoding="utf-8"))
-    except FileNotFoundError:
-        raise AcoustixError(f"{path}: no such file") from None
-    except (json.JSONDecodeError, UnicodeDecodeError) as exc:
-        raise AcoustixError(f"{path}: not valid JSON ({exc})") from None
+    from acoustix.validation import load_json
+
+    data = load_json(path, "delays JSON")
     if not isinstance(data, dict) or "delays_s" not in data:
         raise AcoustixError(f'{path}: expected an object {{"delays_s": [...]}}, got {type(data).__name__}'
                             + (f" with keys {sorted(data)}" if isinstance(data, dict) else ""))
@@ -80,7 +78,7 @@ def _main(args) -> int:
         delays = read_delays(args.delays)
         where = f"{args.delays}: delays_s"
     result = localise_delays(cfg, delays, method=args.method, unsynchronised=args.unsynchronised, sigma_s=args.sigma, where=where,
-                             bellhop_case=case)
+                             bellhop_case=case, max_memory_gb=args.max_memory)
     if args.wav is not None:
         result["peaks"] = arrivals
     text = json.dumps(result, indent=2) + "\n"

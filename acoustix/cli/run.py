@@ -21,6 +21,8 @@ def add_parser(sub) -> None:
     p.add_argument("--out", type=Path, help="run folder (default: <output.dir>/<name>-<timestamp>)")
     p.add_argument("--fresh", action="store_true", help="start a new run folder instead of resuming an unfinished one")
     p.add_argument("--no-progress", action="store_true", help="never show a progress bar")
+    p.add_argument("--max-memory", type=float, metavar="GB", help="refuse past this estimated memory (default: run.max_memory_gb, 8)")
+    p.add_argument("--max-hours", type=float, metavar="H", help="refuse past this estimated compute time (default: run.max_hours, 2)")
     dist = p.add_argument_group("distributed (dask.distributed; each chunk is one task, results identical to in-process)")
     where = dist.add_mutually_exclusive_group()
     where.add_argument("--workers", type=int, metavar="N", help="start a local Dask cluster of N worker processes")
@@ -37,6 +39,7 @@ def _main(args) -> int:
 
     t0 = time.perf_counter()
     cfg = load_config(args.config)
+    cfg = with_limits(cfg, args)
     text = Path(args.config).read_text(encoding="utf-8")
     executor = None
     if args.workers is None:
@@ -57,6 +60,21 @@ def _main(args) -> int:
     finally:
         if executor is not None:
             executor.close()
+
+
+def with_limits(cfg, args):
+    """``cfg`` with ``--max-memory`` / ``--max-hours`` in its ``[run]`` limits (they are not part of
+    the config hash, so a run resumed with other limits is the same run)."""
+    import dataclasses
+
+    from acoustix.validation import check_finite_number
+
+    changes = {}
+    if getattr(args, "max_memory", None) is not None:
+        changes["max_memory_gb"] = check_finite_number(args.max_memory, "--max-memory", gt=0)
+    if getattr(args, "max_hours", None) is not None:
+        changes["max_hours"] = check_finite_number(args.max_hours, "--max-hours", gt=0)
+    return dataclasses.replace(cfg, run=dataclasses.replace(cfg.run, **changes)) if changes else cfg
 
 
 def execute(cfg, *, out, source_text, fresh, progress, load_s, header: str | None = None, executor=None):

@@ -55,6 +55,14 @@ def _main(args) -> int:
         taps = codes.PRIMITIVE_TAPS[degree]
     else:
         taps = ()
+    if args.n_chips is not None and not 1 <= args.n_chips <= _MAX_CHIPS:
+        raise AcoustixError(f"--n-chips: expected 1..{_MAX_CHIPS:,}, got {args.n_chips:,}")
+    if args.n_chips is None and taps and 2 ** taps[0] - 1 > _MAX_CHIPS:
+        raise AcoustixError(f"--n-chips: one period of a degree-{taps[0]} code is {2 ** taps[0] - 1:,} chips, more than the "
+                            f"{_MAX_CHIPS:,} printed at most; give --n-chips")
+    if kind == "kasami" and taps and taps[0] > 16:
+        raise AcoustixError(f"--taps: a degree-{taps[0]} Kasami set is {2 ** (taps[0] // 2):,} x {2 ** taps[0] - 1:,} chips; "
+                            "at most degree 16")
     info: dict = {"kind": kind}
     caught: list = []
     with warnings.catch_warnings(record=True) as caught:
@@ -91,9 +99,21 @@ def _main(args) -> int:
             gen = lambda n: codes.make_code("kasami", taps=taps, member=args.member, n_chips=n or K.shape[1])
             chips = gen(args.n_chips)
             info.update(taps=list(taps), polynomial=codes.polynomial_str(taps), member=args.member, set_size=len(K))
-        # the generator's period, from enough chips to see it twice
-        per = None if gen is None else codes.period(gen(2 ** (taps[0] + 1) + 2))
-        if kind == "gold":  # a non-primitive register can make the XOR's period a multiple of 2^n - 1
+        # the generator's period: known for m-sequences, Kasami codes and the XOR of two distinct
+        # primitive registers (its minimal polynomial is the product, of order 2^n - 1); otherwise
+        # from enough chips to see it twice (only while that stays small)
+        theory = kind in ("mls", "kasami") or (kind == "gold" and codes.is_primitive(taps) and codes.is_primitive(taps2)
+                                               and tuple(taps) != tuple(taps2))
+        if gen is None:
+            per = None
+        elif theory:
+            per = 2 ** taps[0] - 1
+        elif 2 ** (taps[0] + 1) + 2 > _MAX_CHIPS:
+            raise AcoustixError(f"--taps: the period of a non-primitive degree-{taps[0]} register is only computed up to degree "
+                                f"{_MAX_CHIPS.bit_length() - 2}")
+        else:
+            per = codes.period(gen(2 ** (taps[0] + 1) + 2))
+        if kind == "gold" and not theory:  # a non-primitive register can make the XOR's period a multiple of 2^n - 1
             import math
 
             L = 2 ** (taps[0] + 1) + 2
@@ -110,6 +130,9 @@ def _main(args) -> int:
         print(f"# {kind}: {desc}")
         print(text)
     return 0
+
+
+_MAX_CHIPS = 1 << 24  # chips generated or printed at most (16.8 M)
 
 
 def _seed(seed, n):

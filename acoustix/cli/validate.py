@@ -18,6 +18,10 @@ def _main(args) -> int:
     job = get_job(cfg.job)
     points = cfg.sweep.points()
     n_items = job.n_items(cfg)
-    n_chunks = sum(-(-job.n_items(cfg.at(p)) // cfg.run.chunk_size) for p in points)
+    n_chunks = sum(-(-job.n_items(cfg.at(p)) // cfg.run.chunk_size) for p in points) if len(points) <= 10_000 else "many"
+    from acoustix.experiments.guards import check_run
+
+    est = check_run(cfg)  # a run the guards would refuse is not valid either
     print(f"\n# OK: {args.config} is valid: job {cfg.job!r}, {len(points)} sweep point(s) x {n_items} item(s), {n_chunks} chunk(s)")
+    print(f"# estimate: {est.describe()}")
     return 0

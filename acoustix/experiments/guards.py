@@ -30,12 +30,15 @@ _RAY_STEPS_PER_S = 2e7
 _GRADIENT_FIXES_PER_S = 300.0
 _EXHAUSTIVE_FIXES_PER_S = 50.0
 _SIGNAL_SAMPLES_PER_S = 2e7
+_CHUNK_OVERHEAD_S = 0.01  # dispatch, npz save with fsync
+_ITEM_OVERHEAD_S = 2e-6  # CSV text of one item's rows
 
 
 @dataclass(frozen=True)
 class RunEstimate:
     """n_points: sweep points; n_items: items over all points; chunk_bytes: the largest chunk's
-    working memory; results_bytes: the assembled arrays of the largest point; seconds: compute time."""
+    working memory; results_bytes: the assembled arrays of all points (summaries and figures read
+    them together); seconds: compute time."""
 
     n_points: int
     n_items: int
@@ -158,12 +161,15 @@ def estimate_run(cfg) -> RunEstimate:
             mem, res, secs, what = chunk * 1e3, n * 1e3, 0.0, cfg.job
         else:
             mem, res, secs, what = est(pcfg, n, chunk)
-        chunk_bytes, results_bytes = max(chunk_bytes, mem), max(results_bytes, res)
+        chunk_bytes, results_bytes = max(chunk_bytes, mem), results_bytes + res
         seconds_per_point.append(secs)
         n_items_sample.append(n)
     scale = len(points) / len(sample)
-    return RunEstimate(len(points), int(round(sum(n_items_sample) * scale)), chunk_bytes, results_bytes,
-                       sum(seconds_per_point) * scale, what)
+    n_items = int(round(sum(n_items_sample) * scale))
+    # each chunk is saved (npz, fsync) and each item becomes CSV rows: a per-chunk and per-item cost
+    n_chunks = sum(-(-n // min(cfg.run.chunk_size, max(n, 1))) for n in n_items_sample) * scale
+    seconds = sum(seconds_per_point) * scale + n_chunks * _CHUNK_OVERHEAD_S + n_items * _ITEM_OVERHEAD_S
+    return RunEstimate(len(points), n_items, chunk_bytes, results_bytes * scale, seconds, what)
 
 
 def check_run(cfg, *, max_memory_gb: float | None = None, max_hours: float | None = None, log=None) -> RunEstimate:
@@ -175,7 +181,7 @@ def check_run(cfg, *, max_memory_gb: float | None = None, max_hours: float | Non
     how = "run.max_memory_gb in the config or --max-memory GB"
     check_memory(est.chunk_bytes, f"one chunk of {min(cfg.run.chunk_size, max(est.n_items, 1)):,} item(s) ({est.what})",
                  limit_gb=mem_gb, how_to_raise=how + "; or lower run.chunk_size")
-    check_memory(est.results_bytes, f"assembling the results of {est.n_items // max(est.n_points, 1):,} item(s) per sweep point",
+    check_memory(est.results_bytes, f"assembling the results of {est.n_items:,} item(s) over {est.n_points:,} sweep point(s)",
                  limit_gb=mem_gb, how_to_raise=how)
     if est.seconds > hours * 3600.0:
         raise AcoustixError(f"this run is estimated at {_duration(est.seconds)} of compute ({est.describe()}), more than the "

@@ -23,6 +23,8 @@ def _validate(delays_s, unsynchronised: bool, where: str) -> np.ndarray:
         raise AcoustixError(f"{where}: expected a non-empty list of delays in seconds, got {delays_s!r:.60}")
     out = []
     for i, d in enumerate(delays_s):
+        if isinstance(d, int) and not isinstance(d, bool) and abs(d) > 1e300:
+            d = float("inf")  # (an integer with 400 digits: not a float, and not a delay)
         if isinstance(d, bool) or not isinstance(d, (int, float)) or not math.isfinite(d):
             raise AcoustixError(f"{where}[{i}]: expected a finite number of seconds, got {d!r}")
         if not unsynchronised and d < 0:
@@ -38,7 +40,8 @@ def _validate(delays_s, unsynchronised: bool, where: str) -> np.ndarray:
 
 
 def localise_delays(cfg, delays_s, *, method: str = "gradient", unsynchronised: bool = False,
-                    sigma_s: float | None = None, where: str = "delays_s", bellhop_case=None) -> dict:
+                    sigma_s: float | None = None, where: str = "delays_s", bellhop_case=None,
+                    max_memory_gb: float | None = None) -> dict:
     """Localise one receiver from its observed delays under config ``cfg``.
 
     Args:
@@ -121,6 +124,7 @@ def localise_delays(cfg, delays_s, *, method: str = "gradient", unsynchronised: 
         # longest first-arrival travel time in the search region plus the observed spread.
         first_max_s = _first_arrival_reach_s(cfg, bellhop_case)
         reach_s = float(d.max() - d.min()) + first_max_s if unsynchronised else float(d.max())
+        _check_fan_memory(cfg, bellhop_case, reach_s, max_memory_gb)
         if bellhop_case is not None:
             fan, xst = _bellhop_fan(bellhop_case, cfg, reach_s)
         else:
@@ -269,6 +273,27 @@ def _first_arrival_reach_s(cfg, case) -> float:
         r_max = float(np.max(case.receiver_ranges_m))
         c_min = float(np.min(_sound_speeds(env, np.linspace(0.0, depth, 256))))
     return math.hypot(r_max, depth) / c_min
+
+
+def _check_fan_memory(cfg, case, reach_s: float, max_memory_gb: float | None) -> None:
+    """Refuse an exhaustive fan that would not fit (a delay of 1e6 s asks for terabytes)."""
+    import math
+
+    from acoustix.experiments.guards import check_memory, fan_bytes
+    from acoustix.localisation.exhaustive import fan_steps
+
+    loc = cfg.localise
+    if case is None:
+        depth, c_max = cfg.environment.water_depth_m, cfg.environment.sound_speed_m_s
+    else:
+        depth, c_max = float(np.max(np.asarray(case.environment.bathymetry.depth_m))), 1500.0
+    n_rays = max(loc.exhaustive_ray_amount, loc.pad_rays_to)
+    n_steps = fan_steps(reach_s + 2e-3, min(loc.exhaustive_ds_m, 1.0), c_max, depth, math.radians(max(abs(a) for a in loc.angle_span_deg)))
+    from acoustix.validation import check_finite_number
+
+    limit = check_finite_number(max_memory_gb, "--max-memory", gt=0) if max_memory_gb is not None else cfg.run.max_memory_gb
+    check_memory(fan_bytes(n_rays, n_steps), f"the exhaustive localiser's fan of {n_rays} rays traced to {reach_s:.6g} s "
+                 f"({n_steps:,} steps)", limit_gb=limit, how_to_raise="--max-memory GB")
 
 
 def _gate_at(model, st, obs, mask, r, z, emission_s=0.0) -> tuple[int, bool]:

@@ -346,11 +346,27 @@ def galois_seed_for_chips(taps: Sequence[int] | str, first_chips: str | Sequence
 def period(chips: np.ndarray) -> int:
     """Smallest ``p <= len / 2`` such that ``chips`` is ``p``-periodic over its whole length, else
     ``len(chips)`` (a period is only established when the data hold it at least twice)."""
-    c = np.asarray(chips)
-    for p in range(1, len(c) // 2 + 1):
-        if np.array_equal(c[p:], c[:-p]):
+    c = np.asarray(chips).ravel()
+    n = len(c)
+    values, codes_ = np.unique(c, return_inverse=True) if n else (c, c)
+    if n < 2 or len(values) > 256:
+        for p in range(1, n // 2 + 1):
+            if np.array_equal(c[p:], c[:-p]):
+                return p
+        return n
+    # Every period p <= n/2 repeats the first m <= n/2 symbols at p, so only the places where that
+    # prefix recurs (C-speed bytes.find) are compared in full; an LFSR's window of more than its
+    # degree recurs only at multiples of its period, so this is linear for the codes here (checking
+    # every p was quadratic: minutes for a degree-24 register).
+    b = codes_.astype(np.uint8).tobytes()
+    m = min(n // 2, 256)
+    head = b[:m]
+    p = b.find(head, 1)
+    while p != -1 and p <= n // 2:
+        if b[p:] == b[:n - p]:
             return p
-    return len(c)
+        p = b.find(head, p + 1)
+    return n
 
 
 def require_primitive(taps: Sequence[int], what: str = "taps") -> Taps:
