@@ -10,9 +10,12 @@ Layout of a run folder::
     <run>/summary.json         the job's summary, plus config hash and sweep
     <run>/*.png                figures
 
-Resuming: a chunk whose file exists (and belongs to this config) is loaded, not recomputed. Results
-are assembled only from chunk files, so an interrupted and resumed run writes exactly the bytes an
-uninterrupted one does.
+Resuming: a chunk whose file exists, belongs to this config and passes its checksum
+(:mod:`acoustix.experiments.chunks`) is loaded, not recomputed; a damaged one is recomputed with a
+warning. Results are assembled only from chunk files, so an interrupted and resumed run writes
+exactly the bytes an uninterrupted one does. While a run writes into a folder it holds
+``<run>/.lock`` (a second run into the same folder stops with a message); a run that fails is
+marked ``"status": "failed"`` with the error in run.json.
 """
 
 from __future__ import annotations
@@ -33,7 +36,8 @@ import numpy as np
 from acoustix.errors import AcoustixError
 from acoustix.experiments.config import Config
 from acoustix.experiments.executors import ChunkTask, Executor, InProcessExecutor
-from acoustix.experiments.io import atomic_save_npz, atomic_write_json, atomic_write_text, remove_stale_temporaries
+from acoustix.experiments.chunks import load_chunk, lock_run_dir, save_chunk
+from acoustix.experiments.io import atomic_write_json, atomic_write_text, remove_stale_temporaries
 from acoustix.experiments.jobs import Job, PointResult, get_job
 
 # Test hook: seconds to sleep after each chunk is saved, so a test can kill a run mid-way.
@@ -149,17 +153,6 @@ def _chunk_path(run_dir: Path, point: int, chunk: int) -> Path:
     return run_dir / "chunks" / f"p{point:04d}-c{chunk:05d}.npz"
 
 
-def _load_chunk(path: Path, cfg_hash: str) -> dict[str, np.ndarray] | None:
-    try:
-        with np.load(path, allow_pickle=False) as f:
-            arrays = {k: f[k] for k in f.files}
-    except (FileNotFoundError, ValueError, OSError, EOFError):
-        return None
-    if str(arrays.pop("__config_hash__", "")) != cfg_hash:
-        return None
-    return arrays
-
-
 def _progress(total: int, initial: int, enabled: bool | None):
     from tqdm import tqdm
 
@@ -238,11 +231,16 @@ def run_experiment(
 
     check_run(cfg, log=log)  # refuse before any folder is made or any chunk computed
     run_dir, resuming = resolve_run_dir(cfg, out, fresh=fresh)
-    run_dir.mkdir(parents=True, exist_ok=True)
-    (run_dir / "chunks").mkdir(exist_ok=True)
-    remove_stale_temporaries(run_dir / "chunks")
-    cfg_hash = cfg.hash()
+    (run_dir / "chunks").mkdir(parents=True, exist_ok=True)
+    with lock_run_dir(run_dir):
+        # temporaries of a killed writer (only now: a concurrent run's would be live)
+        remove_stale_temporaries(run_dir / "chunks")
+        remove_stale_temporaries(run_dir)
+        return _run_locked(cfg, job, run_dir, resuming, t0, stages, source_text, progress, log, executor)
 
+
+def _run_locked(cfg, job, run_dir, resuming, t0, stages, source_text, progress, log, executor) -> RunResult:
+    cfg_hash = cfg.hash()
     prior = _read_run_json(run_dir) or {}
     meta = {
         **environment_metadata(),
@@ -253,13 +251,22 @@ def run_experiment(
         "resumed_utc": [*prior.get("resumed_utc", []), _now()] if resuming else [],
         "status": "running",
     }
-    atomic_write_text(run_dir / "config.toml", cfg.to_toml())
-    if source_text is not None:
-        atomic_write_text(run_dir / "config.source.toml", source_text)
-    atomic_write_json(run_dir / "run.json", meta)
-    if resuming:
-        log(f"resuming {run_dir}")
+    try:
+        return _run_body(cfg, job, run_dir, resuming, t0, stages, source_text, progress, log, executor, meta, prior)
+    except (KeyboardInterrupt, RunInterrupted):
+        raise
+    except BaseException as exc:
+        # a config that validates but fails at run time must not leave a folder that says "running"
+        meta.update(status="failed", failed_utc=_now(), error=f"{type(exc).__name__}: {exc}"[:2000])
+        try:
+            atomic_write_json(run_dir / "run.json", meta)
+        except OSError:
+            pass
+        raise
 
+
+def _run_body(cfg, job, run_dir, resuming, t0, stages, source_text, progress, log, executor, meta, prior) -> RunResult:
+    cfg_hash = meta["config_hash"]
     points = cfg.sweep.points()
     point_cfgs = [cfg.at(p) for p in points]
     counts = [job.n_items(pcfg) for pcfg in point_cfgs]
@@ -270,11 +277,28 @@ def run_experiment(
         for ci, start in enumerate(range(0, n, size)):
             idx = np.arange(start, min(start + size, n))
             plan.append((pi, ci, idx))
+    # Which chunks are saved and sound; a damaged one is recomputed, with a warning.
+    done = set()
+    for pi, ci, _ in plan:
+        path = _chunk_path(run_dir, pi, ci)
+        arrays, reason = load_chunk(path, cfg_hash)
+        if arrays is not None:
+            done.add((pi, ci))
+        elif reason:
+            log(f"warning: chunk {path} {reason}; recomputing it")
+    # A finished run that is run again with every chunk sound stays "complete" while it re-assembles.
+    if prior.get("status") == "complete" and len(done) == len(plan):
+        meta["status"] = "complete"
+    atomic_write_text(run_dir / "config.toml", cfg.to_toml())
+    if source_text is not None:
+        atomic_write_text(run_dir / "config.source.toml", source_text)
+    atomic_write_json(run_dir / "run.json", meta)
+    if resuming:
+        log(f"resuming {run_dir}")
     stages["setup_s"] = time.perf_counter() - t0
 
     # Compute what is missing.
     t1 = time.perf_counter()
-    done = {(pi, ci) for pi, ci, _ in plan if _load_chunk(_chunk_path(run_dir, pi, ci), cfg_hash) is not None}
     resumed = len(done)
     computed = 0
     sleep_s = float(os.environ.get(_SLEEP_ENV, "0") or 0)
@@ -286,10 +310,8 @@ def run_experiment(
     results_iter = executor.run(cfg.job, cfg.run.precision, size, todo, point_cfgs, key_prefix=f"acoustix-{cfg_hash[:12]}")
     try:
         for task, arrays, where in results_iter:
-            arrays = dict(arrays)
-            arrays["__config_hash__"] = np.asarray(cfg_hash)
             path = _chunk_path(run_dir, task.point, task.chunk)
-            atomic_save_npz(path, arrays)
+            save_chunk(path, dict(arrays), cfg_hash)
             computed_by[path.stem] = where
             computed += 1
             bar.update(1)
@@ -309,9 +331,9 @@ def run_experiment(
     t2 = time.perf_counter()
     results = []
     for pi, (values, pcfg) in enumerate(zip(points, point_cfgs)):
-        chunks = [_load_chunk(_chunk_path(run_dir, pi, ci), cfg_hash) for ppi, ci, _ in plan if ppi == pi]
+        chunks = [load_chunk(_chunk_path(run_dir, pi, ci), cfg_hash)[0] for ppi, ci, _ in plan if ppi == pi]
         if any(c is None for c in chunks):
-            raise AcoustixError(f"{run_dir}: a chunk of point {pi} vanished while assembling; run again to recompute it")
+            raise AcoustixError(f"{run_dir}: a chunk of point {pi} vanished or was damaged while assembling; run again to recompute it")
         arrays = {k: np.concatenate([c[k] for c in chunks]) for k in chunks[0]} if chunks else {}
         results.append(PointResult(values=values, config=pcfg, arrays=arrays))
     _write_csv(run_dir / "results.csv", results, job)
