@@ -48,6 +48,20 @@ def main(argv: list[str] | None = None) -> int:
     except KeyboardInterrupt:
         print("acoustix: interrupted", file=sys.stderr)
         return 130
+    except OSError as exc:  # output paths: a missing folder, a file as a folder, read-only, disk full
+        where = f"{exc.filename}: " if exc.filename else ""
+        print(f"acoustix: error: {where}{exc.strerror or exc}", file=sys.stderr)
+        return 2
+    except MemoryError:
+        print("acoustix: error: out of memory (lower run.chunk_size or the number of receivers)", file=sys.stderr)
+        return 2
+    except Exception as exc:  # a bug, not bad input: one line unless ACOUSTIX_TRACEBACK=1
+        import os
+
+        if os.environ.get("ACOUSTIX_TRACEBACK"):
+            raise
+        print(f"acoustix: internal error: {type(exc).__name__}: {exc} (set ACOUSTIX_TRACEBACK=1 for the traceback)", file=sys.stderr)
+        return 1
 
 
 if __name__ == "__main__":

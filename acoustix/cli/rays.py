@@ -24,6 +24,11 @@ def _main(args) -> int:
     from acoustix.plotting.rays import plot_rays
     from acoustix.rays.trace import steps_for, trace_fan
 
+    from acoustix.experiments.guards import check_memory, fan_bytes
+    from acoustix.validation import check_count, check_finite_number
+
+    check_count(args.n_rays, "--n-rays (0: the file's beams)", lo=0, hi=100_000)
+    check_finite_number(args.max_range_m, "--max-range-m (0: the farthest receiver)", ge=0)
     case = load_case(args.input)
     fan = case["fan"]
     n = args.n_rays or min(len(fan), 101)
@@ -32,6 +37,7 @@ def _main(args) -> int:
     env = case["env"]
     ds = case["ds_m"]
     n_steps = steps_for(env, case["source_depth_m"], max_r, ds, float(np.max(np.abs(fan))))
+    check_memory(fan_bytes(n, n_steps), f"tracing {n:,} rays x {n_steps:,} steps to {max_r:g} m")
     # rays end when their boundary losses pass 0.005, as in Bellhop's ray mode
     out = trace_fan(env, case["source_depth_m"], jnp.asarray(fan), ds, n_steps, mode="trajectories", stop_range_m=max_r,
                     min_boundary_amplitude=0.005)
