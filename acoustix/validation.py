@@ -37,6 +37,9 @@ __all__ = [
     "check_profile_column",
     "check_bellhop_case",
     "check_config_physics",
+    "check_signal_settings",
+    "check_sample_rate",
+    "check_analyse_args",
 ]
 
 SOUND_SPEED_BOUNDS_M_S = (300.0, 6000.0)
@@ -274,3 +277,48 @@ def check_config_physics(cfg, file: str | None = None, ctx: str = "") -> None:
         i = int(np.argmax(under))
         raise ConfigError(f"receiver below the bottom: ({rng[i]:g} m, {dep[i]:g} m) lies under the bathymetry's {bottom[i]:g} m "
                           f"there{ctx}", file=file, key="receivers")
+
+
+MAX_SAMPLE_RATE_HZ = 100e6
+
+
+def check_signal_settings(sig, *, flags: bool = True, max_memory_gb: float | None = None):
+    """Re-validate a :class:`~acoustix.experiments.config.SignalConfig` assembled from CLI flags
+    through the same schema as a config's ``[signal]`` table (bounds, finiteness, choices), naming
+    the flag (``--min-separation-s``) rather than the key when ``flags``. Returns the settings."""
+    from acoustix.experiments import schema
+    from acoustix.experiments.config import SignalConfig
+    from acoustix.experiments.guards import check_memory
+
+    try:
+        checked = schema.from_mapping(SignalConfig, schema.to_mapping(sig), prefix="signal")
+    except ConfigError as exc:
+        if not flags or not exc.key:
+            raise
+        leaf = exc.key.split("[")[0].rsplit(".", 1)[-1]
+        flag = {"kind": "--code"}.get(leaf, "--" + leaf.replace("_", "-"))
+        raise AcoustixError(f"{flag}: {str(exc)[len(exc.key) + 2:]}") from None
+    samples = checked.code.n_chips * checked.symbol_s * checked.sample_rate_hz
+    check_memory(samples * 8 * 8, f"a template of {checked.code.n_chips} chips x {checked.symbol_s:g} s at "
+                 f"{checked.sample_rate_hz:g} Hz ({samples:,.0f} samples)", limit_gb=max_memory_gb)
+    return checked
+
+
+def check_sample_rate(value, what: str = "--sample-rate") -> float | None:
+    """An analysis sample rate: None (the file's) or finite, > 0 and at most :data:`MAX_SAMPLE_RATE_HZ`."""
+    if value is None:
+        return None
+    fs = check_finite_number(value, what, gt=0)
+    if fs > MAX_SAMPLE_RATE_HZ:
+        raise AcoustixError(f"{what}: expected at most {MAX_SAMPLE_RATE_HZ:g} Hz, got {fs:g}")
+    return fs
+
+
+def check_analyse_args(args, sig):
+    """``acoustix analyse``'s flags: the ``[signal]`` settings they make, and the sample rate."""
+    fs = check_sample_rate(args.sample_rate)
+    if fs is not None:
+        import dataclasses
+
+        check_signal_settings(dataclasses.replace(sig, sample_rate_hz=fs))
+    return check_signal_settings(sig)

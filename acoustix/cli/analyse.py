@@ -151,7 +151,9 @@ def _main(args) -> int:
     import numpy as np
 
     t0 = time.perf_counter()
-    sig = _signal_settings(args)
+    from acoustix.validation import check_analyse_args
+
+    sig = check_analyse_args(args, _signal_settings(args))
     res = analyse_recording(args.recording, sig, sample_rate_hz=args.sample_rate, channel=args.channel)
     out = args.out or args.recording.with_name(args.recording.stem + "-analysis")
     out.mkdir(parents=True, exist_ok=True)
@@ -172,7 +174,9 @@ def _main(args) -> int:
                                f"{len(delays)} arrival(s) above the threshold")
         files += ["spectrum.png", "correlation.png"]
     summary["elapsed_s"] = time.perf_counter() - t0
-    (out / "arrivals.json").write_text(json.dumps(summary, indent=2))
+    from acoustix.experiments.io import dumps_strict
+
+    (out / "arrivals.json").write_text(dumps_strict(summary, indent=2))
     for w in summary["warnings"]:
         print(f"acoustix: warning: {w}")
     print(f"{args.recording}: {summary['duration_s'] * 1e3:.1f} ms, {summary['channels']} channel(s) at "

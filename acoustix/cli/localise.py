@@ -81,7 +81,9 @@ def _main(args) -> int:
                              bellhop_case=case, max_memory_gb=args.max_memory)
     if args.wav is not None:
         result["peaks"] = arrivals
-    text = json.dumps(result, indent=2) + "\n"
+    from acoustix.experiments.io import dumps_strict
+
+    text = dumps_strict(result, indent=2) + "\n"
     if args.json:
         from acoustix.experiments.io import atomic_write_text
 

@@ -31,6 +31,9 @@ def add_parser(sub) -> None:
                       help="interface the local cluster (scheduler and workers) binds to (default: %(default)s, loopback only)")
     dist.add_argument("--dashboard", metavar="[HOST]:PORT",
                       help="serve the local cluster's dashboard here (needs bokeh; a bare :PORT binds to --host); default: off")
+    dist.add_argument("--tls-ca-file", metavar="CA.pem", help="require TLS on the cluster: the certificate authority ...")
+    dist.add_argument("--tls-cert", metavar="CERT.pem", help="... this process's, the scheduler's and the workers' certificate ...")
+    dist.add_argument("--tls-key", metavar="KEY.pem", help="... and its private key (all three together; a --scheduler is then tls://)")
     p.set_defaults(func=_main)
 
 
@@ -45,14 +48,16 @@ def _main(args) -> int:
     if args.workers is None:
         from acoustix.errors import AcoustixError
 
-        for flag, given in (("--dashboard", args.dashboard is not None), ("--host", args.host != "127.0.0.1")):
+        for flag, given in (("--dashboard", args.dashboard is not None), ("--host", args.host != "127.0.0.1"),
+                            ("--tls-*", args.scheduler is None and any((args.tls_ca_file, args.tls_cert, args.tls_key)))):
             if given:
                 raise AcoustixError(f"{flag} applies to the local cluster of --workers N only")
     if args.workers is not None or args.scheduler is not None:
         from acoustix.experiments.executors import DaskExecutor
 
+        tls = (args.tls_ca_file, args.tls_cert, args.tls_key)
         executor = DaskExecutor(workers=args.workers, scheduler=args.scheduler, host=args.host, dashboard=args.dashboard,
-                                log=lambda msg: print(msg, file=sys.stderr))
+                                log=lambda msg: print(msg, file=sys.stderr), tls=tls if any(tls) else None)
     try:
         execute(cfg, out=args.out, source_text=text, fresh=args.fresh, progress=False if args.no_progress else None,
                 load_s=time.perf_counter() - t0, executor=executor)

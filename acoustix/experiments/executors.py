@@ -110,6 +110,51 @@ class InProcessExecutor:
         self.close()
 
 
+_MAX_LOCAL_WORKERS = max(64, 4 * (os.cpu_count() or 1))
+
+
+def _is_loopback(host: str) -> bool:
+    return host in ("localhost", "::1") or host.startswith("127.")
+
+
+def _check_host(host: str) -> None:
+    import ipaddress
+
+    if host == "localhost":
+        return
+    try:
+        ipaddress.ip_address(host)
+    except ValueError:
+        import re
+
+        if not re.fullmatch(r"[A-Za-z0-9]([A-Za-z0-9.-]{0,252})", host or ""):
+            raise AcoustixError(f"--host: expected an IP address or host name to bind to, got {host!r}") from None
+
+
+def _check_address(address: str, tls: bool) -> None:
+    """``tcp://HOST:PORT`` (or ``tls://`` with --tls-*), checked before anything connects."""
+    import re
+
+    m = re.fullmatch(r"(tcp|tls)://(\[[0-9A-Fa-f:.]+\]|[A-Za-z0-9][A-Za-z0-9.-]*):(\d{1,5})", address)
+    if not m or not 1 <= int(m.group(3)) <= 65535:
+        raise AcoustixError(f"--scheduler: expected tcp://HOST:PORT (port 1..65535), got {address!r}")
+    if m.group(1) == "tls" and not tls:
+        raise AcoustixError(f"--scheduler {address}: a tls:// scheduler needs --tls-ca-file, --tls-cert and --tls-key")
+
+
+def _check_tls(tls):
+    if tls is None or not any(tls):
+        return None
+    if not all(tls):
+        raise AcoustixError("--tls-ca-file, --tls-cert and --tls-key go together: give all three")
+    from pathlib import Path
+
+    for flag, f in zip(("--tls-ca-file", "--tls-cert", "--tls-key"), tls):
+        if not Path(f).is_file():
+            raise AcoustixError(f"{flag} {f}: no such file")
+    return tuple(str(f) for f in tls)
+
+
 def _bind(address: str, host: str) -> str:
     """``"8787"`` or ``":8787"`` -> ``"HOST:8787"``; an address with a host is kept as given."""
     address = str(address)
@@ -135,13 +180,21 @@ class DaskExecutor:
     """
 
     def __init__(self, *, workers: int | None = None, scheduler: str | None = None, host: str = "127.0.0.1",
-                 dashboard: str | None = None, connect_timeout_s: float = 30.0, log=lambda msg: None):
+                 dashboard: str | None = None, connect_timeout_s: float = 30.0, log=lambda msg: None,
+                 tls: tuple[str, str, str] | None = None):
         if (workers is None) == (scheduler is None):
             raise AcoustixError("give either a number of workers or a scheduler address, not both")
-        if workers is not None and workers < 1:
-            raise AcoustixError(f"--workers: expected a whole number >= 1, got {workers}")
+        if workers is not None and not 1 <= workers <= _MAX_LOCAL_WORKERS:
+            raise AcoustixError(f"--workers: expected a whole number in 1..{_MAX_LOCAL_WORKERS}, got {workers}")
         if scheduler is not None and "://" not in scheduler:
-            scheduler = f"tcp://{scheduler}"
+            scheduler = f"{'tls' if tls else 'tcp'}://{scheduler}"
+        if scheduler is not None:
+            _check_address(scheduler, tls is not None)
+        _check_host(host)
+        self.tls = _check_tls(tls)
+        if workers is not None and not _is_loopback(host) and self.tls is None:
+            log(f"dask: warning: the local cluster listens on {host}: anyone who can reach it can submit tasks, i.e. run "
+                "code as you (Dask tasks are pickled functions); give --tls-ca-file/--tls-cert/--tls-key to require TLS")
         self.workers, self.scheduler, self.host = workers, scheduler, host
         self.dashboard = None if dashboard is None else _bind(dashboard, host)
         self.connect_timeout_s = connect_timeout_s
@@ -158,8 +211,11 @@ class DaskExecutor:
 
         try:
             from distributed import Client, LocalCluster
-        except ImportError as exc:  # pragma: no cover - dask is a declared dependency of [test]/[dask]
-            raise AcoustixError("--workers/--scheduler need dask.distributed: pip install 'acoustix[dask]'") from exc
+        except ImportError:
+            raise AcoustixError("--workers/--scheduler need dask.distributed, which is not installed: "
+                                "pip install 'acoustix[dask]'") from None
+        security = self._security()
+        extra = {} if security is None else {"security": security, "protocol": "tls://"}
         if self.workers is not None:
             self.cluster = LocalCluster(
                 n_workers=self.workers, threads_per_worker=1, processes=True, host=self.host, scheduler_port=0,
@@ -169,14 +225,15 @@ class DaskExecutor:
                 scheduler_kwargs=None if self.dashboard else {"dashboard_address": f"{self.host}:0"},
                 silence_logs=logging.ERROR,
                 preload=["acoustix.experiments._dask_worker"],  # workers leave Ctrl-C to the client
+                **extra,
             )
-            self.client = Client(self.cluster, timeout=self.connect_timeout_s)
+            self.client = Client(self.cluster, timeout=self.connect_timeout_s, **({"security": security} if security else {}))
             link = f", dashboard {self.client.dashboard_link}" if self.dashboard else ""
             self.log(f"dask: LocalCluster {self.cluster.scheduler_address} with {self.workers} worker(s){link}")
         else:
             try:
-                self.client = Client(self.scheduler, timeout=self.connect_timeout_s)
-            except OSError as exc:
+                self.client = Client(self.scheduler, timeout=self.connect_timeout_s, **({"security": security} if security else {}))
+            except (OSError, TimeoutError, ValueError, TypeError) as exc:
                 raise AcoustixError(f"--scheduler {self.scheduler}: cannot connect ({exc})") from None
             try:
                 self.client.wait_for_workers(1, timeout=self.connect_timeout_s)
@@ -186,6 +243,16 @@ class DaskExecutor:
             self._check_worker_versions()
             self.log(f"dask: scheduler {self.scheduler} with {len(self.client.scheduler_info()['workers'])} worker(s)")
         return self.client
+
+    def _security(self):
+        """``distributed.security.Security`` requiring TLS from the --tls-* files, or None."""
+        if self.tls is None:
+            return None
+        from distributed.security import Security
+
+        ca, cert, key = self.tls
+        return Security(tls_ca_file=ca, tls_client_cert=cert, tls_client_key=key, tls_scheduler_cert=cert, tls_scheduler_key=key,
+                        tls_worker_cert=cert, tls_worker_key=key, require_encryption=True)
 
     def _check_worker_versions(self) -> None:
         import acoustix
@@ -217,10 +284,10 @@ class DaskExecutor:
     def run(self, job_name, precision, chunk_size, tasks, point_cfgs, key_prefix):
         if not tasks:
             return
+        client = self.start()  # first: says how to install Dask when it is missing
         from distributed import as_completed
         from distributed.scheduler import KilledWorker
 
-        client = self.start()
         by_key = {}
         futures = []
         for task in tasks:

@@ -9,6 +9,7 @@ from __future__ import annotations
 import contextlib
 import io
 import json
+import math
 import os
 import tempfile
 from pathlib import Path
@@ -69,7 +70,27 @@ def atomic_write_text(path: Path, text: str) -> None:
 
 
 def atomic_write_json(path: Path, obj) -> None:
-    atomic_write_text(path, json.dumps(obj, indent=2, sort_keys=False, default=json_default) + "\n")
+    atomic_write_text(path, dumps_strict(obj, indent=2) + "\n")
+
+
+def strict_jsonable(obj):
+    """``obj`` with every non-finite float (NaN, +-Infinity, also inside NumPy values) replaced by
+    None, so it serialises as strict JSON (``null``): the documented choice for every JSON file
+    acoustix writes (RFC 8259 has no NaN/Infinity tokens, and most parsers reject them)."""
+    if isinstance(obj, float):
+        return obj if math.isfinite(obj) else None
+    if isinstance(obj, dict):
+        return {k: strict_jsonable(v) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return [strict_jsonable(v) for v in obj]
+    if isinstance(obj, (np.generic, np.ndarray)):
+        return strict_jsonable(obj.tolist())
+    return obj
+
+
+def dumps_strict(obj, **kw) -> str:
+    """``json.dumps`` that never writes NaN/Infinity (see :func:`strict_jsonable`)."""
+    return json.dumps(strict_jsonable(obj), allow_nan=False, default=json_default, **kw)
 
 
 def atomic_save_npz(path: Path, arrays: dict[str, np.ndarray]) -> None:

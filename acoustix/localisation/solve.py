@@ -70,8 +70,8 @@ def localise_delays(cfg, delays_s, *, method: str = "gradient", unsynchronised: 
         raise AcoustixError(f"--method: expected 'gradient' or 'exhaustive', got {method!r}")
     d = _validate(delays_s, unsynchronised, where)
     sigma = float(sigma_s if sigma_s is not None else cfg.localise.sigma_s)
-    if not sigma > 0:
-        raise AcoustixError(f"--sigma: expected a delay noise std > 0 s, got {sigma}")
+    if not (math.isfinite(sigma) and sigma > 0):
+        raise AcoustixError(f"--sigma: expected a finite delay noise std > 0 s, got {sigma}")
     cfg = dataclasses.replace(cfg, localise=dataclasses.replace(cfg.localise, unsynchronised=unsynchronised, scenario="exact", sigma_s=sigma))
     from acoustix.localisation.models import image_model_applies
 
