@@ -322,3 +322,28 @@ def check_analyse_args(args, sig):
 
         check_signal_settings(dataclasses.replace(sig, sample_rate_hz=fs))
     return check_signal_settings(sig)
+
+
+def check_output_file(path, flag: str):
+    """An output file can be written: not a folder, its folder exists (it is made if missing) and
+    is writable. Checked before the work, so a long computation does not end in a failed write."""
+    import os
+    from pathlib import Path
+
+    if path is None:
+        return None
+    p = Path(path)
+    if p.is_dir():
+        raise AcoustixError(f"{flag} {p}: is a folder, expected a file name")
+    parent = p.parent
+    while not parent.exists() and parent != parent.parent:
+        parent = parent.parent
+    if not parent.is_dir():
+        raise AcoustixError(f"{flag} {p}: {parent} is not a folder")
+    if not os.access(parent, os.W_OK | os.X_OK):
+        raise AcoustixError(f"{flag} {p}: {parent} is not writable")
+    try:
+        p.parent.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise AcoustixError(f"{flag} {p}: cannot make its folder ({exc.strerror})") from None
+    return p

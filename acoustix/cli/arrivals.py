@@ -75,6 +75,10 @@ def _main(args) -> int:
 
     from acoustix.io.bellhop import arrivals_to_records, write_arr, write_arrivals_json
 
+    from acoustix.validation import check_output_file
+
+    check_output_file(args.json, "--json")
+    check_output_file(args.arr, "--arr")
     case = load_case(args.input)
     if args.max_memory is not None:
         from acoustix.validation import check_finite_number

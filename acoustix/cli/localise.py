@@ -65,6 +65,9 @@ def _main(args) -> int:
 
     from acoustix.localisation.solve import localise_delays
 
+    from acoustix.validation import check_output_file
+
+    check_output_file(args.json, "--json")
     cfg, case = load_environment(args.env)
     jax.config.update("jax_enable_x64", cfg.run.precision == "float64")
     if args.wav is not None:

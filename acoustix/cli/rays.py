@@ -27,6 +27,9 @@ def _main(args) -> int:
     from acoustix.experiments.guards import check_memory, fan_bytes
     from acoustix.validation import check_count, check_finite_number
 
+    from acoustix.validation import check_output_file
+
+    check_output_file(args.plot, "--plot")
     check_count(args.n_rays, "--n-rays (0: the file's beams)", lo=0, hi=100_000)
     check_finite_number(args.max_range_m, "--max-range-m (0: the farthest receiver)", ge=0)
     case = load_case(args.input)
