@@ -184,6 +184,13 @@ def check_bellhop_case(case, path) -> None:
     bd = np.asarray(env.bathymetry.depth_m, float)
     if not np.all(np.isfinite(bd)) or np.any(bd <= 0):
         raise AcoustixError(f"{where}: bottom depth: expected finite depths > 0 m, got {bd.tolist()[:8]}")
+    for side, b in (("top", env.surface), ("bottom", env.bottom)):
+        if getattr(b, "kind", "") != "fluid":
+            continue
+        cp, rho, ap = (float(np.asarray(getattr(b, k))) for k in ("sound_speed_m_s", "density_g_cm3", "attenuation_db_per_wavelength"))
+        if not (math.isfinite(cp) and cp > 0 and math.isfinite(rho) and rho > 0 and math.isfinite(ap) and ap >= 0):
+            raise AcoustixError(f"{where}: {side} half-space: expected a sound speed > 0 m/s, a density > 0 g/cm^3 and an "
+                                f"attenuation >= 0 dB/wavelength, got {cp:g}, {rho:g}, {ap:g}")
     prof = env.ssp
     if getattr(prof, "kind", "") != "munk":
         nodes = np.asarray(prof.depth_m, float)

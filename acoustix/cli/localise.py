@@ -68,6 +68,10 @@ def _main(args) -> int:
     from acoustix.validation import check_output_file
 
     check_output_file(args.json, "--json")
+    if args.max_memory is not None:
+        from acoustix.validation import check_finite_number
+
+        check_finite_number(args.max_memory, "--max-memory", gt=0)
     cfg, case = load_environment(args.env)
     jax.config.update("jax_enable_x64", cfg.run.precision == "float64")
     if args.wav is not None:

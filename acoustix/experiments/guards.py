@@ -31,7 +31,7 @@ _GRADIENT_FIXES_PER_S = 300.0
 _EXHAUSTIVE_FIXES_PER_S = 50.0
 _SIGNAL_SAMPLES_PER_S = 2e7
 _CHUNK_OVERHEAD_S = 0.01  # dispatch, npz save with fsync
-_ITEM_OVERHEAD_S = 2e-6  # CSV text of one item's rows
+_ITEM_OVERHEAD_S = 1e-6  # bookkeeping of one item
 
 
 @dataclass(frozen=True)
@@ -82,7 +82,12 @@ def check_memory(need_bytes: float, what: str, *, limit_gb: float | None = None,
 
 def _n_image_paths(max_bounces: int) -> int:
     # direct + two families of images per bounce count (Jensen et al. 2011, 3.2)
-    return 2 * int(max_bounces) + 2
+    return 2 * int(max_bounces) + 1
+
+
+# Per eigenray slot of an item: the job's 9 arrays plus the 12 columns of its results table.
+_SLOT_BYTES = 21 * _F8
+_CSV_ROW_S = 3e-6  # one results.csv row as text
 
 
 def _arrivals_point(cfg, n: int, chunk: int) -> tuple[float, float, float, str]:
@@ -90,8 +95,8 @@ def _arrivals_point(cfg, n: int, chunk: int) -> tuple[float, float, float, str]:
 
     if cfg.arrivals.method == "image":
         paths = _n_image_paths(cfg.arrivals.max_bounces)
-        per_item = paths * 10 * _F8
-        return chunk * per_item * 4.0, n * per_item, n / _IMAGE_RECEIVERS_PER_S, "image eigenrays"
+        return chunk * paths * 10 * _F8 * 4.0, n * paths * _SLOT_BYTES, n / _IMAGE_RECEIVERS_PER_S + n * paths * _CSV_ROW_S, \
+            "image eigenrays"
     rc = cfg.rays
     rng, _ = cfg.receivers.positions() if n <= 10_000_000 else (None, None)
     r_max = float(rng.max() - cfg.source.range_m) if rng is not None else 1e4
@@ -100,10 +105,10 @@ def _arrivals_point(cfg, n: int, chunk: int) -> tuple[float, float, float, str]:
     n_steps = rc.max_steps or steps_needed(max(r_max, 1.0), rc.ds_m, angle, min(depths))
     n_cols = len(set(rng.tolist())) if rng is not None and n <= 1_000_000 else n
     fan = fan_bytes(rc.ray_amount, n_steps) + 2.0 * rc.ray_amount * n_cols * 8 * _F8
-    per_item = rc.max_arrivals * 10 * _F8
     n_chunks = -(-n // chunk)
-    secs = n_chunks * rc.ray_amount * n_steps / _RAY_STEPS_PER_S
-    return fan + chunk * per_item * 4.0, n * per_item, secs, f"{rc.ray_amount:,} rays x {n_steps:,} steps"
+    secs = n_chunks * rc.ray_amount * n_steps / _RAY_STEPS_PER_S + n * _CSV_ROW_S
+    return fan + chunk * rc.max_arrivals * 10 * _F8 * 4.0, n * rc.max_arrivals * _SLOT_BYTES, secs, \
+        f"{rc.ray_amount:,} rays x {n_steps:,} steps"
 
 
 def _localise_point(cfg, n: int, chunk: int) -> tuple[float, float, float, str]:
@@ -111,7 +116,7 @@ def _localise_point(cfg, n: int, chunk: int) -> tuple[float, float, float, str]:
 
     loc = cfg.localise
     paths = _n_image_paths(cfg.arrivals.max_bounces)
-    per_item = 40 * _F8
+    per_item = 80 * _F8  # about 40 result fields, and the table's copy
     mem = min(chunk, loc.batch_size) * paths * 64 * _F8
     secs = 0.0
     what = []

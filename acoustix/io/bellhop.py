@@ -129,7 +129,10 @@ def read_env(path) -> BellhopCase:
     title = " ".join(toks)
     (freq, *_), _ = lines.numbers("the frequency (Hz)")
     (nmedia, *_), ln = lines.numbers("NMEDIA")
-    if int(nmedia) != 1:
+    from acoustix.validation import check_count
+
+    nmedia = check_count(nmedia, "NMEDIA", lo=1, hi=100, where=f"{path}: line {ln}")
+    if nmedia != 1:
         raise lines.err(ln, f"NMEDIA = {int(nmedia)}: only one medium is supported")
     toks, ln = lines.next("the SSP options (e.g. 'CVW')")
     opt = toks[0].strip("'") if toks else ""

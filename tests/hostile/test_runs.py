@@ -78,7 +78,9 @@ def test_damaged_chunks_are_recomputed_with_a_warning(tmp_path, acx):
     # 2: truncated; 3: one bit flipped
     chunks[1].write_bytes(chunks[1].read_bytes()[:100])
     raw = bytearray(chunks[2].read_bytes())
-    raw[len(raw) // 2] ^= 0x10
+    with np.load(chunks[2]) as f:
+        at = bytes(raw).index(f["delay_s"].tobytes())  # uncompressed: the array's bytes are in the file
+    raw[at + 3] ^= 0x10
     chunks[2].write_bytes(bytes(raw))
     res = _run(acx, tmp_path, cfg)
     assert res.stderr.count("recomputing it") == 3, res.stderr
