@@ -208,7 +208,8 @@ def check_bellhop_case(case, path) -> None:
         if not np.all(np.isfinite(v)):
             raise AcoustixError(f"{where}: {name}: expected finite numbers, got {v.tolist()[:8]}")
     rr = np.asarray(case.receiver_ranges_m, float)
-    n_rec = np.asarray(case.receiver_depths_m).size * rr.size
+    irregular = getattr(case, "receiver_grid", "rectilinear") == "irregular"
+    n_rec = rr.size if irregular else np.asarray(case.receiver_depths_m).size * rr.size
     if n_rec > MAX_VECTOR_VALUES:
         raise AcoustixError(f"{where}: receivers: {np.asarray(case.receiver_depths_m).size:,} depths x {rr.size:,} ranges = "
                             f"{n_rec:,} receivers, more than the {MAX_VECTOR_VALUES:,} one run can hold; split the grid")
@@ -224,11 +225,11 @@ def check_bellhop_case(case, path) -> None:
     if np.any(rd < 0):
         raise AcoustixError(f"{where}: receiver depths: expected depths >= 0 m (below the surface), got {float(rd.min()):g} m")
     bottom = _bottom_at(br, bd, rr)  # [n_r]
-    deepest = float(rd.max())
+    deepest = rd if irregular and rd.size == rr.size else np.full(rr.shape, float(rd.max()))
     under = deepest > bottom
     if np.any(under):
         j = int(np.argmax(under))
-        raise AcoustixError(f"{where}: receiver depths: {deepest:g} m lies below the bottom ({bottom[j]:g} m at range "
+        raise AcoustixError(f"{where}: receiver depths: {deepest[j]:g} m lies below the bottom ({bottom[j]:g} m at range "
                             f"{rr[j] / 1000:g} km){' given by the .bty file' if br.size > 2 or bd[0] != bd[-1] else ''}; "
                             "expected every receiver inside the water column")
     for name, v in (("ALPHA1", case.angle_min_deg), ("ALPHA2", case.angle_max_deg)):
@@ -324,6 +325,8 @@ def check_sample_rate(value, what: str = "--sample-rate") -> float | None:
 def check_analyse_args(args, sig):
     """``acoustix analyse``'s flags: the ``[signal]`` settings they make, and the sample rate."""
     fs = check_sample_rate(args.sample_rate)
+    if getattr(args, "group_gap_s", None) is not None:
+        check_finite_number(args.group_gap_s, "--group-gap-s", ge=0)
     if fs is not None:
         import dataclasses
 

@@ -8,8 +8,16 @@ stages ``s[0] s[1] ...``, which are the first chips of a Fibonacci register (see
 from __future__ import annotations
 
 import json
-import sys
+import logging
 import warnings
+
+
+def add_register_options(p, *, taps_default: str, taps2_default: str) -> None:
+    """--taps, --taps2, --seed, --seed2: a code's shift registers (shared with ``acoustix analyse``)."""
+    p.add_argument("--taps", help=f"polynomial exponents, e.g. 5,2 for x^5+x^2+1 (default: {taps_default})")
+    p.add_argument("--taps2", help=f"Gold: the second polynomial, e.g. 5,4,3,2 (default: {taps2_default})")
+    p.add_argument("--seed", help="initial register stages s[0]..s[n-1], e.g. 01110 (default 0...01)")
+    p.add_argument("--seed2", help="Gold: the second register's seed")
 
 
 def add_parser(sub) -> None:
@@ -22,10 +30,7 @@ def add_parser(sub) -> None:
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
     p.add_argument("kind", choices=("mls", "gold", "kasami", "square"), help="code family")
-    p.add_argument("--taps", help="polynomial exponents, e.g. 5,2 for x^5+x^2+1 (default: from --degree)")
-    p.add_argument("--taps2", help="Gold: the second polynomial, e.g. 5,4,3,2 (default: the preferred partner)")
-    p.add_argument("--seed", help="initial register stages s[0]..s[n-1], e.g. 01110 (default 0...01)")
-    p.add_argument("--seed2", help="Gold: the second register's seed")
+    add_register_options(p, taps_default="from --degree", taps2_default="the preferred partner")
     p.add_argument("--degree", type=int, help="degree when --taps is not given (default 5; Kasami 6)")
     p.add_argument("--n-chips", type=int, help="number of chips (default: one period; square: 100)")
     p.add_argument("--member", type=int, default=0, help="Kasami: which sequence of the small set (default 0)")
@@ -120,7 +125,7 @@ def _main(args) -> int:
             lcm = math.lcm(codes.period(codes.lfsr(taps, args.seed, L)), codes.period(codes.lfsr(taps2, args.seed2, L)))
             per = codes.period(gen(2 * lcm + 2)) if lcm <= 100_000 else lcm
     for w in caught[:1]:
-        print(f"acoustix: warning: {w.message}", file=sys.stderr)
+        logging.getLogger(__name__).warning("%s", w.message)
     text = "".join(map(str, chips.tolist()))
     info.update(n_chips=len(chips), period=per, chips=text)
     if args.json:
