@@ -216,6 +216,9 @@ def test_fuzz_every_entry_point(tmp_path, capsys, monkeypatch):
             argv, what = item
             argv, case = list(argv), f"{name}: {what!r}"
         t0 = time.perf_counter()
+        from tests.hostile.conftest import fresh_log_handlers
+
+        fresh_log_handlers()
         capsys.readouterr()
         try:
             rc = main(argv)

@@ -21,6 +21,7 @@ client only once, when its future completes, so nothing is lost or written twice
 
 from __future__ import annotations
 
+import os
 from dataclasses import dataclass
 from typing import Any, Iterator, Protocol
 
@@ -100,7 +101,7 @@ class InProcessExecutor:
         self.close()
 
 
-_MAX_LOCAL_WORKERS = max(64, 4 * (__import__("os").cpu_count() or 1))
+_MAX_LOCAL_WORKERS = max(64, 4 * (os.cpu_count() or 1))
 
 
 def _is_loopback(host: str) -> bool:

@@ -6,6 +6,16 @@ from __future__ import annotations
 import pytest
 
 
+def fresh_log_handlers():
+    """main() binds its log handler to the sys.stderr of its first call; under capsys each call has
+    another one, so drop the handler and let main() bind to the current stream."""
+    import logging
+
+    log = logging.getLogger("acoustix")
+    for h in list(log.handlers):
+        log.removeHandler(h)
+
+
 class Result:
     def __init__(self, rc, out, err):
         self.returncode, self.stdout, self.stderr = rc, out, err
@@ -18,6 +28,7 @@ def acx(capsys, monkeypatch):
     def run(*args, cwd=None):
         if cwd is not None:
             monkeypatch.chdir(cwd)
+        fresh_log_handlers()
         capsys.readouterr()
         try:
             rc = main([str(a) for a in args])

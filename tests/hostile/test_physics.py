@@ -51,7 +51,7 @@ def test_good_case_reads(tmp_path):
     (dict(c0="0.0"), "sound speed"),
     (dict(c0="-1500.0"), "sound speed"),
     (dict(c0="nan"), "sound speed"),
-    (dict(freq="nan"), "FREQ"),
+    (dict(freq="nan"), "requency"),
     (dict(run="A    3"), "3-D"),
     (dict(rd="10.0 120.0"), "below the bottom"),
     (dict(rr="-0.2 0.2"), "ranges >= 0"),
@@ -119,7 +119,7 @@ def test_impossible_config_refused(tmp_path, text, key):
 
 def test_ssp_extrapolating_to_negative_speed_is_named(tmp_path):
     from acoustix.errors import ConfigError
-    from acoustix.environment.config_bridge import environment_from_config
+    from acoustix.experiments.build import environment as environment_from_config
     from acoustix.experiments.config import load_config
 
     p = tmp_path / "c.toml"
