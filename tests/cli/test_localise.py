@@ -188,10 +188,19 @@ def test_bellhop_env_search_box_is_the_water_column_to_rbox(tmp_path, cli):
     assert data["converged"] is True
     best = data["solutions"][0]
     assert abs(best["range_m"] - r) < 0.01 and abs(best["depth_m"] - z) < 0.01
-    # an explicit box replaces it (and one that excludes the receiver finds nothing there)
-    res = cli("localise", str(tmp_path / "one.env"), "--delays", str(delays), "--search-ranges", "120,180", "--search-depths", "0,100",
-              cwd=tmp_path)
-    assert res.returncode == 0, res.stderr
-    data = json.loads(res.stdout)
-    assert data["search_box"]["ranges_m"] == [120.0, 180.0]
-    assert all(s["range_m"] >= 119.0 for s in data["solutions"])
+    # an explicit box replaces it (checked here without a second fix: see test_bellhop_search_box_options)
+    res = cli("localise", str(tmp_path / "one.env"), "--delays", str(delays), "--search-ranges", "180,120", cwd=tmp_path)
+    assert res.returncode == 2 and "--search-ranges: expected 0 <= min < max, got 180,120" in res.stderr
+
+
+def test_bellhop_search_box_options(tmp_path):
+    from acoustix.experiments.build import bellhop_search_box
+    from acoustix.io.bellhop import read_env
+
+    (tmp_path / "one.env").write_text(ONE_RECEIVER_ENV)
+    case = read_env(tmp_path / "one.env")
+    box = bellhop_search_box(case, 5.0)
+    assert (float(box.range_min_m), float(box.range_max_m), float(box.depth_min_m), float(box.depth_max_m)) == (1.0, 200.0, 0.0, 100.0)
+    assert (box.n_range, box.n_depth) == (41, 21)
+    box = bellhop_search_box(case, 5.0, ranges_m=(120.0, 180.0), depths_m=(10.0, 60.0))
+    assert (float(box.range_min_m), float(box.range_max_m), float(box.depth_min_m), float(box.depth_max_m)) == (120.0, 180.0, 10.0, 60.0)
