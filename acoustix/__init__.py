@@ -11,13 +11,8 @@ before building anything; the physics tests run in float64.
 """
 
 from importlib import import_module
-from importlib.metadata import PackageNotFoundError, version as _version
-
-try:
-    __version__ = _version("acoustix")
-except PackageNotFoundError:  # running from a source tree that is not installed
-    __version__ = "0.0.0+unknown"
-
+from acoustix._version import __version__
+from acoustix.cache import enable_compilation_cache
 from acoustix.errors import AcoustixError, ConfigError
 
 # public name -> the module that defines it (imported lazily by __getattr__)
@@ -43,7 +38,7 @@ _LAZY = {
 }
 _SUBPACKAGES = ("environment", "rays", "signals", "localisation", "io", "plotting", "experiments", "cli", "precision", "parallel")
 
-__all__ = ["__version__", "AcoustixError", "ConfigError", *sorted(_LAZY)]
+__all__ = ["__version__", "AcoustixError", "ConfigError", "enable_compilation_cache", *sorted(_LAZY)]
 
 
 def __getattr__(name: str):

@@ -80,11 +80,15 @@ def _image_amplitude(cfg, length, arrival_rad, n_s, n_b):
 
 def _compute_rays(cfg, r, z, all_ranges):
     from acoustix.experiments import build
+    from acoustix.experiments.buckets import bucketed_arrivals_kwargs
     from acoustix.rays.arrivals import receiver_arrivals
 
     env = build.environment(cfg)
     tracer = build.tracer_settings(cfg, env, float(np.max(all_ranges)))
-    arr, _ = receiver_arrivals(env, cfg.source.depth_m, r, z, sample_ranges_m=all_ranges, **tracer.arrivals_kwargs())
+    # fan, step budget and sample ranges padded to bucket sizes (results unchanged): sweep points and
+    # configs of similar size share compiled programs
+    kw = bucketed_arrivals_kwargs({**tracer.arrivals_kwargs(), "sample_ranges_m": all_ranges}, all_ranges)
+    arr, _ = receiver_arrivals(env, cfg.source.depth_m, r, z, **kw)
     n_s, n_b = np.asarray(arr.n_surface, np.int32), np.asarray(arr.n_bottom, np.int32)
     valid = np.asarray(arr.valid) & (n_s + n_b <= cfg.arrivals.max_bounces)
     return {
