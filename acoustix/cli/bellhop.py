@@ -94,11 +94,9 @@ def _arrivals(case, zs: float, ranges_m, depths_m, irregular: bool):
 def _trace_rays(case, zs: float, angles_rad, stop_range_m):
     """Trajectories of rays (launch angles [n], each stopped at its own range): list of
     (angle_deg, r, z, n_top, n_bottom)."""
-    import jax
     import jax.numpy as jnp
     import numpy as np
 
-    jax.config.update("jax_enable_x64", True)
     from acoustix.rays.trace import steps_for, trace_fan
 
     angles = np.atleast_1d(np.asarray(angles_rad, float))
@@ -207,6 +205,9 @@ def _main(args) -> int:
     root = Path(args.fileroot)
     if root.suffix == ".env":
         root = root.with_suffix("")
+    from acoustix.precision import set_precision
+
+    set_precision("float64")  # this command's entry point: before the .env becomes arrays
     prt: list[str] = []
     try:
         written = run(root, prt)

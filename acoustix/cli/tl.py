@@ -35,11 +35,9 @@ def compute_field(env, source_depth_m: float, fan_rad, depths_m, ranges_m, ds_m:
                   coherence: str = "coherent", source_pattern=None):
     """Field of one source on the grid (host-side assembly around :func:`acoustix.tl.pressure_field`):
     returns (PressureField, n_steps used)."""
-    import jax
     import jax.numpy as jnp
     import numpy as np
 
-    jax.config.update("jax_enable_x64", True)
     from acoustix.rays.trace import steps_for
     from acoustix.tl import FieldSettings, pressure_field
 
