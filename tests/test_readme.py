@@ -35,3 +35,11 @@ def test_import_acoustix_is_cheap():
     res = subprocess.run([sys.executable, "-c", code], cwd=ROOT, capture_output=True, text=True, timeout=120,
                          env={"JAX_PLATFORMS": "cpu", "PATH": "/usr/bin:/bin", "PYTHONPATH": str(ROOT)})
     assert res.returncode == 0, res.stderr
+
+
+def test_every_public_name_resolves():
+    import acoustix
+
+    missing = [name for name in acoustix.__all__ if getattr(acoustix, name, None) is None]
+    assert not missing, missing
+    assert callable(acoustix.localise) and acoustix.Environment.__name__ == "Environment"
