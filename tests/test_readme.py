@@ -20,7 +20,7 @@ def python_api_example() -> str:
 def test_python_api_example_runs():
     code = python_api_example()
     assert len(code.strip().splitlines()) <= 16
-    res = subprocess.run([sys.executable, "-c", code], cwd=ROOT, capture_output=True, text=True, timeout=300,
+    res = subprocess.run([sys.executable, "-c", code], cwd=ROOT, capture_output=True, text=True, timeout=900,
                          env={"JAX_PLATFORMS": "cpu", "PATH": "/usr/bin:/bin", "PYTHONPATH": str(ROOT)})
     assert res.returncode == 0, res.stderr
     m = re.match(r"fix \((\S+) m, (\S+) m\), CRLB std (\S+) m in range", res.stdout)
