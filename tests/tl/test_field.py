@@ -37,9 +37,9 @@ def _lloyd_exact():
     return coherent, incoherent
 
 
-def _field(env, zs, settings, n_beams=1001, max_deg=60.0, depths=DEPTHS, ranges=RANGES, ds=100.0, **kw):
+def _field(env, zs, settings, n_beams=1001, max_deg=60.0, depths=DEPTHS, ranges=RANGES, ds=100.0, n_steps=None, **kw):
     fan = jnp.radians(jnp.linspace(-max_deg, max_deg, n_beams))
-    n_steps = steps_for(env, zs, float(np.max(ranges)), ds, float(np.radians(max_deg)))
+    n_steps = n_steps or steps_for(env, zs, float(np.max(ranges)), ds, float(np.radians(max_deg)))
     return pressure_field(env, zs, fan, jnp.asarray(depths), jnp.asarray(ranges), ds, n_steps=n_steps, settings=settings, **kw)
 
 
@@ -118,10 +118,13 @@ def test_matches_bellhop_shallow_downward_refracting(name, coherence, beam):
 def test_forward_mode_gradient_matches_finite_differences():
     st = FieldSettings(coherence="coherent")
 
-    def power(zs, c_water, **plan):
-        return jnp.abs(_field(_lloyd_env(c_water), zs, st, **plan).pressure) ** 2
+    n_steps = steps_for(_lloyd_env(), ZS, float(np.max(RANGES)), 100.0, float(np.radians(60.0)))
 
-    zs0, c0 = jnp.asarray(ZS), jnp.asarray(C)
+    def power(zs, c_water, **plan):
+        return jnp.abs(_field(_lloyd_env(c_water), zs, st, n_steps=n_steps, **plan).pressure) ** 2
+
+    # (a source off the receiver depths: a hat beam has a kink on its own ray, where d/dz does not exist)
+    zs0, c0 = jnp.asarray(ZS - 2.7), jnp.asarray(C)
     h = 1e-3
     for tangent in ((1.0, 0.0), (0.0, 1.0)):
         # one compiled program (window = every depth), differentiated forward
