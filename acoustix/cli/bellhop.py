@@ -69,25 +69,25 @@ def _prt_header(case, root: Path) -> list[str]:
 def _arrivals(case, zs: float, ranges_m, depths_m, irregular: bool):
     """Arrivals of one source at the receivers, as `acoustix arrivals` computes them (same fan, step,
     slots and ray stopping): depth-major records."""
-    import jax.numpy as jnp
+    import dataclasses
+
     import numpy as np
 
     from acoustix.cli.arrivals import compute
+    from acoustix.experiments import build
     from acoustix.io.bellhop import arrivals_to_records
     from acoustix.rays.arrivals import receiver_arrivals
-    from acoustix.rays.trace import steps_for
 
-    fan = _fan(case)
-    c = dict(env=case.environment, source_depth_m=zs, ranges_m=ranges_m, depths_m=depths_m, fan=fan, ds_m=case.step_m, n_max=64,
-             min_amp=0.005, order=4, n_steps=0)
+    tracer = build.bellhop_tracer_settings(case, max_range_m=float(np.max(ranges_m)))
+    fan = tracer.launch_angles_rad
+    tracer = dataclasses.replace(tracer, n_steps=build.step_budget(case.environment, zs, case.step_m, float(np.max(np.abs(fan))),
+                                                                   max_range_m=float(np.max(ranges_m))))
     if not irregular:
-        eig, n_found = compute(c)
+        eig, n_found = compute(dict(env=case.environment, source_depth_m=zs, ranges_m=ranges_m, depths_m=depths_m, tracer=tracer))
         d, r = np.meshgrid(depths_m, ranges_m, indexing="ij")
     else:
         d, r = np.asarray(depths_m, float), np.asarray(ranges_m, float)
-        n_steps = steps_for(case.environment, zs, float(np.max(r)), case.step_m, float(np.max(np.abs(fan))))
-        eig, n_found = receiver_arrivals(case.environment, zs, r, d, launch_angles_rad=jnp.asarray(fan), ds_m=case.step_m,
-                                         n_steps=n_steps, n_max=64, min_boundary_amplitude=0.005)
+        eig, n_found = receiver_arrivals(case.environment, zs, r, d, **tracer.arrivals_kwargs())
     return arrivals_to_records(eig, r.ravel(), d.ravel()), int(np.max(np.asarray(n_found)))
 
 

@@ -79,9 +79,9 @@ def _main(args) -> int:
     coherence = args.coherence or coherence
     if args.step_m < 0:
         raise AcoustixError(f"--step-m: expected a step > 0 m, got {args.step_m}")
-    ds = args.step_m or tl_step_m(case["ds_m"], case["env"])
+    ds = args.step_m or tl_step_m(case["tracer"].ds_m, case["env"])
     sources = case.get("source_depths_m", [case["source_depth_m"]])
-    fields = [compute_field(case["env"], float(zs), case["fan"], case["depths_m"], case["ranges_m"], ds, beam=beam,
+    fields = [compute_field(case["env"], float(zs), case["tracer"].launch_angles_rad, case["depths_m"], case["ranges_m"], ds, beam=beam,
                             coherence=coherence, source_pattern=pattern)[0] for zs in sources]
     p = np.stack([np.asarray(f.pressure) for f in fields])
     tl = np.stack([np.asarray(f.tl_db) for f in fields])

@@ -20,11 +20,12 @@ from __future__ import annotations
 import csv
 import io
 import json
-import os
+import logging
 import platform
 import subprocess
 import sys
 import time
+from contextlib import nullcontext
 from dataclasses import dataclass, field
 from datetime import datetime, timezone
 from pathlib import Path
@@ -36,9 +37,8 @@ from acoustix.experiments.config import Config
 from acoustix.experiments.executors import ChunkTask, Executor, InProcessExecutor
 from acoustix.experiments.io import atomic_save_npz, atomic_write_json, atomic_write_text, remove_stale_temporaries
 from acoustix.experiments.jobs import Job, PointResult, get_job
-
-# Test hook: seconds to sleep after each chunk is saved, so a test can kill a run mid-way.
-_SLEEP_ENV = "ACOUSTIX_TEST_CHUNK_SLEEP_S"
+from acoustix.precision import set_precision
+from acoustix.progress import stage
 
 
 class RunInterrupted(AcoustixError):
@@ -158,11 +158,12 @@ def _load_chunk(path: Path, cfg_hash: str) -> dict[str, np.ndarray] | None:
     return arrays
 
 
-def _progress(total: int, initial: int, enabled: bool | None):
+def _progress(total: int, initial: int, enabled: bool | None, desc: str | None = None):
     from tqdm import tqdm
 
     # disable=None: tqdm shows the bar only on a terminal, so CI logs stay quiet
-    return tqdm(total=total, initial=initial, disable=enabled if enabled is None else not enabled, unit="chunk", leave=False, dynamic_ncols=True)
+    return tqdm(total=total, initial=initial, disable=enabled if enabled is None else not enabled, unit="chunk", leave=False,
+                dynamic_ncols=True, desc=desc)
 
 
 def _fmt(v) -> str:
@@ -207,7 +208,7 @@ def run_experiment(
     fresh: bool = False,
     progress: bool | None = None,
     extra_stages_s: dict | None = None,
-    log=lambda msg: print(msg, file=sys.stderr),
+    log=logging.getLogger(__name__).info,
     executor: Executor | None = None,
 ) -> RunResult:
     """Run ``cfg`` (all sweep points, all chunks) into a run folder; resume whatever is saved.
@@ -217,11 +218,10 @@ def run_experiment(
     computes them, this function writes every file, so resuming and the results do not depend on it.
     The caller owns (and closes) an executor it passes in.
     """
-    import jax
 
     t0 = time.perf_counter()
     stages = dict(extra_stages_s or {})
-    jax.config.update("jax_enable_x64", cfg.run.precision == "float64")
+    set_precision(cfg.run.precision)  # the runner is an entry point (in-process chunks run at this precision)
     job: Job = get_job(cfg.job)
     run_dir, resuming = resolve_run_dir(cfg, out, fresh=fresh)
     run_dir.mkdir(parents=True, exist_ok=True)
@@ -262,13 +262,16 @@ def run_experiment(
     done = {(pi, ci) for pi, ci, _ in plan if _load_chunk(_chunk_path(run_dir, pi, ci), cfg_hash) is not None}
     resumed = len(done)
     computed = 0
-    sleep_s = float(os.environ.get(_SLEEP_ENV, "0") or 0)
     executor = executor or InProcessExecutor()
     meta["executor"] = executor.describe()
     todo = [ChunkTask(pi, ci, idx) for pi, ci, idx in plan if (pi, ci) not in done]
     computed_by = {}
-    bar = _progress(len(plan), resumed, progress)
+    what = f"job {cfg.job}: computing {len(todo)} of {len(plan)} chunk(s) (the first run on a machine also compiles)"
+    bar = _progress(len(plan), resumed, progress, desc=f"{cfg.job} chunks")
+    # without a bar (not a terminal, or --no-progress), a stage line says what the silence is
+    notice = stage(what) if (bar.disable and progress is not False) else nullcontext()
     results_iter = executor.run(cfg.job, cfg.run.precision, size, todo, point_cfgs, key_prefix=f"acoustix-{cfg_hash[:12]}")
+    notice.__enter__()
     try:
         for task, arrays, where in results_iter:
             arrays = dict(arrays)
@@ -278,8 +281,6 @@ def run_experiment(
             computed_by[path.stem] = where
             computed += 1
             bar.update(1)
-            if sleep_s:
-                time.sleep(sleep_s)
     except KeyboardInterrupt:
         bar.close()
         meta["status"] = "interrupted"
@@ -287,6 +288,7 @@ def run_experiment(
         raise RunInterrupted(run_dir, resumed + computed, len(plan)) from None
     finally:
         results_iter.close()  # an executor drops what it still has queued (Ctrl-C, a failed chunk)
+        notice.__exit__(None, None, None)
     bar.close()
     stages["compute_s"] = time.perf_counter() - t1
 
@@ -315,7 +317,8 @@ def run_experiment(
     stages["assemble_s"] = time.perf_counter() - t2
 
     t3 = time.perf_counter()
-    figures = job.figures(cfg, results, run_dir) if (cfg.output.figures and job.figures) else []
+    with stage(f"job {cfg.job}: drawing figures"):
+        figures = job.figures(cfg, results, run_dir) if (cfg.output.figures and job.figures) else []
     stages["figures_s"] = time.perf_counter() - t3
     stages["total_s"] = time.perf_counter() - t0 + stages.get("load_config_s", 0.0)
 

@@ -66,31 +66,29 @@ def _compute(cfg, idx: np.ndarray) -> dict[str, np.ndarray]:
 
 def _image_amplitude(cfg, length, arrival_rad, n_s, n_b):
     """Spherical spreading 1/L times the plane-wave reflection coefficients (Jensen et al. 2011, 3.2)."""
-    from acoustix.environment.boundaries import boundary, reflection_coefficient
+    from acoustix.environment.boundaries import reflection_coefficient
+    from acoustix.experiments.build import boundary_pair
 
     e = cfg.environment
     graze = np.abs(arrival_rad)
-    b = e.bottom
-    rb = np.asarray(reflection_coefficient(boundary(b.kind, b.sound_speed_m_s, b.density_g_cm3, b.attenuation_db_per_wavelength),
-                                           graze, e.sound_speed_m_s, e.frequency_hz))
-    rs = np.asarray(reflection_coefficient(boundary(e.surface.kind, wind_speed_m_s=e.surface.wind_speed_m_s), graze,
-                                           e.sound_speed_m_s, e.frequency_hz))
+    surface, bottom = boundary_pair(cfg)
+    rb = np.asarray(reflection_coefficient(bottom, graze, e.sound_speed_m_s, e.frequency_hz))
+    rs = np.asarray(reflection_coefficient(surface, graze, e.sound_speed_m_s, e.frequency_hz))
     a = rb**n_b * rs**n_s / length
     return np.abs(a), np.angle(rs) * n_s + np.angle(rb) * n_b
 
 
 def _compute_rays(cfg, r, z, all_ranges):
-    from acoustix.environment import from_config
-    from acoustix.environment.config_bridge import fan_from_config
+    from acoustix.experiments import build
+    from acoustix.experiments.buckets import bucketed_arrivals_kwargs
     from acoustix.rays.arrivals import receiver_arrivals
-    from acoustix.rays.trace import steps_for
-    env = from_config(cfg)
-    rc = cfg.rays
-    fan = fan_from_config(cfg)
-    n_steps = rc.max_steps or steps_for(env, cfg.source.depth_m, float(np.max(all_ranges)), rc.ds_m, float(np.max(np.abs(fan))))
-    arr, _ = receiver_arrivals(env, cfg.source.depth_m, r, z, launch_angles_rad=jnp.asarray(fan), ds_m=rc.ds_m, n_steps=n_steps,
-                               n_max=rc.max_arrivals, order=rc.order, min_boundary_amplitude=rc.min_boundary_amplitude,
-                               sample_ranges_m=all_ranges)
+
+    env = build.environment(cfg)
+    tracer = build.tracer_settings(cfg, env, float(np.max(all_ranges)))
+    # fan, step budget and sample ranges padded to bucket sizes (results unchanged): sweep points and
+    # configs of similar size share compiled programs
+    kw = bucketed_arrivals_kwargs({**tracer.arrivals_kwargs(), "sample_ranges_m": all_ranges}, all_ranges)
+    arr, _ = receiver_arrivals(env, cfg.source.depth_m, r, z, **kw)
     n_s, n_b = np.asarray(arr.n_surface, np.int32), np.asarray(arr.n_bottom, np.int32)
     valid = np.asarray(arr.valid) & (n_s + n_b <= cfg.arrivals.max_bounces)
     return {
@@ -176,15 +174,5 @@ def _report(summary: dict) -> str:
     return "\n".join(lines)
 
 
-JOB = register(
-    Job(
-        name="arrivals",
-        summary="eigenray delays, angles and bounce counts for every receiver",
-        n_items=_n_items,
-        compute=_compute,
-        table=_table,
-        summarise=_summarise,
-        figures=_figures,
-        report=_report,
-    )
-)
+JOB = register(Job("arrivals", "eigenray delays, angles and bounce counts for every receiver",
+                   _n_items, _compute, _table, _summarise, _figures, _report))
