@@ -10,7 +10,7 @@ import pytest
 
 PKG = Path(__file__).resolve().parents[1] / "acoustix"
 # The pure core: everything a user composes; configs, jobs and commands sit above it.
-CORE = ("environment", "rays", "signals", "localisation", "navigation")
+CORE = ("environment", "rays", "tl", "signals", "localisation", "navigation")
 CORE_MODULES = ("errors.py", "precision.py", "parallel.py")
 UPPER = ("acoustix.experiments", "acoustix.cli")
 

@@ -66,9 +66,10 @@ def _prt_header(case, root: Path) -> list[str]:
     return out + [""]
 
 
-def _arrivals(case, zs: float, ranges_m, depths_m, irregular: bool):
-    """Arrivals of one source at the receivers, as `acoustix arrivals` computes them (same fan, step,
-    slots and ray stopping): depth-major records."""
+def _arrivals(case, zs: float):
+    """Arrivals of one source on the receiver grid exactly as ``acoustix arrivals`` computes them for a
+    file with that one source (same fan, step, budget, slots and ray stopping): depth-major records
+    and the largest eigenray count."""
     import dataclasses
 
     import numpy as np
@@ -76,29 +77,21 @@ def _arrivals(case, zs: float, ranges_m, depths_m, irregular: bool):
     from acoustix.cli.arrivals import compute
     from acoustix.experiments import build
     from acoustix.io.bellhop import arrivals_to_records
-    from acoustix.rays.arrivals import receiver_arrivals
 
-    tracer = build.bellhop_tracer_settings(case, max_range_m=float(np.max(ranges_m)))
-    fan = tracer.launch_angles_rad
-    tracer = dataclasses.replace(tracer, n_steps=build.step_budget(case.environment, zs, case.step_m, float(np.max(np.abs(fan))),
-                                                                   max_range_m=float(np.max(ranges_m))))
-    if not irregular:
-        eig, n_found = compute(dict(env=case.environment, source_depth_m=zs, ranges_m=ranges_m, depths_m=depths_m, tracer=tracer))
-        d, r = np.meshgrid(depths_m, ranges_m, indexing="ij")
-    else:
-        d, r = np.asarray(depths_m, float), np.asarray(ranges_m, float)
-        eig, n_found = receiver_arrivals(case.environment, zs, r, d, **tracer.arrivals_kwargs())
+    one = dataclasses.replace(case, source_depths_m=np.array([zs]))
+    c = dict(env=case.environment, source_depth_m=zs, ranges_m=case.receiver_ranges_m, depths_m=case.receiver_depths_m,
+             tracer=build.bellhop_tracer_settings(one))
+    eig, n_found = compute(c)
+    d, r = np.meshgrid(case.receiver_depths_m, case.receiver_ranges_m, indexing="ij")
     return arrivals_to_records(eig, r.ravel(), d.ravel()), int(np.max(np.asarray(n_found)))
 
 
 def _trace_rays(case, zs: float, angles_rad, stop_range_m):
     """Trajectories of rays (launch angles [n], each stopped at its own range): list of
     (angle_deg, r, z, n_top, n_bottom)."""
-    import jax
     import jax.numpy as jnp
     import numpy as np
 
-    jax.config.update("jax_enable_x64", True)
     from acoustix.rays.trace import steps_for, trace_fan
 
     angles = np.atleast_1d(np.asarray(angles_rad, float))
@@ -125,7 +118,9 @@ def run(root: Path, prt: list[str]) -> list[Path]:
     import numpy as np
 
     from acoustix.io.bellhop import read_env
+    from acoustix.precision import set_precision
 
+    set_precision("float64")  # this command is an entry point; Bellhop files are run in float64
     case = read_env(root.with_suffix(".env"))
     prt += _prt_header(case, root)
     env = case.environment
@@ -140,13 +135,12 @@ def run(root: Path, prt: list[str]) -> list[Path]:
         from acoustix.io.bellhop_out import write_arr_ascii, write_arr_binary
 
         if irregular:
-            raise_irregular = "arrivals on an irregular grid"
             from acoustix.errors import AcoustixError
 
-            raise AcoustixError(f"{root.with_suffix('.env')}: {raise_irregular} are not supported (use a rectilinear grid 'R')")
+            raise AcoustixError(f"{root.with_suffix('.env')}: arrivals on an irregular grid are not supported (use a rectilinear grid 'R')")
         per_source = []
         for zs in sources:
-            recs, n_found = _arrivals(case, zs, rr, rd, irregular)
+            recs, n_found = _arrivals(case, zs)
             per_source.append(recs)
             prt.append(f"Source depth {zs:g} m: {sum(len(x['arrivals']) for x in recs)} arrivals at {len(recs)} receivers")
             if n_found > 64:
@@ -167,7 +161,7 @@ def run(root: Path, prt: list[str]) -> list[Path]:
                     from acoustix.errors import AcoustixError
 
                     raise AcoustixError(f"{root.with_suffix('.env')}: eigenrays on an irregular grid are not supported")
-                recs, _ = _arrivals(case, zs, rr, rd, False)
+                recs, _ = _arrivals(case, zs)
                 ang = [np.radians(a["launch_angle_deg"]) for rec in recs for a in rec["arrivals"]]
                 stop = [rec["range_m"] for rec in recs for _ in rec["arrivals"]]
                 rays += _trace_rays(case, zs, ang, stop)

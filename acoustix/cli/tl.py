@@ -33,13 +33,11 @@ def tl_step_m(step_m: float, env) -> float:
 
 def compute_field(env, source_depth_m: float, fan_rad, depths_m, ranges_m, ds_m: float, *, beam: str = "hat",
                   coherence: str = "coherent", source_pattern=None):
-    """Field of one source on the grid (host-side assembly around :func:`acoustix.tl.pressure_field`):
-    returns (PressureField, n_steps used)."""
-    import jax
+    """Field of one source on the grid (host-side assembly around :func:`acoustix.tl.pressure_field`;
+    the caller has set the precision): returns (PressureField, n_steps used)."""
     import jax.numpy as jnp
     import numpy as np
 
-    jax.config.update("jax_enable_x64", True)
     from acoustix.rays.trace import steps_for
     from acoustix.tl import FieldSettings, pressure_field
 

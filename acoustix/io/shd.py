@@ -13,7 +13,7 @@ record 5-7 source x, y (float32, km; 0 in 2-D) and source depths (float32 [NSz],
 record 8   receiver depths (float32 [NRz], m)
 record 9   receiver ranges (**float64** [NRr], m; this Bellhop version, commit 4751085)
 record 10+ one record per (source depth, receiver depth), source-major: ``2 NRr`` float32, the
-           complex pressure as (re, im) pairs
+           complex pressure as (re, im) pairs (an irregular grid: one record per source)
 =========  =======================================================================================
 
 (The layout of the reference files in ``shared/reference/bellhop/tl``; arlpy's reader takes the
@@ -62,9 +62,11 @@ def write_shd(path, title: str, frequency_hz: float, source_depths_m, receiver_d
     p = np.asarray(pressure, np.complex64)
     if p.ndim == 2:
         p = p[None]
-    if p.shape != (sz.size, rz.size, rr.size):
+    # an irregular grid (receiver i at depth i, range i) holds one record per source
+    n_rows = 1 if plot_type.startswith("irregular") else rz.size
+    if p.shape != (sz.size, n_rows, rr.size):
         raise AcoustixError(f"{path}: pressure has shape {p.shape}, expected (sources, depths, ranges) = "
-                            f"({sz.size}, {rz.size}, {rr.size})")
+                            f"({sz.size}, {n_rows}, {rr.size})")
     lrecl = max(41, 2, 2, 1, 1, sz.size, rz.size, 2 * rr.size)
     nbytes = 4 * lrecl
 
@@ -87,7 +89,7 @@ def write_shd(path, title: str, frequency_hz: float, source_depths_m, receiver_d
         rec(rz.tobytes()),
         rec(rr.tobytes()),
     ]
-    inter = np.empty((sz.size, rz.size, 2 * rr.size), np.float32)
+    inter = np.empty((sz.size, n_rows, 2 * rr.size), np.float32)
     inter[..., 0::2] = p.real
     inter[..., 1::2] = p.imag
     out += [rec(row.tobytes()) for row in inter.reshape(-1, 2 * rr.size)]
@@ -119,8 +121,9 @@ def read_shd(path) -> ShadeFile:
     rz = np.frombuffer(rec(8)[:4 * nrz], np.float32).astype(float)
     rr = np.frombuffer(rec(9)[:8 * nrr], np.float64).astype(float)
     n_rec = len(b) // n
-    if n_rec < 10 + nsz * nrz:
-        raise AcoustixError(f"{path}: {n_rec} records, expected {10 + nsz * nrz} for {nsz} sources x {nrz} depths")
-    rows = np.stack([np.frombuffer(rec(10 + i)[:8 * nrr], np.float32) for i in range(nsz * nrz)])
-    p = (rows[:, 0::2] + 1j * rows[:, 1::2]).astype(np.complex64).reshape(nsz, nrz, nrr)
+    n_rows = 1 if plot_type.startswith("irregular") else nrz
+    if n_rec < 10 + nsz * n_rows:
+        raise AcoustixError(f"{path}: {n_rec} records, expected {10 + nsz * n_rows} for {nsz} sources x {n_rows} depths")
+    rows = np.stack([np.frombuffer(rec(10 + i)[:8 * nrr], np.float32) for i in range(nsz * n_rows)])
+    p = (rows[:, 0::2] + 1j * rows[:, 1::2]).astype(np.complex64).reshape(nsz, n_rows, nrr)
     return ShadeFile(title, plot_type, freq0, sz, rz, rr, p, atten)
