@@ -1,0 +1,105 @@
+"""Job ``tl``: transmission loss (coherent field of geometric hat beams) at every receiver.
+
+The fan of ``[rays]`` (``ray_amount`` beams over ``angle_min_deg..angle_max_deg``, step ``ds_m``) is
+traced once per sweep point and summed as Bellhop's 'G' beams on the receivers' distinct depths x
+ranges (:func:`acoustix.tl.pressure_field`); each chunk of receivers then reads its entries. Columns:
+``tl_db``, ``pressure_re``, ``pressure_im`` per receiver; a TL image per point for grids.
+Sweepable like every job (frequency, source depth, sound speed, ...).
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+from acoustix.experiments.jobs import Job, PointResult, per_config_cache, register
+
+
+@per_config_cache(max_entries=4)
+def _grid_field(cfg):
+    """(pressure [n_depths, n_ranges], unique depths, unique ranges) of the config's receivers."""
+    import jax.numpy as jnp
+
+    from acoustix.experiments import build
+    from acoustix.rays.trace import steps_for
+    from acoustix.tl import FieldSettings, pressure_field
+
+    ranges, depths = cfg.receivers.positions()
+    r = ranges - cfg.source.range_m
+    if np.any(r < 0):
+        raise ValueError("receivers must not lie at a smaller range than the source")
+    ur, uz = np.unique(r), np.unique(depths)
+    env = build.environment(cfg)
+    fan = build.launch_angles_rad(cfg)
+    ds = cfg.rays.ds_m
+    n_steps = cfg.rays.max_steps or min(steps_for(env, cfg.source.depth_m, float(max(ur.max(), 1.0)), ds, float(np.max(np.abs(fan)))), 16000)
+    f = pressure_field(env, cfg.source.depth_m, jnp.asarray(fan), jnp.asarray(uz), jnp.asarray(ur), ds, n_steps=n_steps,
+                       settings=FieldSettings(min_boundary_amplitude=cfg.rays.min_boundary_amplitude))
+    return np.asarray(f.pressure), uz, ur
+
+
+def _n_items(cfg) -> int:
+    return cfg.receivers.count()
+
+
+def _compute(cfg, idx: np.ndarray) -> dict[str, np.ndarray]:
+    p, uz, ur = _grid_field(cfg)
+    ranges, depths = cfg.receivers.positions()
+    iz = np.searchsorted(uz, depths[idx])
+    ir = np.searchsorted(ur, ranges[idx] - cfg.source.range_m)
+    v = p[iz, ir]
+    with np.errstate(divide="ignore"):
+        tl = -20.0 * np.log10(np.abs(v))
+    return {"tl_db": tl, "pressure_re": v.real, "pressure_im": v.imag}
+
+
+def _table(cfg, arrays: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
+    ranges, depths = cfg.receivers.positions()
+    return {"receiver": np.arange(len(ranges)), "range_m": ranges, "depth_m": depths, **{k: arrays[k] for k in ("tl_db", "pressure_re", "pressure_im")}}
+
+
+def _summarise(cfg, points: list[PointResult]) -> dict:
+    out = []
+    for p in points:
+        tl = p.arrays["tl_db"]
+        fin = tl[np.isfinite(tl)]
+        out.append({"parameters": p.values, "n_receivers": int(tl.size),
+                    "tl_db": {"min": float(fin.min()) if fin.size else None, "median": float(np.median(fin)) if fin.size else None,
+                              "max": float(fin.max()) if fin.size else None}})
+    return {"beam": "hat", "coherence": "coherent", "points": out}
+
+
+def _figures(cfg, points: list[PointResult], run_dir: Path) -> list[str]:
+    if cfg.receivers.positions_m is not None:
+        return []
+    from types import SimpleNamespace
+
+    from acoustix.experiments import build
+    from acoustix.plotting.tl import plot_tl
+
+    written = []
+    for i, p in enumerate(points[:6]):
+        c = p.config
+        nz, nr = len(c.receivers.depths_m), len(c.receivers.ranges_m)
+        field = SimpleNamespace(tl_db=p.arrays["tl_db"].reshape(nz, nr), depths_m=c.receivers.depths_m.to_numpy(),
+                                ranges_m=c.receivers.ranges_m.to_numpy())
+        path = run_dir / (f"tl_p{i:03d}.png" if len(points) > 1 else "tl.png")
+        title = ", ".join(f"{k}={v}" for k, v in p.values.items()) or c.name
+        plot_tl(field, env=build.environment(c), path=path, title=f"TL: {title}")
+        written.append(str(path))
+    return written
+
+
+def _report(summary: dict) -> str:
+    lines = []
+    for p in summary["points"]:
+        params = ", ".join(f"{k}={v}" for k, v in p["parameters"].items()) or "(single point)"
+        t = p["tl_db"]
+        span = f"TL {t['min']:.1f}..{t['max']:.1f} dB (median {t['median']:.1f})" if t["min"] is not None else "no field"
+        lines.append(f"  {params}: {p['n_receivers']} receivers, {span}")
+    return "\n".join(lines)
+
+
+JOB = register(Job("tl", "transmission loss (coherent geometric-hat beam sum) at every receiver",
+                   _n_items, _compute, _table, _summarise, _figures, _report))
