@@ -1,8 +1,8 @@
 """Figures. Plotting sits at the edge: it takes arrays computed by the core and draws them.
 
-One module per subject (:mod:`~acoustix.plotting.rays`, :mod:`~acoustix.plotting.maps`,
+One module per subject (:mod:`~acoustix.plotting.rays`, :mod:`~acoustix.plotting.maps`, :mod:`~acoustix.plotting.tl`, :mod:`~acoustix.plotting.arrivals`,
 :mod:`~acoustix.plotting.signals`, :mod:`~acoustix.plotting.localisation`,
 :mod:`~acoustix.plotting.chain`); each is imported on use (matplotlib is slow to import).
 """
 
-__all__ = ["chain", "localisation", "maps", "rays", "signals"]
+__all__ = ["arrivals", "chain", "localisation", "maps", "rays", "signals", "tl"]
