@@ -51,12 +51,13 @@ def compute_field(env, source_depth_m: float, fan_rad, depths_m, ranges_m, ds_m:
     if source_pattern is not None:
         ang, db = source_pattern
         level = jnp.asarray(np.interp(np.degrees(fan), ang, db))
-    order = np.argsort(depths_m, kind="stable")
-    f = pressure_field(env, source_depth_m, jnp.asarray(fan), jnp.asarray(depths_m[order]), jnp.asarray(ranges_m), ds_m,
+    # the core wants increasing depths and ranges: sort, then put the field back in the file's order
+    oz, orr = np.argsort(depths_m, kind="stable"), np.argsort(ranges_m, kind="stable")
+    f = pressure_field(env, source_depth_m, jnp.asarray(fan), jnp.asarray(depths_m[oz]), jnp.asarray(ranges_m[orr]), ds_m,
                        n_steps=n_steps, settings=FieldSettings(beam=beam, coherence=coherence), source_level_db=level)
-    if not np.all(order == np.arange(order.size)):
-        inv = np.argsort(order)
-        f = type(f)(f.pressure[inv], jnp.asarray(depths_m), f.ranges_m, f.source_depth_m, f.frequency_hz)
+    if not (np.all(oz == np.arange(oz.size)) and np.all(orr == np.arange(orr.size))):
+        p = f.pressure[np.argsort(oz)][:, np.argsort(orr)]
+        f = type(f)(p, jnp.asarray(depths_m), jnp.asarray(ranges_m), f.source_depth_m, f.frequency_hz)
     return f, n_steps
 
 
