@@ -6,6 +6,14 @@ std_range_m, std_depth_m}``), ``ambiguous``, ``converged``, ``search_box`` and `
 kept stable); a delay list no position explains gets ``converged: false`` and a ``message``. The
 search box is a config's localise.search_ranges_m x search_depths_m, or for a Bellhop .env the whole
 water column out to its RBOX; --search-ranges/--search-depths replace either.
+
+``--estimate sound_speed,water_depth`` (any of sound_speed, water_depth, source_depth) estimates
+those with the position: the config's environment is then the nominal ocean (and the centre of a weak
+prior, --prior-std), and OUT.json gains ``environment`` ({sound_speed_m_s, std_sound_speed_m_s,
+water_depth_m, std_water_depth_m, ...}) beside ``solutions``. DELAYS.json may also hold several pings
+that share the ocean, ``{"pings": [{"delays_s": [...]}, ...]}``: OUT.json then holds ``pings``, one
+``{solutions, converged}`` per ping in order, beside the shared ``environment`` (without --estimate,
+each ping is localised on its own).
 """
 
 from __future__ import annotations
@@ -36,6 +44,12 @@ def add_parser(sub) -> None:
                    help="search ranges in m (default: localise.search_ranges_m of a config; 1 m to RBOX of a .env)")
     p.add_argument("--search-depths", type=_pair, metavar="Z0,Z1",
                    help="search depths in m (default: localise.search_depths_m of a config, else the whole water column)")
+    p.add_argument("--estimate", metavar="NAMES",
+                   help="estimate these environment parameters with the position: comma-separated sound_speed, water_depth, source_depth "
+                        "(the config's values are the nominal ocean)")
+    p.add_argument("--prior-std", metavar="S1,S2,...",
+                   help="with --estimate: prior std of each estimated parameter around its nominal value, in its unit (m/s, m), "
+                        "'none' for no prior (default 25 m/s, 5 m, 1 m)")
     p.add_argument("--json", type=Path, metavar="OUT.json", help="write the result here (it is printed as well)")
     p.set_defaults(func=_main)
 
@@ -67,6 +81,53 @@ def load_environment(path: str):
     cfg = load_config(p)
     set_precision(cfg.run.precision)
     return cfg, None
+
+
+def read_pings(path: Path) -> list | None:
+    """The pings of a ``{"pings": [{"delays_s": [...]}, ...]}`` file (lists of delays), or None for a
+    one-ping ``{"delays_s": [...]}`` file."""
+    from acoustix.errors import AcoustixError
+
+    try:
+        data = json.loads(Path(path).read_text(encoding="utf-8"))
+    except (FileNotFoundError, json.JSONDecodeError, UnicodeDecodeError):
+        return None  # read_delays reports it
+    if not isinstance(data, dict) or "pings" not in data:
+        return None
+    pings = data["pings"]
+    if not isinstance(pings, list) or not pings:
+        raise AcoustixError(f'{path}: pings: expected a non-empty list of {{"delays_s": [...]}} objects, got {pings!r:.60}')
+    out = []
+    for i, ping in enumerate(pings):
+        if not isinstance(ping, dict) or "delays_s" not in ping:
+            raise AcoustixError(f'{path}: pings[{i}]: expected an object {{"delays_s": [...]}}, got {ping!r:.60}')
+        out.append(ping["delays_s"])
+    return out
+
+
+def _prior(text: str | None, names) -> dict | None:
+    from acoustix.errors import AcoustixError
+
+    if text is None:
+        return None
+    parts = [t.strip() for t in text.split(",")]
+    if len(parts) == 1 and parts[0].lower() == "none":
+        return {n: None for n in names}
+    if len(parts) != len(names):
+        raise AcoustixError(f"--prior-std: expected {len(names)} values (one per --estimate name: {', '.join(names)}), got {text!r}")
+    out = {}
+    for n, t in zip(names, parts):
+        if t.lower() == "none":
+            out[n] = None
+            continue
+        try:
+            v = float(t)
+        except ValueError:
+            raise AcoustixError(f"--prior-std: expected a number or 'none' for {n}, got {t!r}") from None
+        if not (v > 0 and v < float("inf")):
+            raise AcoustixError(f"--prior-std: expected a std > 0 for {n}, got {t!r}")
+        out[n] = v
+    return out
 
 
 def read_delays(path: Path) -> list:
@@ -102,13 +163,53 @@ def _main(args) -> int:
         arrivals = [a for a in rep["arrivals"] if a["amplitude_db_re_strongest"] >= -args.relative_threshold_db]
         delays = [a["delay_s"] for a in arrivals]
         where = f"{args.wav}: detected peaks (repetition {rep['index']} of {len(reps)})"
+        if args.estimate is not None:
+            result = _joint_or_each(args, cfg, case, None, delays, where)
+            result["peaks"] = arrivals
+            return _emit(args, result)
     else:
+        pings = read_pings(args.delays)
+        if pings is not None or args.estimate is not None:
+            result = _joint_or_each(args, cfg, case, pings)
+            return _emit(args, result)
         delays = read_delays(args.delays)
         where = f"{args.delays}: delays_s"
     result = localise_delays(cfg, delays, method=args.method, unsynchronised=args.unsynchronised, sigma_s=args.sigma, where=where,
                              bellhop_case=case, search_ranges_m=args.search_ranges, search_depths_m=args.search_depths)
     if args.wav is not None:
         result["peaks"] = arrivals
+    return _emit(args, result)
+
+
+def _joint_or_each(args, cfg, case, pings, delays=None, where=None) -> dict:
+    """--estimate (one ping or several sharing the ocean), or several pings localised one by one."""
+    from acoustix.errors import AcoustixError
+
+    if args.estimate is None:
+        from acoustix.experiments.fix import localise_delays
+
+        each = [localise_delays(cfg, d, method=args.method, unsynchronised=args.unsynchronised, sigma_s=args.sigma,
+                                where=f"{args.delays}: pings[{i}].delays_s", bellhop_case=case, search_ranges_m=args.search_ranges,
+                                search_depths_m=args.search_depths) for i, d in enumerate(pings)]
+        return {"method": args.method, "unsynchronised": args.unsynchronised, "n_pings": len(each),
+                "pings": [{k: v for k, v in e.items() if k not in ("method", "unsynchronised")} for e in each],
+                "converged": all(e["converged"] for e in each)}
+    from acoustix.experiments.fix_joint import localise_joint_delays, parse_estimate
+
+    if case is not None:
+        raise AcoustixError("--estimate: needs an experiment config (.toml) whose environment is the nominal ocean, not a Bellhop .env")
+    if args.method != "gradient":
+        raise AcoustixError("--estimate: the joint estimate uses the gradient localiser; drop --method exhaustive")
+    names = parse_estimate(args.estimate)
+    if delays is None:
+        delays = pings if pings is not None else read_delays(args.delays)
+        where = f"{args.delays}: " + ("pings" if pings is not None else "delays_s")
+    return localise_joint_delays(cfg, delays, names, unsynchronised=args.unsynchronised, sigma_s=args.sigma, prior_std=_prior(args.prior_std, names),
+                                 where=where,
+                                 search_ranges_m=args.search_ranges, search_depths_m=args.search_depths)
+
+
+def _emit(args, result: dict) -> int:
     text = json.dumps(result, indent=2) + "\n"
     if args.json:
         from acoustix.experiments.io import atomic_write_text

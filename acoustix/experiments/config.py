@@ -240,6 +240,27 @@ class LocaliseConfig:
 
 
 @dataclass(frozen=True)
+class SelfCalibrationConfig:
+    """Self-calibrating localisation (job ``self_calibration``): delays synthesised in the true ocean,
+    fixes with the nominal one (``[environment]``), jointly estimated from one ping and from tracks."""
+
+    estimate: tuple[Literal["sound_speed", "water_depth", "source_depth"], ...] = setting(
+        default_factory=lambda: ("sound_speed", "water_depth"), doc="Environment parameters estimated with the positions", sweepable=False)
+    true_sound_speed_m_s: float = setting(1510.0, unit="m/s", gt=0, doc="True isovelocity sound speed (the delays' ocean)")
+    true_water_depth_m: float = setting(101.0, unit="m", gt=0, doc="True water depth")
+    true_source_depth_m: float | None = setting(None, unit="m", gt=0, doc="True transmitter depth (default: source.depth_m)")
+    noise_s: float = setting(1e-5, unit="s", gt=0, doc="Gaussian delay noise std (the joint localiser assumes it)")
+    nominal_sigma_s: float = setting(1e-4, unit="s", gt=0, doc="Delay std the nominal-model localiser assumes (noise plus model error), so its biased fixes still pass the gate")
+    prior_std_sound_speed_m_s: float | None = setting(25.0, unit="m/s", gt=0, doc="Prior std of the sound speed around the nominal (none: no prior)")
+    prior_std_water_depth_m: float | None = setting(5.0, unit="m", gt=0, doc="Prior std of the water depth around the nominal (none: no prior)")
+    prior_std_source_depth_m: float | None = setting(1.0, unit="m", gt=0, doc="Prior std of the source depth around the nominal (none: no prior)")
+    n_pings: tuple[int, ...] = setting(default_factory=lambda: (1, 2, 4, 8, 16), ge=1, doc="Track lengths (pings sharing the environment) compared", sweepable=False)
+    track_step_m: float = setting(3.0, unit="m", gt=0, doc="Range step between consecutive pings of a track (the vehicle runs along range at its depth)")
+    track_stride: int = setting(16, ge=1, doc="Every track_stride-th receiver starts a track (tracks cost n_pings fixes each)")
+    seed: int = setting(0, ge=0, doc="Random seed of the noise (per receiver and per track)")
+
+
+@dataclass(frozen=True)
 class RunConfig:
     chunk_size: int = setting(512, ge=1, doc="Items (receivers) per chunk: the unit of batching, saving and resuming", sweepable=False)
     precision: Literal["float32", "float64"] = setting("float64", doc="JAX floating-point precision", sweepable=False)
@@ -280,6 +301,7 @@ class Config:
     signal: SignalConfig = setting(default_factory=SignalConfig, doc="Transmitted signal and receiver processing")
     signal_study: SignalStudyConfig = setting(default_factory=SignalStudyConfig, doc="Signal study (job signal_study)")
     localise: LocaliseConfig = setting(default_factory=LocaliseConfig, doc="Localisation (jobs localise_*)")
+    self_calibration: SelfCalibrationConfig = setting(default_factory=SelfCalibrationConfig, doc="Self-calibrating localisation (job self_calibration)")
     run: RunConfig = setting(default_factory=RunConfig, doc="Execution", sweepable=False)
     output: OutputConfig = setting(default_factory=OutputConfig, doc="Outputs", sweepable=False)
     sweep: Sweep = setting(default_factory=Sweep, doc="Parameter grid", sweepable=False)

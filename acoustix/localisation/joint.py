@@ -563,7 +563,7 @@ def joint_refine_pings(param, box: SearchBox, st: GradientSettings, js: JointSet
 
 
 def joint_localise_pings(param, box: SearchBox, st: GradientSettings, js: JointSettings, observed_s, observed_mask=None,
-                         batch_size: int = 32, grid_pred=None) -> JointFix:
+                         batch_size: int = 32, grid_pred=None, single: JointFix | None = None) -> JointFix:
     """Joint fix of ``P`` pings that share one environment (receptions along a track, or of several
     receivers): per-ping positions and emission times, one environment.
 
@@ -575,14 +575,16 @@ def joint_localise_pings(param, box: SearchBox, st: GradientSettings, js: JointS
 
     Args:
         observed_s, observed_mask [P, n_obs]. grid_pred: coarse-grid predictions of the nominal model.
+        single: step 1's :func:`joint_localise_batch` of these pings when already computed.
     Returns:
         :class:`JointFix` with ``P`` pings (``ambiguous`` from step 3).
     """
     from acoustix.localisation.gradient import localise_batch
 
     observed_s, observed_mask = _prepare(observed_s, observed_mask)
-    single = joint_localise_batch(param, box, st, js, observed_s, observed_mask, batch_size=min(batch_size, observed_s.shape[0]),
-                                  grid_pred=grid_pred)
+    if single is None:
+        single = joint_localise_batch(param, box, st, js, observed_s, observed_mask, batch_size=min(batch_size, observed_s.shape[0]),
+                                      grid_pred=grid_pred)
     p_nom = param.nominal()
     var = jnp.diagonal(single.environment_covariance, axis1=-2, axis2=-1)  # [P, K]
     w = jnp.where(single.converged[:, 0:1] & jnp.all(jnp.isfinite(var) & (var > 0), axis=-1, keepdims=True), 1.0 / jnp.where(var > 0, var, 1.0), 0.0)

@@ -18,7 +18,8 @@ from typing import Any, Callable
 
 import numpy as np
 
-_JOB_MODULES = ("acoustix.experiments.jobs.arrivals", "acoustix.experiments.jobs.signal_study", "acoustix.experiments.jobs.localise")
+_JOB_MODULES = ("acoustix.experiments.jobs.arrivals", "acoustix.experiments.jobs.signal_study", "acoustix.experiments.jobs.localise",
+                "acoustix.experiments.jobs.self_calibration")
 _REGISTRY: dict[str, "Job"] = {}
 
 __all__ = ["Job", "PointResult", "get_job", "job_names", "register"]
