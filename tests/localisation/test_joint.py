@@ -189,3 +189,49 @@ def test_multi_ping_environment_shares_information():
     one = _schur(jac[None, :, :2], jac[None, :, 2:], jnp.ones((1, 5)), SIGMA)[2]
     many = _schur(jnp.tile(jac[None, :, :2], (9, 1, 1)), jnp.tile(jac[None, :, 2:], (9, 1, 1)), jnp.ones((9, 5)), SIGMA)[2]
     np.testing.assert_allclose(np.sqrt(np.diag(np.asarray(one)) / np.diag(np.asarray(many))), 3.0, rtol=1e-9)
+
+
+@pytest.mark.slow
+def test_profile_parametrisation_gradients_through_the_ray_tracer():
+    """Joint Jacobian through ray-traced eigenrays (bracket interpolants) in isovelocity water, against
+    closed forms: d tau / d(range, depth, water depth, constant offset) of the image method, and for the
+    direct path d tau / d(linear gradient g) = -(L / c^2) ((zs + z) / 2 - z_mid) (Fermat: the ray does
+    not move to first order)."""
+    import math
+
+    from acoustix.environment import make_environment
+    from acoustix.environment import ssp as S
+    from acoustix.localisation.models import EigenrayDelayModel
+    from acoustix.rays.trace import steps_needed
+
+    depths = (0.0, 50.0, 100.0)
+    c0, D, r, z = 1500.0, 100.0, 120.0, 40.0
+    env = make_environment(S.tabulated(np.array(depths), jnp.full(3, c0)), D)
+    span = math.radians(80.0)
+    model = EigenrayDelayModel(env=env, source_depth_m=jnp.asarray(ZS), launch_angles_rad=jnp.linspace(-span, span, 91),
+                               ds_m=jnp.asarray(4.0), n_steps=steps_needed(140.0, 4.0, span, D), n_max=8, max_bounces=2,
+                               refine=False, jacobian="autodiff")
+    basis, names, units = J.linear_profile_basis(depths, ("ssp_offset", "ssp_gradient"))
+    param = J.ProfileParametrisation(model=model, nominal_speed_m_s=jnp.full(3, c0), basis=jnp.asarray(basis),
+                                     prior_std=jnp.full(3, jnp.inf), depths_m=depths, names=names + ("water_depth",),
+                                     units=units + ("m",), water_depth=True)
+    d, valid, jac = jax.jit(J.delays_and_joint_jacobian)(param, param.nominal(), r, z)
+    d, jac = np.asarray(d)[np.asarray(valid)], np.asarray(jac)[np.asarray(valid)]
+    assert len(d) == 5
+    # closed-form image Jacobian in (r, z, c, D), sorted like the tracer's (by delay)
+    x0 = np.array([r, z, c0, D])
+    fd = np.zeros((5, 4))
+    for i in range(4):
+        h = np.zeros(4)
+        h[i] = 1e-4 * max(1.0, abs(x0[i]))
+        hi, lo = x0 + h, x0 - h
+        fd[:, i] = (exact_delays(hi[0], hi[1], c=hi[2], D=hi[3]) - exact_delays(lo[0], lo[1], c=lo[2], D=lo[3])) / (2 * h[i])
+    order = np.argsort(exact_delays(r, z, c=c0, D=D))
+    fd = fd[order]
+    np.testing.assert_allclose(d, np.sort(exact_delays(r, z, c=c0, D=D)), rtol=1e-6)
+    np.testing.assert_allclose(jac[:, 0], fd[:, 0], rtol=1e-3, atol=1e-8)
+    np.testing.assert_allclose(jac[:, 1], fd[:, 1], rtol=1e-3, atol=1e-8)
+    np.testing.assert_allclose(jac[:, 2], fd[:, 2], rtol=1e-4)  # a constant offset is the isovelocity speed
+    np.testing.assert_allclose(jac[:, 4], fd[:, 3], rtol=1e-3, atol=1e-8)
+    L = math.hypot(r, z - ZS)
+    np.testing.assert_allclose(jac[0, 3], -(L / c0**2) * ((ZS + z) / 2 - 50.0), rtol=1e-3)
