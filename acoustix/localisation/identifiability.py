@@ -109,7 +109,8 @@ def schur_covariance(Jp, Je, weight, sigma_s, prior_info=None):
         return Ui, Ui, jnp.zeros((0, 0), Jp.dtype)
     S = V - jnp.einsum("pak,pab,pbl->kl", Wm, Ui, Wm)
     dv = jnp.sqrt(jnp.maximum(jnp.diag(S), 1e-300))
-    Si = jnp.linalg.inv(S / dv[:, None] / dv[None, :]) / dv[:, None] / dv[None, :]
+    Ss = S / dv[:, None] / dv[None, :]
+    Si = (inv_small(Ss) if K <= 3 else jnp.linalg.inv(Ss)) / dv[:, None] / dv[None, :]
     UiW = jnp.einsum("pab,pbk->pak", Ui, Wm)
     pos_cov = Ui + jnp.einsum("pak,kl,pbl->pab", UiW, Si, UiW)
     return pos_cov, Ui, Si

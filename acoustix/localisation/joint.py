@@ -353,7 +353,8 @@ def _schur_step(Jp, Je, w, res, lam, prior_info, prior_res):
     if Je.shape[-1]:
         S = Vs - jnp.einsum("pak,pal->kl", Ws, UiW)
         rhs = ges - jnp.einsum("pak,pa->k", Ws, Uig)
-        de = jnp.linalg.solve(S, rhs)
+        # closed-form inverse for the usual few parameters (a LAPACK call per step costs more)
+        de = (inv_small(S) @ rhs) if S.shape[0] <= 3 else jnp.linalg.solve(S, rhs)
     else:
         de = jnp.zeros(0, Jp.dtype)
     dp = Uig - jnp.einsum("pak,k->pa", UiW, de)
@@ -421,8 +422,11 @@ def _refine_joint(param, box: SearchBox, st: GradientSettings, observed_s, obser
     return point
 
 
-def _assess_joint(param, st: GradientSettings, js: JointSettings, observed_s, observed_mask, pos, p, pred, valid, jac):
-    """Cost, inliers, covariances and identifiability of a joint point (model already evaluated)."""
+def _assess_joint(param, st: GradientSettings, js: JointSettings, observed_s, observed_mask, pos, p, pred, valid, jac,
+                  full: bool = True):
+    """Cost, inliers, covariances and identifiability of a joint point (model already evaluated).
+    ``full=False`` (static) skips the eigen-decomposition (candidates are ranked without it; the
+    chosen one is assessed in full)."""
     K = param.n_params
     gate_s = st.gate_sigmas * st.sigma_s
     path, res = jax.vmap(associate)(observed_s, pred, valid, pos[:, 2])
@@ -435,10 +439,13 @@ def _assess_joint(param, st: GradientSettings, js: JointSettings, observed_s, ob
     prior_info = jnp.where(jnp.isfinite(param.prior_std), 1.0 / param.prior_std**2, 0.0)
     wgt = inlier.astype(jac.dtype)
     pos_cov, known_cov, env_cov = schur_covariance(Jp, Je, wgt, st.sigma_s, prior_info)
-    ident = identifiability_of(Jp, Je, wgt, st.sigma_s, prior_info, js.rank_rtol)
     n_pos = _n_pos(st)
     P = pos.shape[0]
-    identifiable = (ident.rank == P * n_pos + K) & (ident.condition_number < js.max_condition)
+    if full:
+        ident = identifiability_of(Jp, Je, wgt, st.sigma_s, prior_info, js.rank_rtol)
+        identifiable = (ident.rank == P * n_pos + K) & (ident.condition_number < js.max_condition)
+    else:
+        ident, identifiable = None, jnp.all(jnp.isfinite(env_cov)) & jnp.all(jnp.isfinite(pos_cov))
     enough = jnp.sum(n_in) >= P * n_pos + K
     ping_ok = (n_in >= n_obs - st.max_outliers) & (n_in >= n_pos) & jnp.all(jnp.isfinite(pos), axis=1)
     ok = ping_ok & identifiable & enough & jnp.all(jnp.isfinite(p)) & jnp.all(jnp.isfinite(pos_cov[:, :2, :2]), axis=(1, 2))
@@ -502,7 +509,7 @@ def joint_localise_one(param, box: SearchBox, st: GradientSettings, js: JointSet
     def assess(pos, p, pred, valid, jac):
         # candidates compete on data plus prior chi-square (the prior is what rules out the exact
         # rival solutions of a single ping, see the module docstring)
-        c, n_in, _, _, _, _, ok, _, _, prior = _assess_joint(param, st, js, obs1, mask1, pos, p, pred, valid, jac)
+        c, n_in, _, _, _, _, ok, _, _, prior = _assess_joint(param, st, js, obs1, mask1, pos, p, pred, valid, jac, full=False)
         return c[0] + prior, n_in[0], ok[0]
 
     h = 0.5 * st.start_separation_m
