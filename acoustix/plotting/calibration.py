@@ -15,11 +15,16 @@ _DPI = 100
 def _map(ax, fig, ranges_m, depths_m, values, title, cmap="viridis", symmetric=False):
     img = np.asarray(values, float).reshape(len(depths_m), len(ranges_m))
     finite = img[np.isfinite(img)]
+    # colour limits from the 1st/99th percentiles: a handful of outliers (e.g. fixes in a rival
+    # ocean) would otherwise flatten the map; they saturate instead (the title says so)
     if symmetric and finite.size:
-        m = float(np.max(np.abs(finite))) or 1.0
+        m = float(np.percentile(np.abs(finite), 99)) or 1.0
         vmin, vmax = -m, m
     else:
-        vmin, vmax = (float(finite.min()), float(finite.max())) if finite.size else (0.0, 1.0)
+        vmin, vmax = (float(np.percentile(finite, 1)), float(np.percentile(finite, 99))) if finite.size else (0.0, 1.0)
+    n_out = int(np.sum((finite < vmin) | (finite > vmax)))
+    if n_out:
+        title = f"{title}  [{n_out} beyond the colour scale]"
     im = ax.imshow(img, origin="upper", aspect="auto", cmap=cmap, vmin=vmin, vmax=vmax,
                    extent=(ranges_m[0], ranges_m[-1], depths_m[-1], depths_m[0]), interpolation="nearest")
     ax.set_title(title, fontsize=8)
