@@ -53,24 +53,38 @@ def load_case(path: Path) -> dict:
 
 
 def compute(case: dict):
-    """The case's arrivals on its receiver grid (:func:`acoustix.rays.arrivals.grid_arrivals`)."""
+    """The case's arrivals on its receiver grid (:func:`acoustix.rays.arrivals.grid_arrivals`).
+
+    The fan, the sample ranges and the step budget are padded to bucket sizes
+    (:func:`acoustix.experiments.buckets.bucketed_arrivals_kwargs`; results unchanged), so a case of
+    similar size reuses the compiled (and disk-cached) programs of an earlier one."""
+    from acoustix.experiments.buckets import bucketed_arrivals_kwargs
     from acoustix.rays.arrivals import grid_arrivals
 
-    return grid_arrivals(case["env"], case["source_depth_m"], case["ranges_m"], case["depths_m"], **case["tracer"].arrivals_kwargs())
+    kw = bucketed_arrivals_kwargs(case["tracer"].arrivals_kwargs(), case["ranges_m"])
+    return grid_arrivals(case["env"], case["source_depth_m"], case["ranges_m"], case["depths_m"], **kw)
 
 
 def _main(args) -> int:
     import numpy as np
 
-    from acoustix.io.bellhop import arrivals_to_records, write_arr, write_arrivals_json
+    import jax
 
-    case = load_case(args.input)
-    eig, n_found = compute(case)
-    d, r = np.meshgrid(case["depths_m"], case["ranges_m"], indexing="ij")
-    recs = arrivals_to_records(eig, r.ravel(), d.ravel())
-    write_arrivals_json(args.json, case["frequency_hz"], case["source_depth_m"], recs)
-    if args.arr:
-        write_arr(args.arr, case["frequency_hz"], case["source_depth_m"], case["depths_m"], case["ranges_m"], recs)
+    from acoustix.io.bellhop import arrivals_to_records, write_arr, write_arrivals_json
+    from acoustix.progress import stage
+
+    with stage(f"reading {args.input}"):
+        case = load_case(args.input)
+    n_rx = len(case["ranges_m"]) * len(case["depths_m"])
+    with stage(f"tracing {len(case['tracer'].launch_angles_rad)} rays to {n_rx} receivers "
+               "(the first run on a machine also compiles the tracer)"):
+        eig, n_found = jax.block_until_ready(compute(case))
+    with stage(f"writing {args.json}" + (f" and {args.arr}" if args.arr else "")):
+        d, r = np.meshgrid(case["depths_m"], case["ranges_m"], indexing="ij")
+        recs = arrivals_to_records(eig, r.ravel(), d.ravel())
+        write_arrivals_json(args.json, case["frequency_hz"], case["source_depth_m"], recs)
+        if args.arr:
+            write_arr(args.arr, case["frequency_hz"], case["source_depth_m"], case["depths_m"], case["ranges_m"], recs)
     n = sum(len(x["arrivals"]) for x in recs)
     print(f"{len(recs)} receivers, {n} arrivals -> {args.json}" + (f", {args.arr}" if args.arr else ""))
     n_max = case["tracer"].n_max

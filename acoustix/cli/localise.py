@@ -174,8 +174,11 @@ def _main(args) -> int:
             return _emit(args, result)
         delays = read_delays(args.delays)
         where = f"{args.delays}: delays_s"
-    result = localise_delays(cfg, delays, method=args.method, unsynchronised=args.unsynchronised, sigma_s=args.sigma, where=where,
-                             bellhop_case=case, search_ranges_m=args.search_ranges, search_depths_m=args.search_depths)
+    from acoustix.progress import stage
+
+    with stage(f"localising from {len(delays)} delays ({args.method} localiser; the first run on a machine also compiles it)"):
+        result = localise_delays(cfg, delays, method=args.method, unsynchronised=args.unsynchronised, sigma_s=args.sigma, where=where,
+                                 bellhop_case=case, search_ranges_m=args.search_ranges, search_depths_m=args.search_depths)
     if args.wav is not None:
         result["peaks"] = arrivals
     return _emit(args, result)
