@@ -53,19 +53,25 @@ def _median_1d(v):
     n = v.shape[-1]
     k_lo, k_hi = (n - 1) // 2, n // 2          # the two middle order statistics (equal for odd n)
     lo, hi = jnp.min(v), jnp.max(v)
-    n_iter = 64 if v.dtype == jnp.float64 else 34
+    c_lo = jnp.sum(v <= lo)
+    cap = 64 if v.dtype == jnp.float64 else 32
 
-    def step(_, lohi):
-        lo, hi = lohi
+    # bisect until the bracket (lo, hi] holds one sample (~log2(n) passes), or the cap (ties)
+    def cond(c):
+        it, lo, hi, c_lo, c_hi = c
+        return (it < cap) & (c_hi - c_lo > 1) & (c_lo < k_lo + 1)
+
+    def step(c):
+        it, lo, hi, c_lo, c_hi = c
         mid = 0.5 * (lo + hi)
-        up = jnp.sum(v <= mid) >= k_lo + 1      # the k_lo-th smallest is <= mid
-        return jnp.where(up, lo, mid), jnp.where(up, mid, hi)
+        cm = jnp.sum(v <= mid)
+        up = cm >= k_lo + 1
+        return it + 1, jnp.where(up, lo, mid), jnp.where(up, mid, hi), jnp.where(up, c_lo, cm), jnp.where(up, cm, c_hi)
 
-    _, hi = jax.lax.fori_loop(0, n_iter, step, (lo, hi))
-    # hi >= the k_lo-th value and the bracket holds no other value: the largest v <= hi is it
-    a = jnp.max(jnp.where(v <= hi, v, -jnp.inf))
-    n_le = jnp.sum(v <= a)
-    b = jnp.where(n_le >= k_hi + 1, a, jnp.min(jnp.where(v > a, v, jnp.inf)))
+    _, lo, hi, c_lo, _ = jax.lax.while_loop(cond, step, (0, lo, hi, c_lo, jnp.asarray(n, c_lo.dtype)))
+    # the k_lo-th value: the smallest sample in (lo, hi] (or the minimum when it has that rank already)
+    a = jnp.where(c_lo >= k_lo + 1, lo, jnp.min(jnp.where((v > lo) & (v <= hi), v, jnp.inf)))
+    b = jnp.where(jnp.sum(v <= a) >= k_hi + 1, a, jnp.min(jnp.where(v > a, v, jnp.inf)))
     return 0.5 * (a + b)
 
 
@@ -88,22 +94,38 @@ def _pick_one(env, threshold, max_peaks, min_separation):
     right = jnp.concatenate([env[1:], jnp.full((1,), -jnp.inf, env.dtype)])
     is_peak = (env > left) & (env >= right) & (env >= threshold)
     score = jnp.where(is_peak, env, -jnp.inf)
-    pos = jnp.arange(n)
+    # Greedy NMS on a two-level layout: rows of B >= 2 min_separation + 2 samples and each row's
+    # maximum, so a pick costs O(n / B + B) (argmax of the row maxima, then inside the row) and a
+    # suppression touches at most two rows: the same picks as argmax/where over all n samples.
+    B = 1 << max(1, (2 * min_separation + 1).bit_length())
+    n_rows = -(-n // B)
+    S = jnp.pad(score, (0, n_rows * B - n), constant_values=-jnp.inf).reshape(n_rows, B)
+    row_max = jnp.max(S, axis=1)
+    lane = jnp.arange(B)
+
+    def suppress(S, row_max, r, k):
+        row = jax.lax.dynamic_index_in_dim(S, r, keepdims=False)
+        row = jnp.where(jnp.abs(r * B + lane - k) <= min_separation, -jnp.inf, row)
+        return jax.lax.dynamic_update_index_in_dim(S, row, r, 0), row_max.at[r].set(jnp.max(row))
 
     def body(carry):
-        i, score, idx, ok, _ = carry
-        k = jnp.argmax(score)
-        good = jnp.isfinite(score[k])
+        i, S, row_max, idx, ok, _ = carry
+        r = jnp.argmax(row_max)
+        good = jnp.isfinite(row_max[r])
+        k = r * B + jnp.argmax(jax.lax.dynamic_index_in_dim(S, r, keepdims=False))
         idx = idx.at[i].set(k.astype(jnp.int32))
         ok = ok.at[i].set(good)
-        score = jnp.where(jnp.abs(pos - k) <= min_separation, -jnp.inf, score)
-        return i + 1, score, idx, ok, good
+        r_lo = jnp.clip((k - min_separation) // B, 0, n_rows - 1)
+        r_hi = jnp.clip((k + min_separation) // B, 0, n_rows - 1)
+        S, row_max = suppress(S, row_max, r_lo, k)
+        S, row_max = suppress(S, row_max, r_hi, k)
+        return i + 1, S, row_max, idx, ok, good
 
     idx0 = jnp.zeros((max_peaks,), jnp.int32)
     ok0 = jnp.zeros((max_peaks,), bool)
     # stops at the first empty pick (no candidate left): the later slots would all be invalid
-    _, _, idx, ok, _ = jax.lax.while_loop(lambda c: (c[0] < max_peaks) & c[4], body,
-                                          (0, score, idx0, ok0, jnp.array(True)))
+    _, _, _, idx, ok, _ = jax.lax.while_loop(lambda c: (c[0] < max_peaks) & c[5], body,
+                                             (0, S, row_max, idx0, ok0, jnp.array(True)))
     yl = env[jnp.clip(idx - 1, 0, n - 1)]
     ym = env[idx]
     yr = env[jnp.clip(idx + 1, 0, n - 1)]
@@ -135,7 +157,9 @@ def pick_peaks(env: jnp.ndarray, *, threshold_db: float = 12.0, max_peaks: int =
         jnp.asarray(absolute_threshold, env.dtype), floor.shape)
     flat_env = env.reshape((-1, env.shape[-1]))
     flat_thr = thr.reshape((-1,))
-    index, amp, ok = jax.vmap(lambda e, t: _pick_one(e, t, max_peaks, min_separation))(flat_env, flat_thr)
+    # rows one after another (lax.map): the in-place row updates of the NMS stay in place (a vmapped
+    # dynamic update is a scatter that copies the whole array per pick)
+    index, amp, ok = jax.lax.map(lambda a: _pick_one(a[0], a[1], max_peaks, min_separation), (flat_env, flat_thr))
     lead = env.shape[:-1]
     return Peaks(index.reshape(lead + (max_peaks,)), amp.reshape(lead + (max_peaks,)),
                  ok.reshape(lead + (max_peaks,)), floor, thr)

@@ -65,3 +65,25 @@ def test_noise_floor_is_the_exact_median():
             v[0, : n // 2] = 0.5
             got = np.asarray(peaks.noise_floor(jnp.asarray(v))).astype(dt)
             assert np.array_equal(got, np.median(v, axis=-1).astype(dt)), (n, dt)
+
+
+def test_nms_matches_brute_force_greedy():
+    # many candidates (white noise), several separations incl. 0 and rows straddling block edges
+    rng = np.random.default_rng(4)
+    env = np.abs(rng.standard_normal((3, 3001)))
+    for sep in (0, 7, 50):
+        p = peaks.pick_peaks(env, threshold_db=6.0, max_peaks=40, min_separation=sep)
+        for b in range(3):
+            e = env[b]
+            thr = np.median(e) * 10 ** (6 / 20)
+            i = np.arange(3001)
+            left = np.concatenate([[-np.inf], e[:-1]])
+            right = np.concatenate([e[1:], [-np.inf]])
+            cand = list(i[(e > left) & (e >= right) & (e >= thr)])
+            kept = []
+            while cand and len(kept) < 40:
+                k = max(cand, key=lambda c: (e[c], -c))
+                kept.append(k)
+                cand = [c for c in cand if abs(c - k) > sep]
+            got = np.rint(np.asarray(p.index[b])[np.asarray(p.valid[b])]).astype(int)
+            np.testing.assert_array_equal(np.sort(got), np.sort(kept))
