@@ -87,9 +87,16 @@ def _setup(pings: bool):
 
 
 def _run(state):
+    import resource
+
     from acoustix.cli.analyse import analyse_recording
 
-    return analyse_recording(state["path"], state["sig"])["summary"]
+    r0 = resource.getrusage(resource.RUSAGE_SELF)
+    summary = analyse_recording(state["path"], state["sig"])["summary"]
+    r1 = resource.getrusage(resource.RUSAGE_SELF)
+    # CPU seconds of this process (all threads): a figure the machine's load does not inflate
+    summary["cpu_s"] = (r1.ru_utime - r0.ru_utime) + (r1.ru_stime - r0.ru_stime)
+    return summary
 
 
 def _accuracy(state, summary):
@@ -99,11 +106,14 @@ def _accuracy(state, summary):
     out = {"repetitions_inserted": int(len(starts)), "repetitions_found": int(len(firsts)),
            "arrivals": int(len(summary["arrivals"])), "false_alarm_probability": summary["false_alarm_probability"],
            "threshold_factor_re_floor": summary["threshold_factor_re_floor"],
-           "blocks_over_candidate_limit": summary["blocks_over_candidate_limit"]}
+           "blocks_over_candidate_limit": summary["blocks_over_candidate_limit"], "cpu_s_last_run": summary["cpu_s"]}
     if len(starts) and len(strongest):
         err = np.abs(strongest[:, None] - starts[None, :]).min(axis=1)
-        hit = np.abs(starts[:, None] - strongest[None, :]).min(axis=1) <= 1.0
+        hit = np.abs(starts[:, None] - strongest[None, :]).min(axis=1) <= 1.0  # the strongest of a repetition
+        every = np.array([a["delay_s"] for a in summary["arrivals"]]) * FS_HZ
+        any_hit = np.abs(starts[:, None] - every[None, :]).min(axis=1) <= 1.0
         out.update({"pings_detected_fraction": float(hit.mean()),
+                    "pings_with_an_arrival_within_1_sample": float(any_hit.mean()),
                     "max_abs_error_samples_of_strongest": float(err.max()),
                     "repetitions_not_at_a_ping": int(np.sum(err > 1.0))})
     shutil.rmtree(state["folder"], ignore_errors=True)
