@@ -99,6 +99,13 @@ def _run(state):
     return summary
 
 
+def _nearest(a, sorted_b):
+    """|a - nearest element of sorted_b| per element of a."""
+    j = np.clip(np.searchsorted(sorted_b, a), 1, len(sorted_b) - 1) if len(sorted_b) > 1 else np.zeros(len(a), int)
+    d = np.abs(a - sorted_b[j])
+    return np.minimum(d, np.abs(a - sorted_b[j - 1])) if len(sorted_b) > 1 else d
+
+
 def _accuracy(state, summary):
     starts = state["starts"]
     firsts = np.array([r["time_s"] for r in summary["repetitions"]]) * FS_HZ
@@ -108,12 +115,10 @@ def _accuracy(state, summary):
            "threshold_factor_re_floor": summary["threshold_factor_re_floor"],
            "blocks_over_candidate_limit": summary["blocks_over_candidate_limit"], "cpu_s_last_run": summary["cpu_s"]}
     if len(starts) and len(strongest):
-        err = np.abs(strongest[:, None] - starts[None, :]).min(axis=1)
-        hit = np.abs(starts[:, None] - strongest[None, :]).min(axis=1) <= 1.0  # the strongest of a repetition
-        every = np.array([a["delay_s"] for a in summary["arrivals"]]) * FS_HZ
-        any_hit = np.abs(starts[:, None] - every[None, :]).min(axis=1) <= 1.0
-        out.update({"pings_detected_fraction": float(hit.mean()),
-                    "pings_with_an_arrival_within_1_sample": float(any_hit.mean()),
+        err = _nearest(strongest, starts)
+        every = np.sort(np.array([a["delay_s"] for a in summary["arrivals"]]) * FS_HZ)
+        out.update({"pings_detected_fraction": float(np.mean(_nearest(starts, np.sort(strongest)) <= 1.0)),
+                    "pings_with_an_arrival_within_1_sample": float(np.mean(_nearest(starts, every) <= 1.0)),
                     "max_abs_error_samples_of_strongest": float(err.max()),
                     "repetitions_not_at_a_ping": int(np.sum(err > 1.0))})
     shutil.rmtree(state["folder"], ignore_errors=True)
