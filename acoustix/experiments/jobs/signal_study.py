@@ -28,7 +28,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from acoustix.experiments.jobs import Job, PointResult, register
+from acoustix.experiments.jobs import Job, PointResult, per_config_cache, register
 from acoustix.signals import channel, codes, correlation, modulation, receiver
 from acoustix.signals.peaks import pick_peaks
 
@@ -74,17 +74,9 @@ def _check(cfg) -> None:
             raise ConfigError(str(exc), key=f"signal_study.codes[{i}]") from None
 
 
-_SETUP_CACHE: dict[str, tuple] = {}
-
-
+@per_config_cache(max_entries=4)
 def _setup(cfg):
-    """Cached by config hash (configs hold dicts, so they are not hashable themselves)."""
-    key = cfg.hash()
-    if key not in _SETUP_CACHE:
-        if len(_SETUP_CACHE) > 4:
-            _SETUP_CACHE.clear()
-        _SETUP_CACHE[key] = _build(cfg)
-    return _SETUP_CACHE[key]
+    return _build(cfg)
 
 
 def _build(cfg):
@@ -145,11 +137,12 @@ def _monte_carlo_fn(detector: str, threshold_db: float, min_sep: int, max_peaks:
     return run
 
 
-@lru_cache(maxsize=4)
-def _clean_outputs(cfg_hash: str, detector: str):
+@per_config_cache(max_entries=4)
+def _clean_outputs(cfg):
     """Template spectra [n_combos, n_fft // 2 + 1] (conjugate, energy-normalised) and the noise-free
     matched-filter outputs [n_combos, n_out] (complex analytic ones for the envelope)."""
-    templates, clean, _, _ = _SETUP_CACHE[cfg_hash]
+    templates, clean, _, _ = _setup(cfg)
+    detector = cfg.signal.detector
     n_out, n_x = clean.shape[-1], templates.shape[-1]
     n_fft = correlation.plan(n_out, n_x).n_fft
     t = jnp.asarray(templates)
@@ -198,7 +191,7 @@ def _compute(cfg, idx: np.ndarray) -> dict[str, np.ndarray]:
     (combination, SNR) cell still averages ``trials`` independent noise draws)."""
     sig, st = cfg.signal, cfg.signal_study
     templates, clean, power, true_lags = _setup(cfg)
-    spectra, r_clean, n_fft = _clean_outputs(cfg.hash(), sig.detector)
+    spectra, r_clean, n_fft = _clean_outputs(cfg)
     combo, trial = _decode(cfg, np.asarray(idx))
     snr = st.snr_db.to_numpy()
     sigma = np.sqrt(power[combo][:, None] / 10.0 ** (snr[None, :] / 10.0))          # [chunk, n_snr]
@@ -357,15 +350,5 @@ def _report(summary: dict) -> str:
     return "\n".join(lines)
 
 
-JOB = register(
-    Job(
-        name="signal_study",
-        summary="thesis ch. 5: codes x BFSK/BPSK, four delayed copies; table + Monte-Carlo detection vs SNR",
-        n_items=_n_items,
-        compute=_compute,
-        table=_table,
-        summarise=_summarise,
-        figures=_figures,
-        report=_report,
-    )
-)
+JOB = register(Job("signal_study", "thesis ch. 5: codes x BFSK/BPSK, four delayed copies; table + Monte-Carlo detection vs SNR",
+                   _n_items, _compute, _table, _summarise, _figures, _report))
