@@ -244,6 +244,41 @@ class LocaliseConfig:
     batch_size: int = setting(32, ge=1, doc="Fixes vmapped together inside a chunk (memory vs speed)", sweepable=False)
 
 
+# A 30 min lawnmower survey at 1.5 m/s: start at the surface, dive, a surfacing half way (GPS time).
+_DEFAULT_WAYPOINTS_M = ((40.0, -140.0, 0.0), (60.0, -140.0, 30.0), (240.0, -140.0, 30.0), (240.0, -116.0, 30.0), (60.0, -116.0, 30.0),
+    (60.0, -92.0, 30.0), (240.0, -92.0, 30.0), (240.0, -68.0, 30.0), (60.0, -68.0, 30.0), (60.0, -44.0, 30.0), (240.0, -44.0, 30.0),
+    (240.0, -32.0, 0.0), (240.0, -20.0, 45.0), (60.0, -20.0, 45.0), (60.0, 4.0, 45.0), (240.0, 4.0, 45.0), (240.0, 28.0, 45.0),
+    (60.0, 28.0, 45.0), (60.0, 52.0, 45.0), (240.0, 52.0, 45.0), (240.0, 76.0, 45.0), (60.0, 76.0, 45.0), (60.0, 100.0, 45.0),
+    (240.0, 100.0, 45.0), (240.0, 124.0, 45.0), (60.0, 124.0, 45.0), (60.0, 148.0, 45.0), (240.0, 148.0, 45.0), (240.0, 172.0, 45.0))
+
+
+@dataclass(frozen=True)
+class NavigationConfig:
+    """Navigation: one beacon's multipath fused with dead reckoning (job ``navigate``)."""
+
+    waypoints_m: tuple[tuple[float, ...], ...] = setting(_DEFAULT_WAYPOINTS_M, unit="m", doc="Mission waypoints [[x, y, depth], ...] (beacon at horizontal 0, 0 and source.depth_m; depth 0 = surfacing)", sweepable=False)
+    speed_m_s: float = setting(1.5, unit="m/s", gt=0, doc="Vehicle speed along the path")
+    duration_s: float | None = setting(None, unit="s", gt=0, doc="Mission length (default: the whole path at speed_m_s)")
+    ping_interval_s: float = setting(2.0, unit="s", gt=0, doc="Time between beacon pings")
+    delay_sigma_s: float = setting(10e-6, unit="s", ge=0, doc="Gaussian noise of each measured delay (the filter assumes max(this, 1 us))")
+    synchronised: bool = setting(True, doc="Receiver and beacon clocks agree; false: an unknown offset drifting clock_drift_ppm, re-synchronised at the surface")
+    clock_drift_ppm: float = setting(1.0, unit="ppm", ge=0, doc="Receiver clock drift (unsynchronised; random sign per run)")
+    clock_offset_sigma_s: float = setting(1e-3, unit="s", ge=0, doc="Initial receiver clock offset, 1 sigma (unsynchronised)")
+    dvl_noise_m_s: float = setting(0.02, unit="m/s", ge=0, doc="White noise of each DVL velocity sample, per axis")
+    dvl_rate_hz: float = setting(5.0, unit="Hz", gt=0, doc="DVL sample rate")
+    dvl_random_walk_m_s_per_sqrt_s: float = setting(3e-4, unit="m/s/sqrt(s)", ge=0, doc="DVL velocity-bias random walk")
+    heading_bias_deg: float = setting(0.1, unit="deg", ge=0, doc="Heading bias, 1 sigma (drawn per run; not separable from the start bearing with one beacon)")
+    scale_factor_error: float = setting(0.01, ge=0, doc="DVL scale-factor error, 1 sigma (drawn per run; 0.01 = 1 %)")
+    initial_position_sigma_m: float = setting(5.0, unit="m", ge=0, doc="The start is wrong by N(0, sigma^2) per axis (dead reckoning and the filter's prior)")
+    ping_loss: float = setting(0.0, ge=0, lt=1, doc="Probability that a ping is lost")
+    spurious_peaks: int = setting(0, ge=0, le=16, doc="Spurious peaks added to every received ping")
+    monte_carlo: int = setting(50, ge=1, doc="Monte-Carlo runs")
+    seed: int = setting(0, ge=0, doc="Random seed of the Monte-Carlo runs")
+    delay_model: Literal["auto", "image", "eigenrays"] = setting("auto", doc="Delay model of truth and filter: image method, ray tracer, or auto (image when it applies)")
+    gate_sigmas: float = setting(4.0, gt=0, doc="Filter: an observed delay within this many innovation sigmas of its path is used")
+    fix_runs: int = setting(1, ge=0, doc="Monte-Carlo runs whose every ping is also fixed independently (gradient localiser) for comparison")
+
+
 @dataclass(frozen=True)
 class RunConfig:
     chunk_size: int = setting(512, ge=1, doc="Items (receivers) per chunk: the unit of batching, saving and resuming", sweepable=False)
@@ -285,6 +320,7 @@ class Config:
     signal: SignalConfig = setting(default_factory=SignalConfig, doc="Transmitted signal and receiver processing")
     signal_study: SignalStudyConfig = setting(default_factory=SignalStudyConfig, doc="Signal study (job signal_study)")
     localise: LocaliseConfig = setting(default_factory=LocaliseConfig, doc="Localisation (jobs localise_*)")
+    navigation: NavigationConfig = setting(default_factory=NavigationConfig, doc="Navigation (job navigate)")
     run: RunConfig = setting(default_factory=RunConfig, doc="Execution", sweepable=False)
     output: OutputConfig = setting(default_factory=OutputConfig, doc="Outputs", sweepable=False)
     sweep: Sweep = setting(default_factory=Sweep, doc="Parameter grid", sweepable=False)

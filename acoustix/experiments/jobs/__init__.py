@@ -18,7 +18,8 @@ from typing import Any, Callable
 
 import numpy as np
 
-_JOB_MODULES = ("acoustix.experiments.jobs.arrivals", "acoustix.experiments.jobs.signal_study", "acoustix.experiments.jobs.localise")
+_JOB_MODULES = ("acoustix.experiments.jobs.arrivals", "acoustix.experiments.jobs.signal_study", "acoustix.experiments.jobs.localise",
+                "acoustix.experiments.jobs.navigate")
 _REGISTRY: dict[str, "Job"] = {}
 
 

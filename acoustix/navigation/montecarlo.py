@@ -1,0 +1,44 @@
+"""One mission end to end (simulate, dead-reckon, filter) and its Monte-Carlo batch."""
+
+from __future__ import annotations
+
+from functools import partial
+
+import jax
+import jax.numpy as jnp
+
+from acoustix.navigation.ekf import FilterSettings, initial_state, run_ekf
+from acoustix.navigation.metrics import nees
+from acoustix.navigation.mission import Mission, PingModel, SensorModel, simulate
+
+
+def run_mission(truth_model, model, m: Mission, sensors: SensorModel, pings: PingModel, st: FilterSettings, key) -> dict:
+    """Simulate one run with ``truth_model`` and filter it with ``model``.
+
+    Returns a dict of arrays over the pings ``[n_pings, ...]``: ``truth_m``, ``filter_m``,
+    ``dead_reckoning_m`` [.., 3]; ``covariance_m2`` [.., 3, 3]; ``nees`` (3-D position); ``n_used``,
+    ``nis``; ``observed_s``, ``observed_mask`` (the pings, for independent fixes); ``clock_offset_s``
+    and the filter's ``clock_offset_est_s``.
+    """
+    truth, meas = simulate(truth_model, m, sensors, pings, key)
+    x0, P0 = initial_state(meas.dr_start_m, sensors)
+    track = run_ekf(model, st, meas, x0, P0)
+    err = track.position_m - truth.position_m
+    return {
+        "truth_m": truth.position_m, "filter_m": track.position_m, "dead_reckoning_m": meas.dead_reckoning_m(),
+        "covariance_m2": track.position_covariance_m2, "nees": nees(err, track.position_covariance_m2),
+        "n_used": track.n_used, "nis": track.nis, "observed_s": meas.delay_s, "observed_mask": meas.mask,
+        "clock_offset_s": truth.clock_offset_s, "clock_offset_est_s": track.state[:, 8] * 1e-6,
+    }
+
+
+@partial(jax.jit, static_argnames=())
+def run_batch(truth_model, model, m: Mission, sensors: SensorModel, pings: PingModel, st: FilterSettings, keys) -> dict:
+    """:func:`run_mission` vmapped over ``keys [n_runs, 2]``: every array gains a leading run axis."""
+    return jax.vmap(lambda k: run_mission(truth_model, model, m, sensors, pings, st, k))(keys)
+
+
+def run_keys(seed: int, runs) -> jnp.ndarray:
+    """The PRNG key of each Monte-Carlo run index (independent of how runs are chunked)."""
+    base = jax.random.PRNGKey(seed)
+    return jax.vmap(lambda i: jax.random.fold_in(base, i))(jnp.asarray(runs))
