@@ -31,7 +31,6 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 from functools import partial
-from typing import NamedTuple
 
 import jax
 import jax.numpy as jnp
@@ -132,13 +131,15 @@ class ExhaustiveSettings:
     mirror_separation_m: a second complete set this far from the first is reported as an alternative;
     offset_step_s: spacing of the candidate emission times in unsynchronised mode (None: ``2 d_t``)."""
 
-    intersection_threshold_m: jnp.ndarray = 3.0
-    delay_threshold_s: jnp.ndarray = 1e-3 / 3.0
-    mirror_separation_m: jnp.ndarray = 10.0
-    offset_step_s: jnp.ndarray | None = None
+    intersection_threshold_m: jnp.ndarray | float = 3.0
+    delay_threshold_s: jnp.ndarray | float = 1e-3 / 3.0
+    mirror_separation_m: jnp.ndarray | float = 10.0
+    offset_step_s: jnp.ndarray | float | None = None
 
 
-class ExhaustiveFix(NamedTuple):
+@jax.tree_util.register_dataclass
+@dataclass(frozen=True)
+class ExhaustiveFix:
     """range_m, depth_m [2]: first complete set's mean point, then the alternative (NaN if none);
     found [2] bool; first_ray [2] int (the ``n`` that completed, -1 if none); n_complete [] int (rays
     ``n`` with a complete set; unsynchronised: candidate emission times with one); converged [] bool
