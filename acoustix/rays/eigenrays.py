@@ -21,6 +21,7 @@ Results are fixed-size, padded :class:`Eigenrays` with a ``valid`` mask, sorted 
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import partial
 
 import jax
 import jax.numpy as jnp
@@ -168,8 +169,44 @@ def sort_by_delay(e: Eigenrays) -> Eigenrays:
     return jax.tree_util.tree_map(lambda a: jnp.take_along_axis(a, order, axis=-1), e)
 
 
+def _shoot(env, source_depth_m, receiver_range_m, theta, ds_m, n_steps: int, order: int) -> RayState:
+    """Rays at launch angles ``theta`` [n] traced to exactly ``receiver_range_m`` (a checkpointed scan)."""
+    return trace_fan(env, source_depth_m, theta, ds_m, n_steps, mode="carry", stop_range_m=receiver_range_m, order=order).final
+
+
+def _float_leaf(a) -> bool:
+    return jnp.issubdtype(jnp.asarray(a).dtype, jnp.inexact)
+
+
+@partial(jax.custom_jvp, nondiff_argnums=(6, 7))
+def _eigenray_at(env, source_depth_m, receiver_range_m, receiver_depth_m, theta, ds_m, n_steps, order):
+    """(theta, RayState at the receiver range) for launch angles ``theta`` that are roots of
+    ``z(theta) = receiver_depth_m``; the root's sensitivity is the implicit-function theorem's."""
+    return theta, _shoot(env, source_depth_m, receiver_range_m, theta, ds_m, n_steps, order)
+
+
+@_eigenray_at.defjvp
+def _eigenray_at_jvp(n_steps, order, primals, tangents):
+    """Implicit-function theorem: with ``z(theta, p) = z_rx`` held, ``dtheta = (dz_rx - dz/dp dp) / (dz/dtheta)``
+    and every field moves by ``dF/dp dp + dF/dtheta dtheta``. Two forward derivatives of one traced ray
+    (w.r.t. the parameters at the fixed root, and w.r.t. the launch angle); for the delay this is
+    Fermat's ``dT = dT/dp dp - zeta (dz/dp dp - dz_rx)`` (the travel-time gradient is the slowness)."""
+    env, zs, rr, zr, theta, ds = primals
+    denv, dzs, drr, dzr, _, _ = tangents
+    theta = jax.lax.stop_gradient(theta)
+    shoot_p = lambda e, s, r: _shoot(e, s, r, theta, ds, n_steps, order)  # noqa: E731
+    st, dst_p = jax.jvp(shoot_p, (env, zs, rr), (denv, dzs, drr))
+    _, dst_th = jax.jvp(lambda th: _shoot(env, zs, rr, th, ds, n_steps, order), (theta,), (jnp.ones_like(theta),))
+    slope = dst_th.depth_m
+    dtheta = (dzr - dst_p.depth_m) / jnp.where(slope != 0, slope, 1.0)
+    comb = lambda a, da, dt: da + dt * dtheta if _float_leaf(a) else da  # noqa: E731
+    dst = jax.tree_util.tree_map(comb, st, dst_p, dst_th)
+    return (theta, st), (dtheta, dst)
+
+
 def refine_eigenrays(env: Environment, source_depth_m, receiver_range_m, receiver_depth_m, launch_guess_rad, valid,
-                     *, ds_m: float, n_steps: int, newton_iters: int = 4, order: int = 4, depth_tol_m: float = 1e-3) -> Eigenrays:
+                     *, ds_m: float, n_steps: int, newton_iters: int = 4, order: int = 4, depth_tol_m: float = 1e-3,
+                     bracket_rad=None) -> Eigenrays:
     """Newton-refine eigenray launch angles by re-tracing; gradients by the implicit-function theorem.
 
     Args:
@@ -177,45 +214,54 @@ def refine_eigenrays(env: Environment, source_depth_m, receiver_range_m, receive
         receiver_range_m, receiver_depth_m: one receiver (scalars).
         launch_guess_rad [n_max]: starting launch angles (e.g. from bracketing); valid [n_max] bool.
         ds_m, n_steps: tracer step and static step budget (enough to reach the receiver range).
-        newton_iters: static number of Newton iterations (quadratic convergence from a bracket guess).
+        newton_iters: static number of Newton iterations (one compiled loop; quadratic convergence
+            from a bracket guess).
         depth_tol_m: an entry is valid only if the refined ray ends within this of the receiver depth
             with the signature it started with.
+        bracket_rad: optional (lo [n_max], hi [n_max]) launch angles known to bracket each root (the
+            fan pair); a Newton step that leaves the bracket is replaced by bisection. Default: the
+            guess +- 0.05 rad.
 
     Returns:
-        :class:`Eigenrays` [n_max], sorted by delay. ``delay_s`` etc. are differentiable w.r.t.
-        receiver range/depth, source depth and env leaves; the root's sensitivity comes from
-        ``jax.lax.custom_root`` (IFT), so the Newton iterations are not differentiated.
+        :class:`Eigenrays` [n_max], sorted by delay. ``delay_s`` etc. are differentiable (forward and
+        reverse mode) w.r.t. receiver range/depth, source depth and env leaves; the root's sensitivity
+        comes from the implicit-function theorem (a ``custom_jvp``), so the Newton iterations are never
+        differentiated.
     """
-    theta0 = jnp.asarray(launch_guess_rad)
-    n = theta0.shape[0]
+    sg = jax.lax.stop_gradient
+    theta0 = sg(jnp.asarray(launch_guess_rad))
+    env_s, zs_s, rr_s, zr_s, ds_s = sg(env), sg(source_depth_m), sg(receiver_range_m), sg(receiver_depth_m), sg(ds_m)
+    if bracket_rad is None:
+        lo0, hi0 = theta0 - 0.05, theta0 + 0.05
+    else:
+        lo0, hi0 = (sg(jnp.asarray(b, theta0.dtype)) for b in bracket_rad)
+        lo0, hi0 = jnp.minimum(lo0, hi0), jnp.maximum(lo0, hi0)
+    ival = jnp.full(theta0.shape, -1, jnp.int32)
 
-    def shoot(theta):
-        fan = trace_fan(env, source_depth_m, theta, ds_m, n_steps, mode="carry", stop_range_m=receiver_range_m, order=order)
-        return fan.final
+    def body(i, c):
+        th, lo, hi, sig, pos_lo = c
+        st = _shoot(env_s, zs_s, rr_s, th, ds_s, n_steps, order)
+        f = st.depth_m - zr_s
+        slope = depth_slope(env_s, st)
+        s_now = st.n_surface * 4096 + st.n_bottom
+        first = i == 0
+        sig = jnp.where(first, s_now, sig)
+        # the side of the root the bracket's low end lies on (from the first slope: z rises with theta if > 0)
+        pos_lo = jnp.where(first, slope < 0, pos_lo)
+        same = s_now == sig
+        lo_side = (f > 0) == pos_lo
+        lo = jnp.where(same & lo_side, jnp.maximum(lo, th), lo)
+        hi = jnp.where(same & ~lo_side, jnp.minimum(hi, th), hi)
+        newton = th - f / jnp.where(slope != 0, slope, 1.0)
+        inside = same & (slope != 0) & (newton >= lo) & (newton <= hi)
+        th = jnp.where(f == 0, th, jnp.where(inside, newton, 0.5 * (lo + hi)))
+        return th, lo, hi, sig, pos_lo
 
-    def f(theta):
-        return shoot(theta).depth_m - receiver_depth_m
-
-    def solve(f_, x0):
-        th = x0
-        for _ in range(newton_iters):
-            st = jax.lax.stop_gradient(shoot(th))
-            slope = depth_slope(env, st)
-            step = (st.depth_m - receiver_depth_m) / jnp.where(slope != 0, slope, 1.0)
-            th = th - jnp.clip(step, -0.05, 0.05)
-        return th
-
-    def tangent_solve(g, y):
-        # each root depends on its own angle only: the Jacobian is diagonal
-        return y / g(jnp.ones_like(y))
-
-    start = jax.lax.stop_gradient(theta0)
-    theta = jax.lax.custom_root(f, start, solve, tangent_solve)
-    st = shoot(theta)
-    first = jax.lax.stop_gradient(shoot(start))
-    same = (st.n_surface == first.n_surface) & (st.n_bottom == first.n_bottom)
-    ok = valid & same & (jnp.abs(jax.lax.stop_gradient(st.depth_m) - receiver_depth_m) < depth_tol_m) & jnp.isfinite(st.time_s)
-    del n
+    th, _, _, sig, _ = jax.lax.fori_loop(0, max(int(newton_iters), 1), body, (theta0, lo0, hi0, ival, jnp.zeros(theta0.shape, bool)))
+    theta, st = _eigenray_at(env, source_depth_m, receiver_range_m, receiver_depth_m, sg(th), ds_m, n_steps, order)
+    same = (st.n_surface * 4096 + st.n_bottom) == sig
+    reached = jnp.abs(sg(st.range_m) - rr_s) <= 1e-9 * (1.0 + jnp.abs(rr_s))
+    ok = valid & same & reached & (jnp.abs(sg(st.depth_m) - zr_s) < depth_tol_m) & jnp.isfinite(st.time_s)
     return sort_by_delay(_to_eigenrays(env, source_depth_m, theta, st, ok))
 
 
@@ -250,7 +296,7 @@ def eigenrays(env: Environment, source_depth_m, receiver_range_m, receiver_depth
     if not refine:
         return sort_by_delay(guess)
     return refine_eigenrays(env, source_depth_m, receiver_range_m, receiver_depth_m, guess.launch_angle_rad, valid,
-                            ds_m=ds_m, n_steps=n_steps, newton_iters=newton_iters, order=order)
+                            ds_m=ds_m, n_steps=n_steps, newton_iters=newton_iters, order=order, bracket_rad=(th[idx], th[idx + 1]))
 
 
 def receive_radius_eigenrays(fan_trajectories: RayState, launch_angles_rad, receiver_range_m, receiver_depth_m, radius_m: float,

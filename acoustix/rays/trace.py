@@ -131,38 +131,49 @@ def _linear_guess(g0, g1):
     return jnp.clip(jnp.where(denom != 0, g0 / jnp.where(denom != 0, denom, 1.0), 1.0), 0.0, 1.0)
 
 
-def _newton_root(c, g0, g1, iters=2):
-    """Newton's method on the cubic c from the linear guess between g0 = c(0) and g1 = c(1), kept in [0, 1]."""
-    return _newton_polish(c, _linear_guess(g0, g1), iters)
+def _safeguarded_root(c, g0, lo, hi, h, iters=6):
+    """Root of the cubic c in [lo, hi], where it changes sign (g0: its sign side at lo), from guess h.
 
-
-def _cubic_root(c, g0, g1, iters=2):
-    """Root h in [0, 1] of the cubic c, given its sign change from g0 = c(0) to g1 = c(1).
-
-    Newton from the linear guess, safeguarded by the bracket: a Newton step that leaves the current
-    bracket is replaced by bisection, so a ray turning near an event depth (the cubic then has a second
-    root just outside [0, 1], where plain Newton from the linear guess would land) still gets the
-    crossing inside the step. ``iters`` more plain Newton steps at the end carry the root's derivative.
+    Newton kept inside the shrinking bracket: a Newton step that leaves it is replaced by bisection, so
+    a ray turning near an event depth (the cubic then has a second root just outside the step, where
+    plain Newton from the linear guess would land) still gets the crossing inside. No derivative is
+    carried (see :func:`_ift_root`).
     """
-    h = _linear_guess(g0, g1)
-    lo, hi = jnp.zeros_like(h), jnp.ones_like(h)
     pos0 = g0 > 0
-    for _ in range(6):
-        g = c[0] + h * (c[1] + h * (c[2] + h * c[3]))
+
+    def it(_, carry):
+        h, lo, hi = carry
+        g = _cubic_eval(c, h)
         dg = c[1] + h * (2.0 * c[2] + 3.0 * h * c[3])
         same = (g > 0) == pos0
         lo, hi = jnp.where(same, h, lo), jnp.where(same, hi, h)
         hn = h - g / jnp.where(dg != 0, dg, 1.0)
-        h = jnp.where((dg != 0) & (hn > lo) & (hn < hi), hn, 0.5 * (lo + hi))
-    return _newton_polish(c, h, iters)
+        return jnp.where((dg != 0) & (hn >= lo) & (hn <= hi), hn, 0.5 * (lo + hi)), lo, hi
 
-
-def _newton_polish(c, h, iters):
-    for _ in range(iters):
-        g = c[0] + h * (c[1] + h * (c[2] + h * c[3]))
-        dg = c[1] + h * (2.0 * c[2] + 3.0 * h * c[3])
-        h = jnp.clip(h - jnp.where(dg != 0, g / jnp.where(dg != 0, dg, 1.0), 0.0), 0.0, 1.0)
+    # a compiled loop, not unrolled: the iterations stay one small program (see the module docstring)
+    h, lo, hi = jax.lax.fori_loop(0, iters + 2, it, (h, lo, hi))
     return h
+
+
+def _ift_root(c, h_root):
+    """The root ``h_root`` of the cubic c (found without derivatives) with its derivative by the
+    implicit-function theorem: one Newton step from the stopped root, ``dh = -dc(h) / c'(h)``, so the
+    iterations that found it are never differentiated (a small program, and exact derivatives)."""
+    h = jax.lax.stop_gradient(h_root)
+    g = _cubic_eval(c, h)
+    dg = c[1] + h * (2.0 * c[2] + 3.0 * h * c[3])
+    dg_s = jax.lax.stop_gradient(dg)
+    ok = dg_s != 0
+    return h - jnp.where(ok, g / jnp.where(ok, dg_s, 1.0), 0.0)
+
+
+def _cubic_root(c, g0, g1, iters=6):
+    """Root h in [0, 1] of the cubic c, given its sign change from g0 = c(0) to g1 = c(1), safeguarded
+    Newton from the linear guess (:func:`_safeguarded_root`); differentiable by the IFT."""
+    cs = tuple(jax.lax.stop_gradient(a) for a in c)
+    g0s, g1s = jax.lax.stop_gradient(g0), jax.lax.stop_gradient(g1)
+    h = _safeguarded_root(cs, g0s, jnp.zeros_like(g0s), jnp.ones_like(g0s), _linear_guess(g0s, g1s), iters)
+    return _ift_root(c, h)
 
 
 def _first_positive_root(a, b, c):
@@ -181,48 +192,52 @@ def _first_event(events):
     """The earliest event of a step: (h [rays], hit flags per event), ``h = 1`` if none.
 
     ``events``: (crossing [rays], cubic coefficients, g(0), g(1)) per event kind (surface, bottom,
-    range, node). Events rarely coincide, so only one root is solved per ray: the one whose linear
-    guess comes first, by plain Newton. If, for any ray of the batch, Newton failed or another crossing
-    event has already changed sign at that root (it came first after all), the whole batch falls back
-    to solving every event's root by safeguarded Newton (:func:`_cubic_root`) and taking the smallest
-    (``lax.cond``, so the common case pays for one cheap root solve).
+    range, node, vertex). One code path, no branch: the event whose linear guess comes first is solved
+    by safeguarded Newton; if another crossing event has changed sign before that root (it came first
+    after all), that one is solved inside [0, root] instead. Root iterations carry no derivative; the
+    chosen root's derivative is the implicit-function theorem's (:func:`_ift_root`).
     """
     n = len(events)
+    sg = jax.lax.stop_gradient
+    cs = [tuple(sg(a) for a in ev[1]) for ev in events]
+    g0s = [sg(ev[2]) for ev in events]
+    crosses = [ev[0] for ev in events]
+
+    def earliest(vals):
+        best, pick = vals[0], jnp.zeros(vals[0].shape, jnp.int32)
+        for i in range(1, n):
+            better = vals[i] < best
+            best, pick = jnp.where(better, vals[i], best), jnp.where(better, i, pick)
+        return best, pick
+
+    sel = lambda vals, pick: functools.reduce(lambda acc, iv: jnp.where(pick == iv[0], iv[1], acc), enumerate(vals), vals[0])  # noqa: E731
     guess = []
-    for cross, _, g0, g1 in events:
+    for cross, (_, _, g0, g1) in zip(crosses, events):
+        g0, g1 = sg(g0), sg(g1)
         den = g0 - g1
         guess.append(jnp.where(cross, jnp.where(den != 0, g0 / jnp.where(den != 0, den, 1.0), 0.0), 2.0))
-    best = guess[0]
-    pick = jnp.zeros(best.shape, jnp.int32)
-    for i in range(1, n):
-        better = guess[i] < best
-        best, pick = jnp.where(better, guess[i], best), jnp.where(better, i, pick)
+    best, pick = earliest(guess)
     any_cross = best <= 1.0
-    sel = lambda vals: sum(jnp.where(pick == i, v, 0.0) for i, v in enumerate(vals))  # noqa: E731
-    c_sel = tuple(sel([ev[1][j] for ev in events]) for j in range(4))
-    g0_sel, g1_sel = sel([ev[2] for ev in events]), sel([ev[3] for ev in events])
-    h_one = jnp.where(any_cross, _newton_root(c_sel, g0_sel, g1_sel, iters=3), 1.0)
-    # plain Newton failed (it left [0, 1] towards a root outside the step: a ray turning near the event)
-    tol = math.sqrt(float(jnp.finfo(h_one.dtype).eps)) * (jnp.abs(g0_sel) + jnp.abs(g1_sel))
-    conflict = any_cross & (jnp.abs(_cubic_eval(c_sel, h_one)) > tol)
-    for i, (cross, c, g0, _) in enumerate(events):
-        g = _cubic_eval(c, h_one)
-        conflict = conflict | (cross & (pick != i) & (g != 0) & ((g > 0) != (g0 > 0)))
-
-    def one(_):
-        return h_one, tuple(any_cross & (pick == i) for i in range(n))
-
-    def every(_):
-        hs = [jnp.where(cross, _cubic_root(c, g0, g1), 2.0) for cross, c, g0, g1 in events]
-        h = jnp.minimum(functools.reduce(jnp.minimum, hs), 1.0)
-        hits, taken = [], jnp.zeros(h.shape, bool)
-        for cross, hi in zip((ev[0] for ev in events), hs):
-            hit = cross & (hi <= h) & ~taken
-            hits.append(hit)
-            taken = taken | hit
-        return h, tuple(hits)
-
-    return jax.lax.cond(jnp.any(conflict), every, one, None)
+    c_sel = tuple(sel([c[j] for c in cs], pick) for j in range(4))
+    g0_sel = sel(g0s, pick)
+    zero, one = jnp.zeros_like(best), jnp.ones_like(best)
+    h1 = _safeguarded_root(c_sel, g0_sel, zero, one, jnp.clip(best, 0.0, 1.0))
+    # another crossing event that changed sign on [0, h1] comes first: solve it inside [0, h1]
+    guess2 = []
+    for i, (cross, c, g0) in enumerate(zip(crosses, cs, g0s)):
+        g = _cubic_eval(c, h1)
+        first = any_cross & cross & (pick != i) & (g != 0) & ((g > 0) != (g0 > 0))
+        den = g0 - g
+        guess2.append(jnp.where(first, h1 * jnp.where(den != 0, g0 / jnp.where(den != 0, den, 1.0), 0.5), 2.0))
+    best2, pick2 = earliest(guess2)
+    redo = best2 <= 1.0
+    c2 = tuple(sel([c[j] for c in cs], pick2) for j in range(4))
+    h2 = _safeguarded_root(c2, sel(g0s, pick2), zero, h1, jnp.clip(best2, 0.0, h1))
+    pick = jnp.where(redo, pick2, pick)
+    h_root = jnp.where(redo, h2, h1)
+    c_final = tuple(sel([ev[1][j] for ev in events], pick) for j in range(4))
+    h = jnp.where(any_cross, _ift_root(c_final, h_root), 1.0)
+    return h, tuple(any_cross & (pick == i) for i in range(n))
 
 
 def _reflect(env: Environment, st: dict, at_top, at_bot, slope):
@@ -401,7 +416,7 @@ def _sample_knots(env: Environment, knots: RayState, zeta_end, p_end, n_rows, sa
     length = yb[6] - ya[6]
     cubics = [_cubic(y0, d0, y1, d1, length) for y0, d0, y1, d1 in zip(ya, fa, yb, fb)]
     c_rng = (cubics[0][0] - sr, cubics[0][1], cubics[0][2], cubics[0][3])
-    h = _cubic_root(c_rng, ya[0] - sr, yb[0] - sr, iters=3)
+    h = _cubic_root(c_rng, ya[0] - sr, yb[0] - sr)
     vals = {f: _cubic_eval(c, h) for f, c in zip(_VARS, cubics)}
     vals["range_m"] = jnp.broadcast_to(sr, h.shape)
     reached = ok & a.active & (yb[0] >= sr)
@@ -515,7 +530,8 @@ def trace_fan(env: Environment, source_depth_m, launch_angles_rad, ds_m, n_steps
             st = step(st, stop)
             return st, (st if mode == "trajectories" else None)
 
-        final, traj = jax.lax.scan(body, state, None, length=n_steps)
+        # checkpointed: reverse mode keeps only the carry of each step and recomputes the step
+        final, traj = jax.lax.scan(jax.checkpoint(body, prevent_cse=False), state, None, length=n_steps)
         if mode == "trajectories":
             traj = jax.tree_util.tree_map(lambda a0, a: jnp.concatenate([a0[:, None], jnp.swapaxes(a, 0, 1)], axis=1), state, traj)
     # rays that reached the stop range are finished
