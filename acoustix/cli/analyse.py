@@ -230,7 +230,9 @@ def _main(args) -> int:
     import numpy as np
 
     t0 = time.perf_counter()
-    sig = _signal_settings(args)
+    from acoustix.validation import check_analyse_args
+
+    sig = check_analyse_args(args, _signal_settings(args))
     res = analyse_recording(args.recording, sig, sample_rate_hz=args.sample_rate, channel=args.channel, p_fa=args.pfa,
                             threshold_db=args.threshold_db, group_gap_s=args.group_gap_s, progress=not args.quiet,
                             figures=not args.no_figures)
@@ -264,7 +266,9 @@ def _main(args) -> int:
                                + (" (the strongest shown)" if n_rep > 1 else ""))
         files += ["spectrum.png", "correlation.png"]
     summary["elapsed_s"] = time.perf_counter() - t0
-    (out / "arrivals.json").write_text(json.dumps(summary, indent=2))
+    from acoustix.experiments.io import dumps_strict
+
+    (out / "arrivals.json").write_text(dumps_strict(summary, indent=2))
     for w in summary["warnings"]:
         logging.getLogger(__name__).warning("%s", w)
     mode = (f"CFAR, false-alarm probability {summary['false_alarm_probability']:g} over the recording"

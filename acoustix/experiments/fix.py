@@ -29,6 +29,8 @@ def _validate(delays_s, unsynchronised: bool, where: str) -> np.ndarray:
         raise AcoustixError(f"{where}: expected a non-empty list of delays in seconds, got {delays_s!r:.60}")
     out = []
     for i, d in enumerate(delays_s):
+        if isinstance(d, int) and not isinstance(d, bool) and abs(d) > 1e300:
+            d = float("inf")  # (an integer with 400 digits: not a float, and not a delay)
         if isinstance(d, bool) or not isinstance(d, (int, float)) or not math.isfinite(d):
             raise AcoustixError(f"{where}[{i}]: expected a finite number of seconds, got {d!r}")
         if not unsynchronised and d < 0:
@@ -53,7 +55,8 @@ def _interval(value, name: str):
 
 
 def localise_delays(cfg, delays_s, *, method: str = "gradient", unsynchronised: bool = False, sigma_s: float | None = None,
-                    where: str = "delays_s", bellhop_case=None, search_ranges_m=None, search_depths_m=None) -> dict:
+                    where: str = "delays_s", bellhop_case=None, search_ranges_m=None, search_depths_m=None,
+                    max_memory_gb: float | None = None) -> dict:
     """Localise one receiver from its observed delays under config ``cfg``.
 
     Args:
@@ -69,6 +72,7 @@ def localise_delays(cfg, delays_s, *, method: str = "gradient", unsynchronised: 
         search_ranges_m, search_depths_m: (min, max) in m, replacing the search box's default
             (``localise.search_ranges_m`` / ``search_depths_m`` of a config; RBOX and the water column
             of a Bellhop case).
+        max_memory_gb: refuse an exhaustive fan estimated past this (default ``run.max_memory_gb``).
     Returns:
         JSON-able dict (see module docstring).
     """
@@ -82,8 +86,8 @@ def localise_delays(cfg, delays_s, *, method: str = "gradient", unsynchronised: 
         raise AcoustixError(f"--method: expected 'gradient' or 'exhaustive', got {method!r}")
     d = _validate(delays_s, unsynchronised, where)
     sigma = float(sigma_s if sigma_s is not None else cfg.localise.sigma_s)
-    if not sigma > 0:
-        raise AcoustixError(f"--sigma: expected a delay noise std > 0 s, got {sigma}")
+    if not (math.isfinite(sigma) and sigma > 0):
+        raise AcoustixError(f"--sigma: expected a finite delay noise std > 0 s, got {sigma}")
     ranges, depths = _interval(search_ranges_m, "--search-ranges"), _interval(search_depths_m, "--search-depths")
     loc = dataclasses.replace(cfg.localise, unsynchronised=unsynchronised, scenario="exact", sigma_s=sigma)
     if bellhop_case is None and loc.delay_model == "image" and not build.image_model_applies(cfg):
@@ -144,6 +148,7 @@ def localise_delays(cfg, delays_s, *, method: str = "gradient", unsynchronised: 
         # longest first-arrival travel time in the search region plus the observed spread.
         first_max_s = _first_arrival_reach_s(cfg, env, box, source_range_m)
         reach_s = float(d.max() - d.min()) + first_max_s if unsynchronised else float(d.max())
+        _check_fan_memory(cfg, env, reach_s, max_memory_gb)
         fan, xst = build.exhaustive_fan(cfg, reach_s, env=env, source_depth_m=source_depth_m)
         if unsynchronised:
             n_offsets = ex.offset_candidates(first_max_s, 2.0 * float(xst.delay_threshold_s))
@@ -151,10 +156,24 @@ def localise_delays(cfg, delays_s, *, method: str = "gradient", unsynchronised: 
         else:
             compile_s, runtime, fix = compile_and_run(ex.localise_one_jit, fan, xst, obs, mask)
         solutions = []
+        # A complete set E' is not yet a fix: its position must explain the delays under the same
+        # gate as the gradient localiser (inliers within gate_sigmas * sigma, at most max_outliers
+        # left over), with sigma widened to the exhaustive search's own resolution (x_t at the
+        # slowest sound speed plus d_t); else delays that no position explains get "converged".
+        c_min = _slowest_speed(cfg, env)
+        resolution_s = float(xst.intersection_threshold_m) / c_min + float(xst.delay_threshold_s)
+        gate_st = dataclasses.replace(st, sigma_s=jnp.asarray(max(sigma, resolution_s / float(st.gate_sigmas)),
+                                                              dtype=jnp.asarray(st.sigma_s).dtype))
+        gate_tol_s = float(gate_st.gate_sigmas) * float(gate_st.sigma_s)
+        rejected = []
         for k in range(2):
             if bool(fix.found[k]):
                 r, z, t0 = float(fix.range_m[k]), float(fix.depth_m[k]), float(fix.emission_s[k])
                 cost = float(gr.candidate_cost(model, st, obs, mask, r, z, t0))
+                n_in, ok = _gate_at(model, gate_st, obs, mask, r, z, t0)
+                if not ok:
+                    rejected.append((r, z, n_in))
+                    continue
                 # The exhaustive estimate has no noise model of its own: its error is set by x_t and the
                 # ray spacing, so no standard deviation is claimed.
                 sol = {"range_m": r, "depth_m": z, "cost": cost, "std_range_m": None, "std_depth_m": None,
@@ -162,7 +181,7 @@ def localise_delays(cfg, delays_s, *, method: str = "gradient", unsynchronised: 
                 if unsynchronised:
                     sol["emission_offset_s"] = t0
                 solutions.append(sol)
-        converged, ambiguous = bool(fix.converged), bool(fix.ambiguous)
+        converged, ambiguous = bool(solutions), len(solutions) > 1
         best_inliers = None
     out = {"method": method, "unsynchronised": unsynchronised, "sigma_s": sigma, "n_delays": int(len(d)),
            "solutions": solutions, "ambiguous": ambiguous, "converged": converged,
@@ -174,6 +193,11 @@ def localise_delays(cfg, delays_s, *, method: str = "gradient", unsynchronised: 
         if method == "gradient":
             out["message"] = (f"no position in the search box explains the delays: the best candidate matches {best_inliers} of {len(d)} "
                               f"within {loc.gate_sigmas:g} sigma = {loc.gate_sigmas * sigma:.3g} s "
+                              f"(need at least {max(len(d) - loc.max_outliers, 4 if unsynchronised else 3)})")
+        elif rejected:
+            r, z, n_in = rejected[0]
+            out["message"] = (f"the exhaustive search's complete set at ({r:.1f} m, {z:.1f} m) does not explain the delays: "
+                              f"{n_in} of {len(d)} lie within {gate_tol_s:.3g} s of its paths "
                               f"(need at least {max(len(d) - loc.max_outliers, 4 if unsynchronised else 3)})")
         else:
             out["message"] = "no complete set E' of traced rays matches every delay (thesis section 7.1 failure)"
@@ -193,6 +217,45 @@ def compile_and_run(jitted, *args, **static):
     t1 = time.perf_counter()
     out = jax.block_until_ready(compiled(*args))
     return t1 - t0, time.perf_counter() - t1, out
+
+
+def _gate_at(model, st, obs, mask, r, z, emission_s=0.0) -> tuple[int, bool]:
+    """(inlier count, passes the gradient localiser's convergence gate) at one position."""
+    import jax.numpy as jnp
+
+    from acoustix.localisation.gradient import _assess
+
+    theta = jnp.stack([jnp.asarray(r, dtype=float), jnp.asarray(z, dtype=float), jnp.asarray(emission_s, dtype=float)])
+    _, n_in, _, ok = _assess(model, st, jnp.asarray(obs, dtype=float), mask, theta)
+    return int(n_in), bool(ok)
+
+
+def _slowest_speed(cfg, env) -> float:
+    """Slowest sound speed of the water column (m/s), for turning distances into delays."""
+    if env is None and build.image_model_applies(cfg):
+        return float(cfg.environment.sound_speed_m_s)
+    from acoustix.environment import sound_speed_extremes
+
+    c_min, _ = sound_speed_extremes(build.environment(cfg) if env is None else env)
+    return float(c_min)
+
+
+def _check_fan_memory(cfg, env, reach_s: float, max_memory_gb: float | None) -> None:
+    """Refuse an exhaustive fan that would not fit (a delay of 1e6 s asks for terabytes)."""
+    from acoustix.experiments.guards import check_memory, fan_bytes
+    from acoustix.localisation.exhaustive import fan_steps
+    from acoustix.validation import check_finite_number
+
+    loc = cfg.localise
+    if env is None:
+        depth, c_max = cfg.environment.water_depth_m, cfg.environment.sound_speed_m_s
+    else:
+        depth, c_max = float(np.min(np.asarray(env.bathymetry.depth_m))), 1500.0
+    n_rays = max(loc.exhaustive_ray_amount, loc.pad_rays_to)
+    n_steps = fan_steps(reach_s + 2e-3, min(loc.exhaustive_ds_m, 1.0), c_max, depth, math.radians(max(abs(a) for a in loc.angle_span_deg)))
+    limit = check_finite_number(max_memory_gb, "--max-memory", gt=0) if max_memory_gb is not None else cfg.run.max_memory_gb
+    check_memory(fan_bytes(n_rays, n_steps), f"the exhaustive localiser's fan of {n_rays} rays traced to {reach_s:.6g} s "
+                 f"({n_steps:,} steps)", limit_gb=limit, how_to_raise="--max-memory GB")
 
 
 def _first_arrival_reach_s(cfg, env, box, source_range_m: float) -> float:

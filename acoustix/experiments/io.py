@@ -6,8 +6,10 @@ partial write, even if the process is killed with SIGKILL mid-write.
 
 from __future__ import annotations
 
+import contextlib
 import io
 import json
+import math
 import os
 import tempfile
 from pathlib import Path
@@ -24,6 +26,7 @@ def atomic_write_bytes(path: Path, data: bytes) -> None:
             f.write(data)
             f.flush()
             os.fsync(f.fileno())
+        _apply_umask(tmp)
         os.replace(tmp, path)
     except BaseException:
         try:
@@ -33,12 +36,61 @@ def atomic_write_bytes(path: Path, data: bytes) -> None:
         raise
 
 
+@contextlib.contextmanager
+def atomic_writer(path: Path):
+    """A text file handle whose contents replace ``path`` atomically when the block ends without an
+    error (temporary file in the same folder, fsync, rename); on an error the temporary is removed."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+    try:
+        with os.fdopen(fd, "w", encoding="utf-8", newline="") as f:
+            yield f
+            f.flush()
+            os.fsync(f.fileno())
+        _apply_umask(tmp)
+        os.replace(tmp, path)
+    except BaseException:
+        try:
+            os.unlink(tmp)
+        except FileNotFoundError:
+            pass
+        raise
+
+
+def _apply_umask(path) -> None:
+    """``mkstemp`` creates 0600 files; give the result the mode an ordinary ``open`` would (0666 & ~umask)."""
+    mask = os.umask(0)
+    os.umask(mask)
+    os.chmod(path, 0o666 & ~mask)
+
+
 def atomic_write_text(path: Path, text: str) -> None:
     atomic_write_bytes(path, text.encode("utf-8"))
 
 
 def atomic_write_json(path: Path, obj) -> None:
-    atomic_write_text(path, json.dumps(obj, indent=2, sort_keys=False, default=json_default) + "\n")
+    atomic_write_text(path, dumps_strict(obj, indent=2) + "\n")
+
+
+def strict_jsonable(obj):
+    """``obj`` with every non-finite float (NaN, +-Infinity, also inside NumPy values) replaced by
+    None, so it serialises as strict JSON (``null``): the documented choice for every JSON file
+    acoustix writes (RFC 8259 has no NaN/Infinity tokens, and most parsers reject them)."""
+    if isinstance(obj, float):
+        return obj if math.isfinite(obj) else None
+    if isinstance(obj, dict):
+        return {k: strict_jsonable(v) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return [strict_jsonable(v) for v in obj]
+    if isinstance(obj, (np.generic, np.ndarray)):
+        return strict_jsonable(obj.tolist())
+    return obj
+
+
+def dumps_strict(obj, **kw) -> str:
+    """``json.dumps`` that never writes NaN/Infinity (see :func:`strict_jsonable`)."""
+    return json.dumps(strict_jsonable(obj), allow_nan=False, default=json_default, **kw)
 
 
 def atomic_save_npz(path: Path, arrays: dict[str, np.ndarray]) -> None:

@@ -55,7 +55,14 @@ class BellhopCase:
 class _Lines:
     def __init__(self, path: Path):
         self.path = path
-        self.lines = path.read_text().splitlines()
+        try:
+            self.lines = path.read_text(encoding="utf-8").splitlines()
+        except UnicodeDecodeError as exc:
+            raise AcoustixError(f"{path}: not UTF-8 text ({exc.reason} at byte {exc.start}); expected a Bellhop input file") from None
+        except IsADirectoryError:
+            raise AcoustixError(f"{path}: is a directory, expected a Bellhop input file") from None
+        except OSError as exc:
+            raise AcoustixError(f"{path}: cannot read: {exc.strerror}") from None
         self.i = 0
 
     def next(self, what: str) -> tuple[list[str], int]:
@@ -100,7 +107,9 @@ def _fill(vals: list[float], n: int) -> np.ndarray:
 
 def _vector(lines: _Lines, what: str) -> np.ndarray:
     head, ln = lines.numbers(f"the number of {what}")
-    n = int(head[0])
+    from acoustix.validation import check_count
+
+    n = check_count(head[0], f"the number of {what}", lo=1, where=f"{lines.path}: line {ln}")
     vals = head[1:]
     if len(vals) == 0:
         vals, _ = lines.numbers(what)
@@ -114,8 +123,11 @@ def read_bty(path: Path, what: str = "bathymetry"):
     opt = toks[0].strip("'") if toks else ""
     if not opt.startswith("L"):
         raise lines.err(ln, f"unsupported {what} option {opt!r}; expected 'L' (piecewise linear; curvilinear 'C' is not modelled)")
-    (n,), _ = lines.numbers("the number of points")
-    pts = [lines.numbers("range (km) and depth (m)", 2)[0][:2] for _ in range(int(n))]
+    (n, *_), ln = lines.numbers("the number of points")
+    from acoustix.validation import check_count
+
+    n = check_count(n, f"the number of {what} points", lo=1, where=f"{path}: line {ln}")
+    pts = [lines.numbers("range (km) and depth (m)", 2)[0][:2] for _ in range(n)]
     arr = np.asarray(pts, float)
     return arr[:, 0] * 1000.0, arr[:, 1]
 
@@ -187,7 +199,10 @@ def read_env(path) -> BellhopCase:
     if not freq > 0:
         raise lines.err(ln, f"frequency must be > 0 Hz, got {freq}")
     (nmedia, *_), ln = lines.numbers("NMEDIA")
-    if int(nmedia) != 1:
+    from acoustix.validation import check_count
+
+    nmedia = check_count(nmedia, "NMEDIA", lo=1, hi=100, where=f"{path}: line {ln}")
+    if nmedia != 1:
         raise lines.err(ln, f"NMEDIA = {int(nmedia)}: only one medium is supported")
     toks, ln = lines.next("the SSP options (e.g. 'CVW')")
     opt = (toks[0].strip("'") if toks else "").ljust(6)
@@ -323,18 +338,22 @@ def read_env(path) -> BellhopCase:
     elif ro[2] != " ":
         raise lines.err(ln, f"unsupported beam-pattern option {ro[2]!r} in RunType {run_options!r}; expected '*' or blank")
     (nbeams, *_), ln = lines.numbers("NBEAMS")
+    from acoustix.validation import check_bellhop_case, check_count
+
+    nbeams = check_count(nbeams, "NBEAMS (0: Bellhop's default)", lo=0, where=f"{path}: line {ln}")
     ang, ln = lines.numbers("ALPHA1 ALPHA2 (degrees)", 2)
     box, ln = lines.numbers("STEP ZBOX RBOX", 3)
     bmax = float(np.max(np.asarray(bathy.depth_m)))
     step = box[0] if box[0] > 0 else bmax / 10.0  # Bellhop's default
-    nbeams = int(nbeams)
     if nbeams <= 0:
         # Bellhop's default fan: 0.3 r_max f / c0 beams, at least 300
         c0 = float(np.asarray(ssp.sound_speed(prof, float(sd[0]))))
         nbeams = max(int(0.3 * float(np.max(rr)) * freq / c0), 300)
         notes.append(f"NBEAMS = 0: {nbeams} beams (Bellhop's default)")
-    return BellhopCase(title, env, sd, rd, rr, run_type, nbeams, ang[0], ang[1], step, box[1], box[2] * 1000.0,
+    case = BellhopCase(title, env, sd, rd, rr, run_type, nbeams, ang[0], ang[1], step, box[1], box[2] * 1000.0,
                        run_options=run_options, beam=beam, receiver_grid=grid, source_pattern=pattern, notes=tuple(notes))
+    check_bellhop_case(case, path)
+    return case
 
 
 def arrivals_to_records(eig, ranges_m, depths_m) -> list[dict]:
