@@ -275,7 +275,7 @@ def eigenrays(env: Environment, source_depth_m, receiver_range_m, receiver_depth
         receiver_range_m, receiver_depth_m: scalars (``vmap`` this function for many candidates).
         launch_angles_rad [n_rays]: the search fan (static shape), from horizontal, positive down.
         ds_m, n_steps: tracer step and static step budget (see :func:`~acoustix.rays.trace.steps_needed`).
-        n_max: static size of the padded result.
+        n_max: static size of the padded result: the ``n_max`` earliest eigenrays (by delay) are kept.
         refine: re-trace with Newton + IFT (:func:`refine_eigenrays`); False gives the Hermite-bracket
             root only (cheaper; still differentiable through the fan's interpolants).
 
@@ -289,9 +289,20 @@ def eigenrays(env: Environment, source_depth_m, receiver_range_m, receiver_depth
     st = jax.tree_util.tree_map(jax.lax.stop_gradient, fan.final) if refine else fan.final
     reached = st.active | (jnp.abs(st.range_m - receiver_range_m) < 1e-9 * (1.0 + receiver_range_m))
     st = RayState(**{**{k: getattr(st, k) for k in RayState.__dataclass_fields__}, "active": reached})
-    idx, valid, _ = bracket_pairs(st.depth_m, pair_signature(st), jax.lax.stop_gradient(receiver_depth_m), n_max)
     th = jnp.asarray(launch_angles_rad)
     take = lambda i: jax.tree_util.tree_map(lambda a: a[i], st)  # noqa: E731
+    # every bracketing pair, then the n_max earliest by their interpolated delay (not the first in
+    # launch-angle order: a cut must drop the latest arrivals, never the direct path)
+    n_pairs = th.shape[0] - 1
+    all_idx, all_valid, _ = bracket_pairs(st.depth_m, pair_signature(st), jax.lax.stop_gradient(receiver_depth_m), n_pairs)
+    sg_rx = jax.lax.stop_gradient(receiver_depth_m)
+    pre = interpolate_brackets(jax.lax.stop_gradient(env), jax.lax.stop_gradient(source_depth_m), (th[all_idx], th[all_idx + 1]),
+                               take(all_idx), take(all_idx + 1), sg_rx, all_valid)
+    order_ = jnp.argsort(jnp.where(all_valid, jax.lax.stop_gradient(pre.delay_s), jnp.inf))[:n_max]
+    if n_max > n_pairs:
+        order_ = jnp.concatenate([order_, jnp.full((n_max - n_pairs,), 0, order_.dtype)])
+    idx = all_idx[order_]
+    valid = all_valid[order_] & (jnp.arange(n_max) < n_pairs)
     guess = interpolate_brackets(env, source_depth_m, (th[idx], th[idx + 1]), take(idx), take(idx + 1), receiver_depth_m, valid)
     if not refine:
         return sort_by_delay(guess)

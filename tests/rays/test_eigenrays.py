@@ -34,6 +34,17 @@ def test_refined_eigenrays_match_image_method_once_each():
     np.testing.assert_allclose(np.asarray(e.delay_s)[v], want, atol=1e-12)
 
 
+def test_too_few_slots_keep_the_earliest_eigenrays():
+    """n_max smaller than the eigenray count: the earliest by delay are kept (the direct path first),
+    not the first bracketing pairs in launch-angle order (the steep negative angles here)."""
+    env = isovelocity_waveguide(100.0, 1500.0, bottom=boundary("fluid", 1600.0, 1.8, 0.2))
+    ns = steps_needed(150.0, 10.0, np.radians(60.0), 100.0)
+    e = eigenrays(env, 65.0, 150.0, 30.0, launch_angles_rad=jnp.asarray(FAN), ds_m=10.0, n_steps=ns, n_max=2, refine=False)
+    img = np.sort(np.asarray(image_arrivals(65.0, 150.0, 30.0, 100.0, 1500.0, max_bounces=8).delay_s))
+    assert np.asarray(e.valid).all()
+    np.testing.assert_allclose(np.asarray(e.delay_s), img[:2], atol=1e-9)
+
+
 def _sdown_env(c_top):
     prof = ssp_mod.tabulated([0.0, 50.0, 100.0], jnp.stack([c_top, jnp.asarray(1505.0), jnp.asarray(1490.0)]), "c-linear")
     return make_environment(prof, 100.0, bottom=boundary("fluid", 1600.0, 1.8, 0.2), frequency_hz=10e3)
