@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import logging
 from pathlib import Path
 
 
@@ -10,70 +11,97 @@ def add_parser(sub) -> None:
     p.add_argument("input", type=Path, help="a Bellhop 2-D .env file or an acoustix config (.toml)")
     p.add_argument("--json", type=Path, required=True, help="write the arrivals here (JSON)")
     p.add_argument("--arr", type=Path, help="also write Bellhop's ASCII .arr layout")
+    p.add_argument("--max-memory", type=float, metavar="GB", help="refuse a trace estimated past this memory (default 8)")
     p.set_defaults(func=_main)
 
 
 def load_case(path: Path) -> dict:
-    """(environment, source depth, receiver grid, fan, step) from a .env or a .toml config."""
-    import numpy as np
+    """(environment, source depth, receiver grid, tracer settings) of a .env or a .toml config.
 
+    This is the command's entry point into the library, so it sets JAX's precision first (from
+    ``run.precision`` of a config; float64 for a Bellhop file), then builds the objects
+    (:mod:`acoustix.experiments.build`).
+    """
     from acoustix.errors import AcoustixError
+    from acoustix.precision import set_precision
 
-    if path.suffix == ".env":
+    if path.suffix.lower() == ".env":
+        from acoustix.experiments import build
+        from acoustix.experiments.config import default_config
         from acoustix.io.bellhop import read_env
 
+        set_precision(default_config().run.precision)
         case = read_env(path)
-        fan = np.radians(np.linspace(case.angle_min_deg, case.angle_max_deg, case.n_beams))
         return dict(env=case.environment, source_depth_m=float(case.source_depths_m[0]), ranges_m=case.receiver_ranges_m,
-                    depths_m=case.receiver_depths_m, fan=fan, ds_m=case.step_m, n_max=64, min_amp=0.005, order=4, n_steps=0,
-                    frequency_hz=float(case.environment.frequency_hz), rbox_m=case.rbox_m)
-    if path.suffix == ".toml":
-        from acoustix.environment import from_config
-        from acoustix.environment.config_bridge import fan_from_config
+                    depths_m=case.receiver_depths_m, tracer=build.bellhop_tracer_settings(case),
+                    frequency_hz=float(case.environment.frequency_hz), rbox_m=case.rbox_m,
+                    source_depths_m=[float(v) for v in case.source_depths_m], bellhop=case)
+    if path.suffix.lower() == ".toml":
+        import numpy as np
+
+        from acoustix.experiments import build
         from acoustix.experiments.config import load_config
 
         cfg = load_config(path)
         if cfg.receivers.positions_m is not None:
             raise AcoustixError(f"{path}: receivers.positions_m: acoustix arrivals needs a ranges_m x depths_m grid")
-        rc = cfg.rays
-        return dict(env=from_config(cfg), source_depth_m=cfg.source.depth_m,
-                    ranges_m=cfg.receivers.ranges_m.to_numpy() - cfg.source.range_m, depths_m=cfg.receivers.depths_m.to_numpy(),
-                    fan=fan_from_config(cfg), ds_m=rc.ds_m, n_max=rc.max_arrivals, min_amp=rc.min_boundary_amplitude, order=rc.order,
-                    n_steps=rc.max_steps, frequency_hz=cfg.environment.frequency_hz, rbox_m=None)
+        set_precision(cfg.run.precision)
+        env = build.environment(cfg)
+        ranges = cfg.receivers.ranges_m.to_numpy() - cfg.source.range_m
+        return dict(env=env, source_depth_m=cfg.source.depth_m, ranges_m=ranges, depths_m=cfg.receivers.depths_m.to_numpy(),
+                    tracer=build.tracer_settings(cfg, env, float(np.max(ranges))), frequency_hz=cfg.environment.frequency_hz, rbox_m=None)
     raise AcoustixError(f"{path}: expected a Bellhop .env file or an acoustix .toml config")
 
 
 def compute(case: dict):
-    import jax
-    import jax.numpy as jnp
-    import numpy as np
+    """The case's arrivals on its receiver grid (:func:`acoustix.rays.arrivals.grid_arrivals`).
 
-    jax.config.update("jax_enable_x64", True)
+    The fan, the sample ranges and the step budget are padded to bucket sizes
+    (:func:`acoustix.experiments.buckets.bucketed_arrivals_kwargs`; results unchanged), so a case of
+    similar size reuses the compiled (and disk-cached) programs of an earlier one."""
+    from acoustix.experiments.buckets import bucketed_arrivals_kwargs
     from acoustix.rays.arrivals import grid_arrivals
-    from acoustix.rays.trace import steps_for
 
-    env = case["env"]
-    n_steps = case["n_steps"] or steps_for(env, case["source_depth_m"], float(np.max(case["ranges_m"])), case["ds_m"],
-                                           float(np.max(np.abs(case["fan"]))))
-    return grid_arrivals(env, case["source_depth_m"], case["ranges_m"], case["depths_m"], launch_angles_rad=jnp.asarray(case["fan"]),
-                         ds_m=case["ds_m"], n_steps=n_steps, n_max=case["n_max"], order=case["order"],
-                         min_boundary_amplitude=case["min_amp"])
+    from acoustix.experiments.guards import check_memory, fan_bytes
+
+    tr = case["tracer"]
+    n_rays, n_rec = len(tr.launch_angles_rad), len(case["ranges_m"]) * len(case["depths_m"])
+    check_memory(fan_bytes(n_rays, tr.n_steps) + 2.0 * n_rays * len(case["ranges_m"]) * 8 * 8 + n_rec * tr.n_max * 10 * 8 * 4,
+                 f"tracing {n_rays:,} rays x {tr.n_steps:,} steps to {n_rec:,} receivers", limit_gb=case.get("max_memory_gb"))
+    kw = bucketed_arrivals_kwargs(case["tracer"].arrivals_kwargs(), case["ranges_m"])
+    return grid_arrivals(case["env"], case["source_depth_m"], case["ranges_m"], case["depths_m"], **kw)
 
 
 def _main(args) -> int:
     import numpy as np
 
-    from acoustix.io.bellhop import arrivals_to_records, write_arr, write_arrivals_json
+    import jax
 
-    case = load_case(args.input)
-    eig, n_found = compute(case)
-    d, r = np.meshgrid(case["depths_m"], case["ranges_m"], indexing="ij")
-    recs = arrivals_to_records(eig, r.ravel(), d.ravel())
-    write_arrivals_json(args.json, case["frequency_hz"], case["source_depth_m"], recs)
-    if args.arr:
-        write_arr(args.arr, case["frequency_hz"], case["source_depth_m"], case["depths_m"], case["ranges_m"], recs)
+    from acoustix.io.bellhop import arrivals_to_records, write_arr, write_arrivals_json
+    from acoustix.progress import stage
+    from acoustix.validation import check_output_file
+
+    check_output_file(args.json, "--json")
+    check_output_file(args.arr, "--arr")
+    with stage(f"reading {args.input}"):
+        case = load_case(args.input)
+    if args.max_memory is not None:
+        from acoustix.validation import check_finite_number
+
+        case["max_memory_gb"] = check_finite_number(args.max_memory, "--max-memory", gt=0)
+    n_rx = len(case["ranges_m"]) * len(case["depths_m"])
+    with stage(f"tracing {len(case['tracer'].launch_angles_rad)} rays to {n_rx} receivers "
+               "(the first run on a machine also compiles the tracer)"):
+        eig, n_found = jax.block_until_ready(compute(case))
+    with stage(f"writing {args.json}" + (f" and {args.arr}" if args.arr else "")):
+        d, r = np.meshgrid(case["depths_m"], case["ranges_m"], indexing="ij")
+        recs = arrivals_to_records(eig, r.ravel(), d.ravel())
+        write_arrivals_json(args.json, case["frequency_hz"], case["source_depth_m"], recs)
+        if args.arr:
+            write_arr(args.arr, case["frequency_hz"], case["source_depth_m"], case["depths_m"], case["ranges_m"], recs)
     n = sum(len(x["arrivals"]) for x in recs)
     print(f"{len(recs)} receivers, {n} arrivals -> {args.json}" + (f", {args.arr}" if args.arr else ""))
-    if int(np.max(np.asarray(n_found))) > case["n_max"]:
-        print(f"warning: some receivers have more than {case['n_max']} eigenrays; the extra ones were dropped")
+    n_max = case["tracer"].n_max
+    if int(np.max(np.asarray(n_found))) > n_max:
+        logging.getLogger(__name__).warning("some receivers have more than %d eigenrays; the extra ones were dropped", n_max)
     return 0

@@ -8,8 +8,16 @@ stages ``s[0] s[1] ...``, which are the first chips of a Fibonacci register (see
 from __future__ import annotations
 
 import json
-import sys
+import logging
 import warnings
+
+
+def add_register_options(p, *, taps_default: str, taps2_default: str) -> None:
+    """--taps, --taps2, --seed, --seed2: a code's shift registers (shared with ``acoustix analyse``)."""
+    p.add_argument("--taps", help=f"polynomial exponents, e.g. 5,2 for x^5+x^2+1 (default: {taps_default})")
+    p.add_argument("--taps2", help=f"Gold: the second polynomial, e.g. 5,4,3,2 (default: {taps2_default})")
+    p.add_argument("--seed", help="initial register stages s[0]..s[n-1], e.g. 01110 (default 0...01)")
+    p.add_argument("--seed2", help="Gold: the second register's seed")
 
 
 def add_parser(sub) -> None:
@@ -22,10 +30,7 @@ def add_parser(sub) -> None:
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
     p.add_argument("kind", choices=("mls", "gold", "kasami", "square"), help="code family")
-    p.add_argument("--taps", help="polynomial exponents, e.g. 5,2 for x^5+x^2+1 (default: from --degree)")
-    p.add_argument("--taps2", help="Gold: the second polynomial, e.g. 5,4,3,2 (default: the preferred partner)")
-    p.add_argument("--seed", help="initial register stages s[0]..s[n-1], e.g. 01110 (default 0...01)")
-    p.add_argument("--seed2", help="Gold: the second register's seed")
+    add_register_options(p, taps_default="from --degree", taps2_default="the preferred partner")
     p.add_argument("--degree", type=int, help="degree when --taps is not given (default 5; Kasami 6)")
     p.add_argument("--n-chips", type=int, help="number of chips (default: one period; square: 100)")
     p.add_argument("--member", type=int, default=0, help="Kasami: which sequence of the small set (default 0)")
@@ -55,6 +60,14 @@ def _main(args) -> int:
         taps = codes.PRIMITIVE_TAPS[degree]
     else:
         taps = ()
+    if args.n_chips is not None and not 1 <= args.n_chips <= _MAX_CHIPS:
+        raise AcoustixError(f"--n-chips: expected 1..{_MAX_CHIPS:,}, got {args.n_chips:,}")
+    if args.n_chips is None and taps and 2 ** taps[0] - 1 > _MAX_CHIPS:
+        raise AcoustixError(f"--n-chips: one period of a degree-{taps[0]} code is {2 ** taps[0] - 1:,} chips, more than the "
+                            f"{_MAX_CHIPS:,} printed at most; give --n-chips")
+    if kind == "kasami" and taps and taps[0] > 16:
+        raise AcoustixError(f"--taps: a degree-{taps[0]} Kasami set is {2 ** (taps[0] // 2):,} x {2 ** taps[0] - 1:,} chips; "
+                            "at most degree 16")
     info: dict = {"kind": kind}
     caught: list = []
     with warnings.catch_warnings(record=True) as caught:
@@ -91,16 +104,28 @@ def _main(args) -> int:
             gen = lambda n: codes.make_code("kasami", taps=taps, member=args.member, n_chips=n or K.shape[1])
             chips = gen(args.n_chips)
             info.update(taps=list(taps), polynomial=codes.polynomial_str(taps), member=args.member, set_size=len(K))
-        # the generator's period, from enough chips to see it twice
-        per = None if gen is None else codes.period(gen(2 ** (taps[0] + 1) + 2))
-        if kind == "gold":  # a non-primitive register can make the XOR's period a multiple of 2^n - 1
+        # the generator's period: known for m-sequences, Kasami codes and the XOR of two distinct
+        # primitive registers (its minimal polynomial is the product, of order 2^n - 1); otherwise
+        # from enough chips to see it twice (only while that stays small)
+        theory = kind in ("mls", "kasami") or (kind == "gold" and codes.is_primitive(taps) and codes.is_primitive(taps2)
+                                               and tuple(taps) != tuple(taps2))
+        if gen is None:
+            per = None
+        elif theory:
+            per = 2 ** taps[0] - 1
+        elif 2 ** (taps[0] + 1) + 2 > _MAX_CHIPS:
+            raise AcoustixError(f"--taps: the period of a non-primitive degree-{taps[0]} register is only computed up to degree "
+                                f"{_MAX_CHIPS.bit_length() - 2}")
+        else:
+            per = codes.period(gen(2 ** (taps[0] + 1) + 2))
+        if kind == "gold" and not theory:  # a non-primitive register can make the XOR's period a multiple of 2^n - 1
             import math
 
             L = 2 ** (taps[0] + 1) + 2
             lcm = math.lcm(codes.period(codes.lfsr(taps, args.seed, L)), codes.period(codes.lfsr(taps2, args.seed2, L)))
             per = codes.period(gen(2 * lcm + 2)) if lcm <= 100_000 else lcm
     for w in caught[:1]:
-        print(f"acoustix: warning: {w.message}", file=sys.stderr)
+        logging.getLogger(__name__).warning("%s", w.message)
     text = "".join(map(str, chips.tolist()))
     info.update(n_chips=len(chips), period=per, chips=text)
     if args.json:
@@ -110,6 +135,9 @@ def _main(args) -> int:
         print(f"# {kind}: {desc}")
         print(text)
     return 0
+
+
+_MAX_CHIPS = 1 << 24  # chips generated or printed at most (16.8 M)
 
 
 def _seed(seed, n):

@@ -84,22 +84,16 @@ class SourceConfig:
     depth_m: float = setting(65.0, unit="m", gt=0, doc="Transmitter depth, below the surface and above the bottom")
 
 
+def _grid_axis(start_m: float, stop_m: float, doc: str):
+    """A receiver-grid axis setting defaulting to ``start_m..stop_m`` in 2 m steps."""
+    return setting(default_factory=lambda: schema._parse_axis({"start": start_m, "stop": stop_m, "step": 2.0}, "", None),
+                   unit="m", ge=0, doc=doc, sweepable=False)
+
+
 @dataclass(frozen=True)
 class ReceiversConfig:
-    ranges_m: Axis | None = setting(
-        default_factory=lambda: schema._parse_axis({"start": 50.0, "stop": 200.0, "step": 2.0}, "", None),
-        unit="m",
-        ge=0,
-        doc="Receiver grid ranges: a list, or {start, stop, step} (stop included) or {start, stop, num}",
-        sweepable=False,
-    )
-    depths_m: Axis | None = setting(
-        default_factory=lambda: schema._parse_axis({"start": 10.0, "stop": 90.0, "step": 2.0}, "", None),
-        unit="m",
-        ge=0,
-        doc="Receiver grid depths (same forms as ranges_m); the grid is depth-major like Bellhop's",
-        sweepable=False,
-    )
+    ranges_m: Axis | None = _grid_axis(50.0, 200.0, "Receiver grid ranges: a list, or {start, stop, step} (stop included) or {start, stop, num}")
+    depths_m: Axis | None = _grid_axis(10.0, 90.0, "Receiver grid depths (same forms as ranges_m); the grid is depth-major like Bellhop's")
     positions_m: tuple[tuple[float, float], ...] | None = setting(
         None,
         unit="m",
@@ -143,7 +137,6 @@ class RaysConfig:
     max_steps: int = setting(0, ge=0, doc="Step budget per ray (0: enough to reach the farthest receiver)")
     max_arrivals: int = setting(48, ge=1, le=1024, doc="Eigenray slots per receiver")
     min_boundary_amplitude: float = setting(0.005, ge=0, lt=1, doc="Stop a ray when its product of |R| falls below this (Bellhop: 0.005)")
-    receive_radius_m: float = setting(2.0, unit="m", gt=0, doc="Receive radius of the thesis's eigenray test (localisation by ray matching)")
     order: int = setting(4, ge=2, le=4, doc="Runge-Kutta order: 2 (midpoint) or 4")
 
 
@@ -151,10 +144,6 @@ class RaysConfig:
 class ArrivalsConfig:
     method: Literal["image", "rays"] = setting("image", doc="Eigenray model: 'image' (exact image method, isovelocity flat waveguide) or 'rays' (ray tracer, [rays] settings)")
     max_bounces: int = setting(2, ge=0, le=60, doc="Keep eigenrays with at most this many surface + bottom reflections")
-
-
-def _code_kinds():
-    return ("square", "mls", "gold", "kasami")
 
 
 @dataclass(frozen=True)
@@ -233,7 +222,7 @@ class LocaliseConfig:
     grid_step_m: float = setting(5.0, unit="m", gt=0, doc="Gradient: spacing of the coarse start grid")
     n_starts: int = setting(4, ge=1, le=64, doc="Gradient: separated coarse starts refined by Levenberg-Marquardt (then as many polish restarts around the best)")
     n_iterations: int = setting(20, ge=1, le=1000, doc="Gradient: Levenberg-Marquardt iterations per start")
-    delay_model: Literal["image", "eigenrays"] = setting("image", doc="Gradient: delay model, 'image' (exact, fast; isovelocity flat waveguide) or 'eigenrays' (ray tracer with IFT gradients; far slower)")
+    delay_model: Literal["image", "eigenrays"] = setting("image", doc="Gradient: delay model, 'image' (exact, fast; isovelocity flat waveguide) or 'eigenrays' (ray tracer at rays.ds_m: bracket-interpolated eigenrays, slowness-vector gradients; slower)")
     model_max_bounces: int | None = setting(None, ge=0, le=60, doc="Gradient: paths in the delay model (default: arrivals.max_bounces)")
     exhaustive_ray_amount: int = setting(200, ge=2, doc="Exhaustive: rays traced over the angle span (the thesis's ray_amount)")
     exhaustive_ds_m: float = setting(1.0, unit="m", gt=0, doc="Exhaustive: arc-length step of the fan (the thesis's ds)")
@@ -244,10 +233,68 @@ class LocaliseConfig:
     batch_size: int = setting(32, ge=1, doc="Fixes vmapped together inside a chunk (memory vs speed)", sweepable=False)
 
 
+# A 30 min lawnmower survey at 1.5 m/s: start at the surface, dive, a surfacing half way (GPS time).
+_DEFAULT_WAYPOINTS_M = ((40.0, -140.0, 0.0), (60.0, -140.0, 30.0), (240.0, -140.0, 30.0), (240.0, -116.0, 30.0), (60.0, -116.0, 30.0),
+    (60.0, -92.0, 30.0), (240.0, -92.0, 30.0), (240.0, -68.0, 30.0), (60.0, -68.0, 30.0), (60.0, -44.0, 30.0), (240.0, -44.0, 30.0),
+    (240.0, -32.0, 0.0), (240.0, -20.0, 45.0), (60.0, -20.0, 45.0), (60.0, 4.0, 45.0), (240.0, 4.0, 45.0), (240.0, 28.0, 45.0),
+    (60.0, 28.0, 45.0), (60.0, 52.0, 45.0), (240.0, 52.0, 45.0), (240.0, 76.0, 45.0), (60.0, 76.0, 45.0), (60.0, 100.0, 45.0),
+    (240.0, 100.0, 45.0), (240.0, 124.0, 45.0), (60.0, 124.0, 45.0), (60.0, 148.0, 45.0), (240.0, 148.0, 45.0), (240.0, 172.0, 45.0))
+
+
+@dataclass(frozen=True)
+class NavigationConfig:
+    """Navigation: one beacon's multipath fused with dead reckoning (job ``navigate``)."""
+
+    waypoints_m: tuple[tuple[float, ...], ...] = setting(_DEFAULT_WAYPOINTS_M, unit="m", doc="Mission waypoints [[x, y, depth], ...] (beacon at horizontal 0, 0 and source.depth_m; depth 0 = surfacing)", sweepable=False)
+    speed_m_s: float = setting(1.5, unit="m/s", gt=0, doc="Vehicle speed along the path")
+    duration_s: float | None = setting(None, unit="s", gt=0, doc="Mission length (default: the whole path at speed_m_s)")
+    ping_interval_s: float = setting(2.0, unit="s", gt=0, doc="Time between beacon pings")
+    delay_sigma_s: float = setting(10e-6, unit="s", ge=0, doc="Gaussian noise of each measured delay (the filter assumes max(this, 1 us))")
+    synchronised: bool = setting(True, doc="Receiver and beacon clocks agree; false: an unknown offset drifting clock_drift_ppm, re-synchronised at the surface")
+    clock_drift_ppm: float = setting(1.0, unit="ppm", ge=0, doc="Receiver clock drift (unsynchronised; random sign per run)")
+    clock_offset_sigma_s: float = setting(1e-3, unit="s", ge=0, doc="Initial receiver clock offset, 1 sigma (unsynchronised)")
+    dvl_noise_m_s: float = setting(0.02, unit="m/s", ge=0, doc="White noise of each DVL velocity sample, per axis")
+    dvl_rate_hz: float = setting(5.0, unit="Hz", gt=0, doc="DVL sample rate")
+    dvl_random_walk_m_s_per_sqrt_s: float = setting(3e-4, unit="m/s/sqrt(s)", ge=0, doc="DVL velocity-bias random walk")
+    heading_bias_deg: float = setting(0.1, unit="deg", ge=0, doc="Heading bias, 1 sigma (drawn per run; not separable from the start bearing with one beacon)")
+    scale_factor_error: float = setting(0.01, ge=0, doc="DVL scale-factor error, 1 sigma (drawn per run; 0.01 = 1 %)")
+    initial_position_sigma_m: float = setting(5.0, unit="m", ge=0, doc="The start is wrong by N(0, sigma^2) per axis (dead reckoning and the filter's prior)")
+    ping_loss: float = setting(0.0, ge=0, lt=1, doc="Probability that a ping is lost")
+    spurious_peaks: int = setting(0, ge=0, le=16, doc="Spurious peaks added to every received ping")
+    monte_carlo: int = setting(50, ge=1, doc="Monte-Carlo runs")
+    seed: int = setting(0, ge=0, doc="Random seed of the Monte-Carlo runs")
+    delay_model: Literal["auto", "image", "eigenrays"] = setting("auto", doc="Delay model of truth and filter: image method, ray tracer, or auto (image when it applies)")
+    gate_sigmas: float = setting(4.0, gt=0, doc="Filter: an observed delay within this many innovation sigmas of its path is used")
+    fix_runs: int = setting(1, ge=0, doc="Monte-Carlo runs whose every ping is also fixed independently (gradient localiser) for comparison")
+
+
+@dataclass(frozen=True)
+class SelfCalibrationConfig:
+    """Self-calibrating localisation (job ``self_calibration``): delays synthesised in the true ocean,
+    fixes with the nominal one (``[environment]``), jointly estimated from one ping and from tracks."""
+
+    estimate: tuple[Literal["sound_speed", "water_depth", "source_depth"], ...] = setting(
+        default_factory=lambda: ("sound_speed", "water_depth"), doc="Environment parameters estimated with the positions", sweepable=False)
+    true_sound_speed_m_s: float = setting(1510.0, unit="m/s", gt=0, doc="True isovelocity sound speed (the delays' ocean)")
+    true_water_depth_m: float = setting(101.0, unit="m", gt=0, doc="True water depth")
+    true_source_depth_m: float | None = setting(None, unit="m", gt=0, doc="True transmitter depth (default: source.depth_m)")
+    noise_s: float = setting(1e-5, unit="s", gt=0, doc="Gaussian delay noise std (the joint localiser assumes it)")
+    nominal_sigma_s: float = setting(1e-4, unit="s", gt=0, doc="Delay std the nominal-model localiser assumes (noise plus model error), so its biased fixes still pass the gate")
+    prior_std_sound_speed_m_s: float | None = setting(25.0, unit="m/s", gt=0, doc="Prior std of the sound speed around the nominal (none: no prior)")
+    prior_std_water_depth_m: float | None = setting(5.0, unit="m", gt=0, doc="Prior std of the water depth around the nominal (none: no prior)")
+    prior_std_source_depth_m: float | None = setting(1.0, unit="m", gt=0, doc="Prior std of the source depth around the nominal (none: no prior)")
+    n_pings: tuple[int, ...] = setting(default_factory=lambda: (1, 2, 4, 8, 16), ge=1, doc="Track lengths (pings sharing the environment) compared", sweepable=False)
+    track_step_m: float = setting(3.0, unit="m", gt=0, doc="Range step between consecutive pings of a track (the vehicle runs along range at its depth)")
+    track_stride: int = setting(16, ge=1, doc="Every track_stride-th receiver starts a track (tracks cost n_pings fixes each)")
+    seed: int = setting(0, ge=0, doc="Random seed of the noise (per receiver and per track)")
+
+
 @dataclass(frozen=True)
 class RunConfig:
     chunk_size: int = setting(512, ge=1, doc="Items (receivers) per chunk: the unit of batching, saving and resuming", sweepable=False)
     precision: Literal["float32", "float64"] = setting("float64", doc="JAX floating-point precision", sweepable=False)
+    max_memory_gb: float = setting(8.0, unit="GB", gt=0, doc="Refuse a run whose estimated chunk or results memory exceeds this (--max-memory)", sweepable=False)
+    max_hours: float = setting(2.0, unit="h", gt=0, doc="Refuse a run whose estimated compute time exceeds this (--max-hours); over 10 min it warns", sweepable=False)
 
 
 @dataclass(frozen=True)
@@ -285,6 +332,8 @@ class Config:
     signal: SignalConfig = setting(default_factory=SignalConfig, doc="Transmitted signal and receiver processing")
     signal_study: SignalStudyConfig = setting(default_factory=SignalStudyConfig, doc="Signal study (job signal_study)")
     localise: LocaliseConfig = setting(default_factory=LocaliseConfig, doc="Localisation (jobs localise_*)")
+    self_calibration: SelfCalibrationConfig = setting(default_factory=SelfCalibrationConfig, doc="Self-calibrating localisation (job self_calibration)")
+    navigation: NavigationConfig = setting(default_factory=NavigationConfig, doc="Navigation (job navigate)")
     run: RunConfig = setting(default_factory=RunConfig, doc="Execution", sweepable=False)
     output: OutputConfig = setting(default_factory=OutputConfig, doc="Outputs", sweepable=False)
     sweep: Sweep = setting(default_factory=Sweep, doc="Parameter grid", sweepable=False)
@@ -311,6 +360,8 @@ class Config:
         data.pop("output", None)
         data.pop("name", None)
         data.pop("description", None)
+        for limit in ("max_memory_gb", "max_hours"):  # guards, not part of the computation
+            data.get("run", {}).pop(limit, None)
         blob = json.dumps(data, sort_keys=True, default=str).encode()
         return hashlib.sha256(blob).hexdigest()[:16]
 
@@ -346,6 +397,9 @@ def check_geometry(cfg: Config, file: str | None = None, where: str = "") -> Non
                 )
     if rec.count() == 0:
         raise ConfigError("expected at least one receiver", file=file, key="receivers")
+    from acoustix.validation import check_config_physics
+
+    check_config_physics(cfg, file, ctx)
 
 
 def _resolve_sweep(raw: Any, file: str | None) -> Sweep:
@@ -398,10 +452,16 @@ def config_from_mapping(data: dict, file: str | None = None) -> Config:
     data = dict(data)
     raw_sweep = data.pop("sweep", None)
     cfg = schema.from_mapping(Config, data, file=file)
+    from acoustix.validation import check_run_name
+
+    check_run_name(cfg.name, file)
     if raw_sweep is not None:
         cfg = replace(cfg, sweep=_resolve_sweep(raw_sweep, file))
     check_geometry(cfg, file)
-    for point in cfg.sweep.points():
+    # Only swept keys of the environment and the source move the geometry: check their combinations
+    # (a 500 k-point sweep of other keys is checked once, not 500 k times).
+    geometric = Sweep(tuple((k, v) for k, v in cfg.sweep.params if k.startswith(("environment.", "source."))))
+    for point in geometric.points():
         if point:
             check_geometry(cfg.at(point), file, where=", ".join(f"{k}={v}" for k, v in point.items()))
     return cfg
