@@ -11,7 +11,8 @@ Builders:
 
 * :func:`environment`, :func:`launch_angles_rad`, :func:`tracer_settings` (``[environment]``,
   ``[rays]``); :func:`step_budget` is the one step-budget rule every config-driven trace uses.
-* :func:`image_model_applies`, :func:`image_delay_model`, :func:`eigenray_delay_model`,
+* :func:`image_model_applies`, :func:`arrivals_method` (``arrivals.method`` with ``"auto"`` resolved),
+  :func:`image_delay_model`, :func:`eigenray_delay_model`,
   :func:`delay_model` (``[localise]``'s gradient-localiser model), :func:`search_box`,
   :func:`gradient_settings`.
 * :func:`exhaustive_fan` and :func:`exhaustive_settings` (the thesis localiser's traced fan and
@@ -43,7 +44,7 @@ from acoustix.rays.trace import steps_for
 __all__ = [
     "EIGENRAY_MODEL_RAYS", "EIGENRAY_MODEL_SPAN_DEG", "EIGENRAY_MODEL_SLOTS", "TracerSettings", "bellhop_delay_model", "boundary_pair",
     "bellhop_search_box", "bellhop_tracer_settings", "delay_model", "eigenray_delay_model", "environment", "exhaustive_fan",
-    "exhaustive_settings", "gradient_settings", "image_delay_model", "image_model_applies", "launch_angles_rad", "search_box",
+    "exhaustive_settings", "gradient_settings", "arrivals_method", "image_delay_model", "image_model_applies", "launch_angles_rad", "search_box",
     "step_budget", "tracer_settings",
 ]
 
@@ -193,6 +194,15 @@ def image_model_applies(cfg) -> bool:
     flat boundaries)."""
     e = cfg.environment
     return e.ssp.kind == "isovelocity" and not e.bathymetry.ranges_m
+
+
+def arrivals_method(cfg) -> str:
+    """``cfg.arrivals.method`` resolved: ``"image"`` or ``"rays"``; ``"auto"`` is the image method
+    exactly where :func:`image_model_applies`, the ray tracer otherwise."""
+    method = cfg.arrivals.method
+    if method == "auto":
+        return "image" if image_model_applies(cfg) else "rays"
+    return method
 
 
 def image_delay_model(cfg, max_bounces: int | None = None) -> ImageDelayModel:

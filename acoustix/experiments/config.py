@@ -142,7 +142,9 @@ class RaysConfig:
 
 @dataclass(frozen=True)
 class ArrivalsConfig:
-    method: Literal["image", "rays"] = setting("image", doc="Eigenray model: 'image' (exact image method, isovelocity flat waveguide) or 'rays' (ray tracer, [rays] settings)")
+    method: Literal["auto", "image", "rays"] = setting(
+        "auto", doc="Eigenray model: 'auto' (image where it is exact, i.e. isovelocity water and a flat bottom; rays otherwise), "
+        "'image' (exact image method, isovelocity flat waveguide only) or 'rays' (ray tracer, [rays] settings)")
     max_bounces: int = setting(2, ge=0, le=60, doc="Keep eigenrays with at most this many surface + bottom reflections")
 
 
@@ -397,6 +399,14 @@ def check_geometry(cfg: Config, file: str | None = None, where: str = "") -> Non
                 )
     if rec.count() == 0:
         raise ConfigError("expected at least one receiver", file=file, key="receivers")
+    if cfg.arrivals.method == "image":
+        from acoustix.experiments.build import image_model_applies  # imported only here: it loads JAX
+
+        if not image_model_applies(cfg):
+            e = cfg.environment
+            why = f"environment.ssp.kind = {e.ssp.kind!r}" if e.ssp.kind != "isovelocity" else "range-dependent bathymetry"
+            raise ConfigError(f"the image method is exact only for isovelocity water and a flat bottom, but this config has {why}{ctx}; "
+                              "use 'auto' or 'rays'", file=file, key="arrivals.method")
     from acoustix.validation import check_config_physics
 
     check_config_physics(cfg, file, ctx)
@@ -460,7 +470,7 @@ def config_from_mapping(data: dict, file: str | None = None) -> Config:
     check_geometry(cfg, file)
     # Only swept keys of the environment and the source move the geometry: check their combinations
     # (a 500 k-point sweep of other keys is checked once, not 500 k times).
-    geometric = Sweep(tuple((k, v) for k, v in cfg.sweep.params if k.startswith(("environment.", "source."))))
+    geometric = Sweep(tuple((k, v) for k, v in cfg.sweep.params if k.startswith(("environment.", "source.", "arrivals.method"))))
     for point in geometric.points():
         if point:
             check_geometry(cfg.at(point), file, where=", ".join(f"{k}={v}" for k, v in point.items()))

@@ -93,7 +93,9 @@ _CSV_ROW_S = 3e-6  # one results.csv row as text
 def _arrivals_point(cfg, n: int, chunk: int) -> tuple[float, float, float, str]:
     from acoustix.rays.trace import steps_needed
 
-    if cfg.arrivals.method == "image":
+    from acoustix.experiments.build import arrivals_method
+
+    if arrivals_method(cfg) == "image":
         paths = _n_image_paths(cfg.arrivals.max_bounces)
         return chunk * paths * 10 * _F8 * 4.0, n * paths * _SLOT_BYTES, n / _IMAGE_RECEIVERS_PER_S + n * paths * _CSV_ROW_S, \
             "image eigenrays"

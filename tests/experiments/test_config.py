@@ -142,3 +142,21 @@ def test_readme_config_reference_is_current():
     assert block == config_reference_markdown(), "run: python experiments/update_readme_reference.py"
     for line in block.splitlines()[2:]:
         assert line.split("|")[1].strip().strip("`") in readme
+
+
+TABLE = '[environment.ssp]\nkind = "table"\ndepths_m = [0.0, 100.0]\nspeeds_m_s = [1500.0, 1520.0]\n'
+SLOPE = '[environment.bathymetry]\nranges_m = [0.0, 300.0]\ndepths_m = [100.0, 95.0]\n'
+
+
+def test_arrivals_method_auto_resolves_and_explicit_image_is_refused(tmp_path):
+    from acoustix.experiments.build import arrivals_method
+
+    assert default_config().arrivals.method == "auto"
+    assert arrivals_method(load_config(ROOT / "configs" / "thesis_default.toml")) == "image"
+    assert arrivals_method(load_config(write(tmp_path, TABLE))) == "rays"
+    assert arrivals_method(load_config(write(tmp_path, SLOPE))) == "rays"
+    for env in (TABLE, SLOPE, '[arrivals]\nmethod = "rays"\n[sweep]\n"environment.ssp.kind" = ["isovelocity", "munk"]\n'):
+        with pytest.raises(ConfigError, match="image method is exact only") as err:
+            load_config(write(tmp_path, env + '[arrivals]\nmethod = "image"\n' if "[arrivals]" not in env
+                              else env.replace('method = "rays"', 'method = "image"')))
+        assert err.value.key == "arrivals.method"

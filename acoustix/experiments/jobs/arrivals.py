@@ -4,7 +4,8 @@
 :mod:`acoustix.rays.image`). ``"rays"``: the batched ray tracer (:mod:`acoustix.rays.arrivals`) with
 the ``[rays]`` settings; each chunk of receivers is one batched call whose shapes do not depend on
 the chunk (the fan is sampled at every receiver range of the config), so a sweep compiles once per
-static setting (``ray_amount``, the step budget from ``ds_m``).
+static setting (``ray_amount``, the step budget from ``ds_m``). ``"auto"`` (the default) is the image
+method where it is exact and the ray tracer otherwise (:func:`acoustix.experiments.build.arrivals_method`).
 """
 
 from __future__ import annotations
@@ -42,7 +43,9 @@ def _compute(cfg, idx: np.ndarray) -> dict[str, np.ndarray]:
     z = depths[idx]
     if np.any(r < 0):
         raise ValueError("receivers must not lie at a smaller range than the source")
-    if cfg.arrivals.method == "rays":
+    from acoustix.experiments.build import arrivals_method
+
+    if arrivals_method(cfg) == "rays":
         return _compute_rays(cfg, r, z, np.unique(ranges - cfg.source.range_m))
     env = cfg.environment
     arr = _batched_image(cfg.arrivals.max_bounces)(
@@ -141,7 +144,9 @@ def _summarise(cfg, points: list[PointResult]) -> dict:
                 "delay_spread_s": {"mean": float(np.nanmean(last - first)), "max": float(np.nanmax(last - first))},
             }
         )
-    return {"method": cfg.arrivals.method, "points": out}
+    from acoustix.experiments.build import arrivals_method
+
+    return {"method": arrivals_method(cfg), "method_setting": cfg.arrivals.method, "points": out}
 
 
 def _figures(cfg, points: list[PointResult], run_dir: Path) -> list[str]:

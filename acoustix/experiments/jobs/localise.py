@@ -42,11 +42,11 @@ _UNSYNC_OFFSET_S = 1.0
 
 def _check(cfg) -> None:
     loc = cfg.localise
-    if cfg.arrivals.method != "image":
-        raise ConfigError(f"job localise synthesises delays with the image method; got arrivals.method = {cfg.arrivals.method!r}", key="arrivals.method")
     if not build.image_model_applies(cfg):
         raise ConfigError("job localise synthesises the observed delays with the image method, which needs isovelocity water "
                           "and a flat bottom (environment.ssp.kind = 'isovelocity', no environment.bathymetry)", key="environment")
+    if build.arrivals_method(cfg) != "image":
+        raise ConfigError(f"job localise synthesises delays with the image method; got arrivals.method = {cfg.arrivals.method!r}", key="arrivals.method")
     lo, hi = loc.search_ranges_m
     if not 0 <= lo < hi:
         raise ConfigError(f"expected 0 <= min < max, got {list(loc.search_ranges_m)}", key="localise.search_ranges_m")
