@@ -12,6 +12,8 @@ def add_parser(sub) -> None:
     p.add_argument("--json", type=Path, required=True, help="write the arrivals here (JSON)")
     p.add_argument("--arr", type=Path, help="also write Bellhop's ASCII .arr layout")
     p.add_argument("--max-memory", type=float, metavar="GB", help="refuse a trace estimated past this memory (default 8)")
+    p.add_argument("--max-arrivals", type=int, metavar="N",
+                   help="eigenray slots per receiver; the earliest N by delay are kept (default: 64 for a .env, rays.max_arrivals of a config)")
     p.set_defaults(func=_main)
 
 
@@ -89,19 +91,45 @@ def _main(args) -> int:
         from acoustix.validation import check_finite_number
 
         case["max_memory_gb"] = check_finite_number(args.max_memory, "--max-memory", gt=0)
+    if args.max_arrivals is not None:
+        import dataclasses
+
+        from acoustix.errors import AcoustixError
+
+        if not 1 <= args.max_arrivals <= 1024:
+            raise AcoustixError(f"--max-arrivals: expected 1..1024 eigenray slots, got {args.max_arrivals}")
+        case["tracer"] = dataclasses.replace(case["tracer"], n_max=args.max_arrivals)
     n_rx = len(case["ranges_m"]) * len(case["depths_m"])
     with stage(f"tracing {len(case['tracer'].launch_angles_rad)} rays to {n_rx} receivers "
                "(the first run on a machine also compiles the tracer)"):
         eig, n_found = jax.block_until_ready(compute(case))
+    n_max = case["tracer"].n_max
+    n_found = np.asarray(n_found).ravel()
+    warnings = cut_warnings(n_found, n_max, "--max-arrivals" if args.input.suffix.lower() == ".env" else "--max-arrivals or rays.max_arrivals")
     with stage(f"writing {args.json}" + (f" and {args.arr}" if args.arr else "")):
         d, r = np.meshgrid(case["depths_m"], case["ranges_m"], indexing="ij")
         recs = arrivals_to_records(eig, r.ravel(), d.ravel())
-        write_arrivals_json(args.json, case["frequency_hz"], case["source_depth_m"], recs)
+        for rec, k in zip(recs, n_found.tolist()):
+            rec["n_found"] = int(k)
+        write_arrivals_json(args.json, case["frequency_hz"], case["source_depth_m"], recs, warnings=warnings)
         if args.arr:
             write_arr(args.arr, case["frequency_hz"], case["source_depth_m"], case["depths_m"], case["ranges_m"], recs)
     n = sum(len(x["arrivals"]) for x in recs)
     print(f"{len(recs)} receivers, {n} arrivals -> {args.json}" + (f", {args.arr}" if args.arr else ""))
-    n_max = case["tracer"].n_max
-    if int(np.max(np.asarray(n_found))) > n_max:
-        logging.getLogger(__name__).warning("some receivers have more than %d eigenrays; the extra ones were dropped", n_max)
+    for w in warnings:
+        logging.getLogger(__name__).warning("%s", w)
     return 0
+
+
+def cut_warnings(n_found, n_max: int, setting: str) -> list[str]:
+    """One warning line when some receiver found more eigenrays (``n_found``, [n]) than its ``n_max``
+    slots (the latest by delay were dropped), naming the ``setting`` that raises the slot count; else []."""
+    import numpy as np
+
+    n_found = np.asarray(n_found).ravel()
+    cut = n_found > n_max
+    if not cut.any():
+        return []
+    lost = int(np.sum(n_found[cut] - n_max))
+    return [f"{int(cut.sum())} of {n_found.size} receivers found more eigenrays than the {n_max} slots (up to {int(n_found.max())}): "
+            f"{lost} eigenrays were dropped (the latest by delay); raise {setting} to keep them"]

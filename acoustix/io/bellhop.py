@@ -377,11 +377,15 @@ def arrivals_to_records(eig, ranges_m, depths_m) -> list[dict]:
     return out
 
 
-def write_arrivals_json(path, frequency_hz: float, source_depth_m: float, receivers: list[dict]) -> None:
-    """Write ``{frequency_hz, source_depth_m, receivers: [{range_m, depth_m, arrivals: [...]}]}``, one
-    receiver per line (each line compact JSON: Python's C encoder, where ``indent`` would use the
-    pure-Python one, several times slower on a grid of thousands of receivers)."""
-    head = json.dumps(dict(frequency_hz=float(frequency_hz), source_depth_m=float(source_depth_m)))[:-1]
+def write_arrivals_json(path, frequency_hz: float, source_depth_m: float, receivers: list[dict], warnings: list[str] | None = None) -> None:
+    """Write ``{frequency_hz, source_depth_m, [warnings,] receivers: [{range_m, depth_m, arrivals: [...]}]}``,
+    one receiver per line (each line compact JSON: Python's C encoder, where ``indent`` would use the
+    pure-Python one, several times slower on a grid of thousands of receivers). ``warnings`` (e.g.
+    eigenrays cut by too few slots) is written only when given."""
+    top = dict(frequency_hz=float(frequency_hz), source_depth_m=float(source_depth_m))
+    if warnings is not None:
+        top["warnings"] = list(warnings)
+    head = json.dumps(top)[:-1]
     body = ",\n".join(map(json.dumps, receivers))
     Path(path).write_text(f'{head}, "receivers": [\n{body}\n]}}\n')
 

@@ -32,12 +32,18 @@ SMALL_ENV = """'small iso'
 
 def test_arrivals_cli_json_and_arr(cli, tmp_path):
     (tmp_path / "small.env").write_text(SMALL_ENV)
+    # 4 slots: fewer than some receivers' eigenrays, so the 4 earliest are kept, with a warning
     res = cli("arrivals", str(tmp_path / "small.env"), "--json", str(tmp_path / "a.json"), "--arr", str(tmp_path / "a.arr"),
-              env={"ACOUSTIX_PROGRESS": "1"})  # every stage's line, however quick
+              "--max-arrivals", "4", env={"ACOUSTIX_PROGRESS": "1"})  # every stage's line, however quick
     assert res.returncode == 0, res.stderr
     assert "acoustix: starting JAX ..." in res.stderr and "acoustix: tracing " in res.stderr  # stages say what they do
     data = json.loads((tmp_path / "a.json").read_text())
-    assert set(data) == {"frequency_hz", "source_depth_m", "receivers"}
+    assert set(data) == {"frequency_hz", "source_depth_m", "warnings", "receivers"}
+    assert all(len(r["arrivals"]) == min(4, r["n_found"]) for r in data["receivers"])
+    cut = [r["n_found"] - 4 for r in data["receivers"] if r["n_found"] > 4]
+    assert cut and len(data["warnings"]) == 1
+    assert f"{len(cut)} of 6 receivers" in data["warnings"][0] and f"{sum(cut)} eigenrays were dropped" in data["warnings"][0]
+    assert "--max-arrivals" in data["warnings"][0] and data["warnings"][0] in res.stderr
     assert data["frequency_hz"] == 25000.0 and data["source_depth_m"] == 65.0
     assert len(data["receivers"]) == 6
     rec = data["receivers"][1]  # depth-major: depth 20 m, range 150 m
@@ -47,11 +53,19 @@ def test_arrivals_cli_json_and_arr(cli, tmp_path):
     delays = [a["delay_s"] for a in rec["arrivals"]]
     assert delays == sorted(delays)
     img = np.sort(np.asarray(image_arrivals(65.0, 150.0, 20.0, 100.0, 1500.0, max_bounces=2).delay_s))
-    np.testing.assert_allclose(delays[:5], img, atol=1e-9)
+    np.testing.assert_allclose(delays, img[:4], atol=1e-9)  # the 4 earliest: the image method's first 4
     from acoustix.io.bellhop import read_arr
 
     back = read_arr(tmp_path / "a.arr")
     assert back["receivers"][1]["arrivals"][0]["delay_s"] == pytest.approx(delays[0], rel=1e-9)
+
+
+def test_cut_warnings_only_when_slots_were_too_few():
+    from acoustix.cli.arrivals import cut_warnings
+
+    assert cut_warnings(np.array([3, 5, 0]), 5, "--max-arrivals") == []
+    (w,) = cut_warnings(np.array([3, 7, 9]), 5, "--max-arrivals")
+    assert w.startswith("2 of 3 receivers") and "6 eigenrays were dropped" in w and "(up to 9)" in w and "--max-arrivals" in w
 
 
 def test_arrivals_cli_bad_input_is_one_line_exit_2(cli, tmp_path):
