@@ -165,16 +165,27 @@ def receiver_arrivals(env: Environment, source_depth_m, receiver_range_m, receiv
     depths = jnp.asarray(depths, dt)
     col, slot = jnp.asarray(col, jnp.int32), jnp.asarray(slot, jnp.int32)
     budget = int(n_steps)
+    single = np.dtype(dt) != np.float64
+    before = None
     for attempt in range(3):
         s, a, start, total, n_cover, unfinished = _fan_columns(
             env, source_depth_m, launch, jnp.asarray(ds_m, dt), jnp.asarray(cols, dt), depths, n_steps=budget, order=order,
             min_boundary_amplitude=min_boundary_amplitude, ray_chunk=ray_chunk, devices=devices)
         if not int(unfinished):
             break
+        if single and before is not None and int(unfinished) >= before:
+            # twice the budget finished no more rays: they stall (steps and event roots below the resolution
+            # of single precision), which no budget cures
+            raise AcoustixError(
+                f"ray tracer: {int(unfinished)} of {launch.shape[0]} rays stall before {float(cols[-1]):g} m in {np.dtype(dt).name}: "
+                f"twice the step budget (n_steps={budget}) finished no more of them; {np.dtype(dt).name} precision is the cause. "
+                "Use float64: run.precision = \"float64\" in a config, acoustix.precision.set_precision(\"float64\") in a script")
+        before = int(unfinished)
         msg = (f"ray tracer: n_steps={budget} was too small: {int(unfinished)} of {launch.shape[0]} rays had not reached "
                f"{float(cols[-1]):g} m when the budget ran out (each step, boundary hit and sound-speed node uses one)")
         if attempt == 2:
-            raise AcoustixError(msg + "; raise n_steps (rays.max_steps in a config) or ds_m")
+            hint = f"; in {np.dtype(dt).name}, precision may be the cause: use run.precision = \"float64\"" if single else ""
+            raise AcoustixError(msg + "; raise n_steps (rays.max_steps in a config) or ds_m" + hint)
         warnings.warn(msg + f"; tracing again with n_steps={2 * budget}", RuntimeWarning, stacklevel=2)
         budget *= 2
     # The entry list is sized to this call's largest column (one small device-to-host read), rounded up

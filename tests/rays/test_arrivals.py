@@ -176,3 +176,33 @@ def test_sloping_bottom_bottom_paths_match_mirror_images():
             # arrival direction: along the line from the image to the receiver (the last leg is real)
             want_angle = np.arctan2(z - iz, r - ir)
             assert abs(got["arrival_angle_rad"][i][k] - want_angle) < 1e-6
+
+
+def test_float32_either_works_or_says_float32_is_the_cause(tmp_path):
+    from acoustix.errors import AcoustixError
+    from acoustix.experiments.build import bellhop_tracer_settings
+    from acoustix.io.bellhop import read_env
+    from tests.conftest import reference_dir
+
+    src = reference_dir() / "bellhop" / "munk_A_fine.env"
+    if not src.exists():
+        pytest.skip(f"Bellhop reference data not found at {src}")
+    # Bellhop's 51-node Munk table, cut to 11 beams and one range (10 km)
+    text = src.read_text().replace("3\t\t\t! NR", "1\t\t\t! NR").replace("10.0 50.0 100.0 /", "10.0 /").replace("10001\t", "11\t")
+    (tmp_path / "munk.env").write_text(text)
+
+    def run():
+        case = read_env(tmp_path / "munk.env")
+        kw = bellhop_tracer_settings(case).arrivals_kwargs()
+        assert len(kw["launch_angles_rad"]) == 11 and list(case.receiver_ranges_m) == [10e3]
+        return receiver_arrivals(case.environment, 1000.0, np.array([10e3]), np.array([1000.0]), **kw)
+
+    jax.config.update("jax_enable_x64", False)
+    try:
+        arr32, _ = run()
+    except AcoustixError as err:  # today: rays stall in float32
+        assert "float32 precision is the cause" in str(err) and 'run.precision = "float64"' in str(err)
+        return
+    jax.config.update("jax_enable_x64", True)
+    arr64, _ = run()
+    np.testing.assert_allclose(np.asarray(arr32.delay_s, float), np.asarray(arr64.delay_s), rtol=1e-6)
