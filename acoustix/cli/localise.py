@@ -207,9 +207,14 @@ def _joint_or_each(args, cfg, case, pings, delays=None, where=None) -> dict:
     if delays is None:
         delays = pings if pings is not None else read_delays(args.delays)
         where = f"{args.delays}: " + ("pings" if pings is not None else "delays_s")
-    return localise_joint_delays(cfg, delays, names, unsynchronised=args.unsynchronised, sigma_s=args.sigma, prior_std=_prior(args.prior_std, names),
-                                 where=where,
-                                 search_ranges_m=args.search_ranges, search_depths_m=args.search_depths)
+    from acoustix.progress import stage
+
+    prior = _prior(args.prior_std, names)
+    n = len(delays) if isinstance(delays, (list, tuple)) else "the"
+    what = f"{n} pings" if pings is not None else f"{n} delays"
+    with stage(f"joint fix of position and {', '.join(names)} from {what} (the first run on a machine also compiles it)"):
+        return localise_joint_delays(cfg, delays, names, unsynchronised=args.unsynchronised, sigma_s=args.sigma, prior_std=prior, where=where,
+                                     search_ranges_m=args.search_ranges, search_depths_m=args.search_depths)
 
 
 def _emit(args, result: dict) -> int:

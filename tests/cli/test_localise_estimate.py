@@ -47,6 +47,6 @@ def test_estimate_sound_speed_and_depth_from_one_ping(tmp_path, cli, config):
 ])
 def test_bad_estimate_input_is_one_line_and_exit_2(tmp_path, cli, config, payload, flags, expect):
     (tmp_path / "d.json").write_text(json.dumps(payload))
-    res = cli("localise", str(config), "--delays", str(tmp_path / "d.json"), *flags, cwd=tmp_path)
+    res = cli("localise", str(config), "--delays", str(tmp_path / "d.json"), *flags, cwd=tmp_path, env={"ACOUSTIX_PROGRESS": "0"})
     assert res.returncode == 2, res.stderr
     assert expect in res.stderr and len(res.stderr.strip().splitlines()) == 1
