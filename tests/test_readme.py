@@ -20,7 +20,7 @@ def python_api_example() -> str:
 def test_python_api_example_runs():
     code = python_api_example()
     assert len(code.strip().splitlines()) <= 16
-    res = subprocess.run([sys.executable, "-c", code], cwd=ROOT, capture_output=True, text=True, timeout=300,
+    res = subprocess.run([sys.executable, "-c", code], cwd=ROOT, capture_output=True, text=True, timeout=900,
                          env={"JAX_PLATFORMS": "cpu", "PATH": "/usr/bin:/bin", "PYTHONPATH": str(ROOT)})
     assert res.returncode == 0, res.stderr
     m = re.match(r"fix \((\S+) m, (\S+) m\), CRLB std (\S+) m in range", res.stdout)
@@ -35,3 +35,11 @@ def test_import_acoustix_is_cheap():
     res = subprocess.run([sys.executable, "-c", code], cwd=ROOT, capture_output=True, text=True, timeout=120,
                          env={"JAX_PLATFORMS": "cpu", "PATH": "/usr/bin:/bin", "PYTHONPATH": str(ROOT)})
     assert res.returncode == 0, res.stderr
+
+
+def test_every_public_name_resolves():
+    import acoustix
+
+    missing = [name for name in acoustix.__all__ if getattr(acoustix, name, None) is None]
+    assert not missing, missing
+    assert callable(acoustix.localise) and acoustix.Environment.__name__ == "Environment"

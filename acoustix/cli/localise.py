@@ -51,6 +51,7 @@ def add_parser(sub) -> None:
                    help="with --estimate: prior std of each estimated parameter around its nominal value, in its unit (m/s, m), "
                         "'none' for no prior (default 25 m/s, 5 m, 1 m)")
     p.add_argument("--json", type=Path, metavar="OUT.json", help="write the result here (it is printed as well)")
+    p.add_argument("--max-memory", type=float, metavar="GB", help="refuse work estimated past this memory (default: run.max_memory_gb, 8)")
     p.set_defaults(func=_main)
 
 
@@ -133,12 +134,9 @@ def _prior(text: str | None, names) -> dict | None:
 def read_delays(path: Path) -> list:
     from acoustix.errors import AcoustixError
 
-    try:
-        data = json.loads(Path(path).read_text(encoding="utf-8"))
-    except FileNotFoundError:
-        raise AcoustixError(f"{path}: no such file") from None
-    except (json.JSONDecodeError, UnicodeDecodeError) as exc:
-        raise AcoustixError(f"{path}: not valid JSON ({exc})") from None
+    from acoustix.validation import load_json
+
+    data = load_json(path, "delays JSON")
     if not isinstance(data, dict) or "delays_s" not in data:
         raise AcoustixError(f'{path}: expected an object {{"delays_s": [...]}}, got {type(data).__name__}'
                             + (f" with keys {sorted(data)}" if isinstance(data, dict) else ""))
@@ -148,6 +146,13 @@ def read_delays(path: Path) -> list:
 def _main(args) -> int:
     from acoustix.experiments.fix import localise_delays
 
+    from acoustix.validation import check_output_file
+
+    check_output_file(args.json, "--json")
+    if args.max_memory is not None:
+        from acoustix.validation import check_finite_number
+
+        check_finite_number(args.max_memory, "--max-memory", gt=0)
     cfg, case = load_environment(args.env)
     if args.wav is not None:
         from acoustix.cli.analyse import analyse_recording
@@ -178,7 +183,8 @@ def _main(args) -> int:
 
     with stage(f"localising from {len(delays)} delays ({args.method} localiser; the first run on a machine also compiles it)"):
         result = localise_delays(cfg, delays, method=args.method, unsynchronised=args.unsynchronised, sigma_s=args.sigma, where=where,
-                                 bellhop_case=case, search_ranges_m=args.search_ranges, search_depths_m=args.search_depths)
+                                 bellhop_case=case, search_ranges_m=args.search_ranges, search_depths_m=args.search_depths,
+                                 max_memory_gb=args.max_memory)
     if args.wav is not None:
         result["peaks"] = arrivals
     return _emit(args, result)
@@ -193,7 +199,7 @@ def _joint_or_each(args, cfg, case, pings, delays=None, where=None) -> dict:
 
         each = [localise_delays(cfg, d, method=args.method, unsynchronised=args.unsynchronised, sigma_s=args.sigma,
                                 where=f"{args.delays}: pings[{i}].delays_s", bellhop_case=case, search_ranges_m=args.search_ranges,
-                                search_depths_m=args.search_depths) for i, d in enumerate(pings)]
+                                search_depths_m=args.search_depths, max_memory_gb=args.max_memory) for i, d in enumerate(pings)]
         return {"method": args.method, "unsynchronised": args.unsynchronised, "n_pings": len(each),
                 "pings": [{k: v for k, v in e.items() if k not in ("method", "unsynchronised")} for e in each],
                 "converged": all(e["converged"] for e in each)}
@@ -218,7 +224,9 @@ def _joint_or_each(args, cfg, case, pings, delays=None, where=None) -> dict:
 
 
 def _emit(args, result: dict) -> int:
-    text = json.dumps(result, indent=2) + "\n"
+    from acoustix.experiments.io import dumps_strict
+
+    text = dumps_strict(result, indent=2) + "\n"
     if args.json:
         from acoustix.experiments.io import atomic_write_text
 

@@ -24,6 +24,12 @@ def _main(args) -> int:
     from acoustix.plotting.rays import plot_rays
     from acoustix.rays.trace import trace_fan
 
+    from acoustix.experiments.guards import check_memory, fan_bytes
+    from acoustix.validation import check_count, check_finite_number, check_output_file
+
+    check_output_file(args.plot, "--plot")
+    check_count(args.n_rays, "--n-rays (0: the file's beams)", lo=0, hi=100_000)
+    check_finite_number(args.max_range_m, "--max-range-m (0: the farthest receiver)", ge=0)
     case = load_case(args.input)  # (sets the precision)
     tracer = case["tracer"]
     fan = tracer.launch_angles_rad
@@ -32,6 +38,7 @@ def _main(args) -> int:
     max_r = args.max_range_m or case.get("rbox_m") or float(np.max(case["ranges_m"]))
     env = case["env"]
     n_steps = step_budget(env, case["source_depth_m"], tracer.ds_m, float(np.max(np.abs(fan))), max_range_m=max_r)
+    check_memory(fan_bytes(n, n_steps), f"tracing {n:,} rays x {n_steps:,} steps to {max_r:g} m")
     # rays end when their boundary losses pass 0.005, as in Bellhop's ray mode
     from acoustix.progress import stage
 

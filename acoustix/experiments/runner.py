@@ -10,15 +10,17 @@ Layout of a run folder::
     <run>/summary.json         the job's summary, plus config hash and sweep
     <run>/*.png                figures
 
-Resuming: a chunk whose file exists (and belongs to this config) is loaded, not recomputed. Results
-are assembled only from chunk files, so an interrupted and resumed run writes exactly the bytes an
-uninterrupted one does.
+Resuming: a chunk whose file exists, belongs to this config and passes its checksum
+(:mod:`acoustix.experiments.chunks`) is loaded, not recomputed; a damaged one is recomputed with a
+warning. Results are assembled only from chunk files, so an interrupted and resumed run writes
+exactly the bytes an uninterrupted one does. While a run writes into a folder it holds
+``<run>/.lock`` (a second run into the same folder stops with a message); a run that fails is
+marked ``"status": "failed"`` with the error in run.json.
 """
 
 from __future__ import annotations
 
 import csv
-import io
 import json
 import logging
 import platform
@@ -35,7 +37,8 @@ import numpy as np
 from acoustix.errors import AcoustixError
 from acoustix.experiments.config import Config
 from acoustix.experiments.executors import ChunkTask, Executor, InProcessExecutor
-from acoustix.experiments.io import atomic_save_npz, atomic_write_json, atomic_write_text, remove_stale_temporaries
+from acoustix.experiments.chunks import load_chunk, lock_run_dir, save_chunk
+from acoustix.experiments.io import atomic_write_json, atomic_write_text, remove_stale_temporaries
 from acoustix.experiments.jobs import Job, PointResult, get_job
 from acoustix.precision import set_precision
 from acoustix.progress import stage
@@ -135,6 +138,9 @@ def resolve_run_dir(cfg: Config, out: Path | None, *, fresh: bool = False) -> tu
             if meta and meta.get("config_hash") == h and meta.get("status") != "complete":
                 return cand, True
     stamp = datetime.now(timezone.utc).strftime("%Y%m%d-%H%M%S")
+    from acoustix.validation import check_run_name
+
+    check_run_name(cfg.name)  # a Config built in code skips load_config: the run folder stays inside output.dir
     run_dir = parent / f"{cfg.name}-{stamp}"
     n = 2
     while run_dir.exists():
@@ -145,17 +151,6 @@ def resolve_run_dir(cfg: Config, out: Path | None, *, fresh: bool = False) -> tu
 
 def _chunk_path(run_dir: Path, point: int, chunk: int) -> Path:
     return run_dir / "chunks" / f"p{point:04d}-c{chunk:05d}.npz"
-
-
-def _load_chunk(path: Path, cfg_hash: str) -> dict[str, np.ndarray] | None:
-    try:
-        with np.load(path, allow_pickle=False) as f:
-            arrays = {k: f[k] for k in f.files}
-    except (FileNotFoundError, ValueError, OSError, EOFError):
-        return None
-    if str(arrays.pop("__config_hash__", "")) != cfg_hash:
-        return None
-    return arrays
 
 
 def _progress(total: int, initial: int, enabled: bool | None, desc: str | None = None):
@@ -174,19 +169,28 @@ def _fmt(v) -> str:
     return str(v)
 
 
-def _csv_text(points: list[PointResult], tables: list[dict[str, np.ndarray]]) -> str:
-    buf = io.StringIO()
-    w = csv.writer(buf, lineterminator="\n")
-    param_names = list(points[0].values) if points else []
-    header = None
-    for i, (p, cols) in enumerate(zip(points, tables)):
-        names = list(cols)
-        if header is None:
-            header = ["point", *param_names, *names]
-            w.writerow(header)
-        prefix = [str(i), *(_fmt(p.values[k]) for k in param_names)]
-        w.writerows(prefix + list(row) for row in zip(*(_column_text(cols[k]) for k in names)))
-    return buf.getvalue()
+def _write_csv(path: Path, points: list[PointResult], job: Job, block_rows: int = 65536) -> None:
+    """``results.csv`` streamed to a temporary file in blocks of rows, then renamed into place: the
+    table of one sweep point at a time, never the whole text (several times the arrays' size as
+    Python strings) in memory."""
+    from acoustix.experiments.io import atomic_writer
+
+    with atomic_writer(path) as f:
+        w = csv.writer(f, lineterminator="\n")
+        param_names = list(points[0].values) if points else []
+        header = None
+        for i, p in enumerate(points):
+            cols = job.table(p.config, p.arrays)
+            names = list(cols)
+            if header is None:
+                header = ["point", *param_names, *names]
+                w.writerow(header)
+            prefix = [str(i), *(_fmt(p.values[k]) for k in param_names)]
+            n = len(cols[names[0]]) if names else 0
+            for start in range(0, n, block_rows):
+                block = [_column_text(np.asarray(cols[k])[start:start + block_rows]) for k in names]
+                w.writerows(prefix + list(row) for row in zip(*block))
+            del cols
 
 
 def _column_text(col) -> list[str]:
@@ -223,12 +227,20 @@ def run_experiment(
     stages = dict(extra_stages_s or {})
     set_precision(cfg.run.precision)  # the runner is an entry point (in-process chunks run at this precision)
     job: Job = get_job(cfg.job)
-    run_dir, resuming = resolve_run_dir(cfg, out, fresh=fresh)
-    run_dir.mkdir(parents=True, exist_ok=True)
-    (run_dir / "chunks").mkdir(exist_ok=True)
-    remove_stale_temporaries(run_dir / "chunks")
-    cfg_hash = cfg.hash()
+    from acoustix.experiments.guards import check_run
 
+    check_run(cfg, log=log)  # refuse before any folder is made or any chunk computed
+    run_dir, resuming = resolve_run_dir(cfg, out, fresh=fresh)
+    (run_dir / "chunks").mkdir(parents=True, exist_ok=True)
+    with lock_run_dir(run_dir):
+        # temporaries of a killed writer (only now: a concurrent run's would be live)
+        remove_stale_temporaries(run_dir / "chunks")
+        remove_stale_temporaries(run_dir)
+        return _run_locked(cfg, job, run_dir, resuming, t0, stages, source_text, progress, log, executor)
+
+
+def _run_locked(cfg, job, run_dir, resuming, t0, stages, source_text, progress, log, executor) -> RunResult:
+    cfg_hash = cfg.hash()
     prior = _read_run_json(run_dir) or {}
     meta = {
         **environment_metadata(),
@@ -239,27 +251,54 @@ def run_experiment(
         "resumed_utc": [*prior.get("resumed_utc", []), _now()] if resuming else [],
         "status": "running",
     }
+    try:
+        return _run_body(cfg, job, run_dir, resuming, t0, stages, source_text, progress, log, executor, meta, prior)
+    except (KeyboardInterrupt, RunInterrupted):
+        raise
+    except BaseException as exc:
+        # a config that validates but fails at run time must not leave a folder that says "running"
+        meta.update(status="failed", failed_utc=_now(), error=f"{type(exc).__name__}: {exc}"[:2000])
+        try:
+            atomic_write_json(run_dir / "run.json", meta)
+        except OSError:
+            pass
+        raise
+
+
+def _run_body(cfg, job, run_dir, resuming, t0, stages, source_text, progress, log, executor, meta, prior) -> RunResult:
+    cfg_hash = meta["config_hash"]
+    points = cfg.sweep.points()
+    point_cfgs = [cfg.at(p) for p in points]
+    counts = [job.n_items(pcfg) for pcfg in point_cfgs]
+    # A chunk is padded to its size: never pad past the largest point (chunk_size = 1e9 is one chunk).
+    size = max(1, min(cfg.run.chunk_size, max(counts, default=1)))
+    plan = []  # (point, chunk, indices, n_real)
+    for pi, (pcfg, n) in enumerate(zip(point_cfgs, counts)):
+        for ci, start in enumerate(range(0, n, size)):
+            idx = np.arange(start, min(start + size, n))
+            plan.append((pi, ci, idx))
+    # Which chunks are saved and sound; a damaged one is recomputed, with a warning.
+    done = set()
+    for pi, ci, _ in plan:
+        path = _chunk_path(run_dir, pi, ci)
+        arrays, reason = load_chunk(path, cfg_hash)
+        if arrays is not None:
+            done.add((pi, ci))
+        elif reason:
+            log(f"warning: chunk {path} {reason}; recomputing it")
+    # A finished run that is run again with every chunk sound stays "complete" while it re-assembles.
+    if prior.get("status") == "complete" and len(done) == len(plan):
+        meta["status"] = "complete"
     atomic_write_text(run_dir / "config.toml", cfg.to_toml())
     if source_text is not None:
         atomic_write_text(run_dir / "config.source.toml", source_text)
     atomic_write_json(run_dir / "run.json", meta)
     if resuming:
         log(f"resuming {run_dir}")
-
-    points = cfg.sweep.points()
-    point_cfgs = [cfg.at(p) for p in points]
-    size = cfg.run.chunk_size
-    plan = []  # (point, chunk, indices, n_real)
-    for pi, pcfg in enumerate(point_cfgs):
-        n = job.n_items(pcfg)
-        for ci, start in enumerate(range(0, n, size)):
-            idx = np.arange(start, min(start + size, n))
-            plan.append((pi, ci, idx))
     stages["setup_s"] = time.perf_counter() - t0
 
     # Compute what is missing.
     t1 = time.perf_counter()
-    done = {(pi, ci) for pi, ci, _ in plan if _load_chunk(_chunk_path(run_dir, pi, ci), cfg_hash) is not None}
     resumed = len(done)
     computed = 0
     executor = executor or InProcessExecutor()
@@ -274,10 +313,8 @@ def run_experiment(
     notice.__enter__()
     try:
         for task, arrays, where in results_iter:
-            arrays = dict(arrays)
-            arrays["__config_hash__"] = np.asarray(cfg_hash)
             path = _chunk_path(run_dir, task.point, task.chunk)
-            atomic_save_npz(path, arrays)
+            save_chunk(path, dict(arrays), cfg_hash)
             computed_by[path.stem] = where
             computed += 1
             bar.update(1)
@@ -296,13 +333,12 @@ def run_experiment(
     t2 = time.perf_counter()
     results = []
     for pi, (values, pcfg) in enumerate(zip(points, point_cfgs)):
-        chunks = [_load_chunk(_chunk_path(run_dir, pi, ci), cfg_hash) for ppi, ci, _ in plan if ppi == pi]
+        chunks = [load_chunk(_chunk_path(run_dir, pi, ci), cfg_hash)[0] for ppi, ci, _ in plan if ppi == pi]
         if any(c is None for c in chunks):
-            raise AcoustixError(f"{run_dir}: a chunk of point {pi} vanished while assembling; run again to recompute it")
+            raise AcoustixError(f"{run_dir}: a chunk of point {pi} vanished or was damaged while assembling; run again to recompute it")
         arrays = {k: np.concatenate([c[k] for c in chunks]) for k in chunks[0]} if chunks else {}
         results.append(PointResult(values=values, config=pcfg, arrays=arrays))
-    tables = [job.table(p.config, p.arrays) for p in results]
-    atomic_write_text(run_dir / "results.csv", _csv_text(results, tables))
+    _write_csv(run_dir / "results.csv", results, job)
     job_summary = job.summarise(cfg, results)
     summary = {
         "name": cfg.name,

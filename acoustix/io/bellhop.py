@@ -55,7 +55,14 @@ class BellhopCase:
 class _Lines:
     def __init__(self, path: Path):
         self.path = path
-        self.lines = path.read_text().splitlines()
+        try:
+            self.lines = path.read_text(encoding="utf-8").splitlines()
+        except UnicodeDecodeError as exc:
+            raise AcoustixError(f"{path}: not UTF-8 text ({exc.reason} at byte {exc.start}); expected a Bellhop input file") from None
+        except IsADirectoryError:
+            raise AcoustixError(f"{path}: is a directory, expected a Bellhop input file") from None
+        except OSError as exc:
+            raise AcoustixError(f"{path}: cannot read: {exc.strerror}") from None
         self.i = 0
 
     def next(self, what: str) -> tuple[list[str], int]:
@@ -100,7 +107,9 @@ def _fill(vals: list[float], n: int) -> np.ndarray:
 
 def _vector(lines: _Lines, what: str) -> np.ndarray:
     head, ln = lines.numbers(f"the number of {what}")
-    n = int(head[0])
+    from acoustix.validation import check_count
+
+    n = check_count(head[0], f"the number of {what}", lo=1, where=f"{lines.path}: line {ln}")
     vals = head[1:]
     if len(vals) == 0:
         vals, _ = lines.numbers(what)
@@ -114,8 +123,11 @@ def read_bty(path: Path, what: str = "bathymetry"):
     opt = toks[0].strip("'") if toks else ""
     if not opt.startswith("L"):
         raise lines.err(ln, f"unsupported {what} option {opt!r}; expected 'L' (piecewise linear; curvilinear 'C' is not modelled)")
-    (n,), _ = lines.numbers("the number of points")
-    pts = [lines.numbers("range (km) and depth (m)", 2)[0][:2] for _ in range(int(n))]
+    (n, *_), ln = lines.numbers("the number of points")
+    from acoustix.validation import check_count
+
+    n = check_count(n, f"the number of {what} points", lo=1, where=f"{path}: line {ln}")
+    pts = [lines.numbers("range (km) and depth (m)", 2)[0][:2] for _ in range(n)]
     arr = np.asarray(pts, float)
     return arr[:, 0] * 1000.0, arr[:, 1]
 
@@ -187,7 +199,10 @@ def read_env(path) -> BellhopCase:
     if not freq > 0:
         raise lines.err(ln, f"frequency must be > 0 Hz, got {freq}")
     (nmedia, *_), ln = lines.numbers("NMEDIA")
-    if int(nmedia) != 1:
+    from acoustix.validation import check_count
+
+    nmedia = check_count(nmedia, "NMEDIA", lo=1, hi=100, where=f"{path}: line {ln}")
+    if nmedia != 1:
         raise lines.err(ln, f"NMEDIA = {int(nmedia)}: only one medium is supported")
     toks, ln = lines.next("the SSP options (e.g. 'CVW')")
     opt = (toks[0].strip("'") if toks else "").ljust(6)
@@ -323,43 +338,52 @@ def read_env(path) -> BellhopCase:
     elif ro[2] != " ":
         raise lines.err(ln, f"unsupported beam-pattern option {ro[2]!r} in RunType {run_options!r}; expected '*' or blank")
     (nbeams, *_), ln = lines.numbers("NBEAMS")
+    from acoustix.validation import check_bellhop_case, check_count
+
+    nbeams = check_count(nbeams, "NBEAMS (0: Bellhop's default)", lo=0, where=f"{path}: line {ln}")
     ang, ln = lines.numbers("ALPHA1 ALPHA2 (degrees)", 2)
     box, ln = lines.numbers("STEP ZBOX RBOX", 3)
     bmax = float(np.max(np.asarray(bathy.depth_m)))
     step = box[0] if box[0] > 0 else bmax / 10.0  # Bellhop's default
-    nbeams = int(nbeams)
     if nbeams <= 0:
         # Bellhop's default fan: 0.3 r_max f / c0 beams, at least 300
         c0 = float(np.asarray(ssp.sound_speed(prof, float(sd[0]))))
         nbeams = max(int(0.3 * float(np.max(rr)) * freq / c0), 300)
         notes.append(f"NBEAMS = 0: {nbeams} beams (Bellhop's default)")
-    return BellhopCase(title, env, sd, rd, rr, run_type, nbeams, ang[0], ang[1], step, box[1], box[2] * 1000.0,
+    case = BellhopCase(title, env, sd, rd, rr, run_type, nbeams, ang[0], ang[1], step, box[1], box[2] * 1000.0,
                        run_options=run_options, beam=beam, receiver_grid=grid, source_pattern=pattern, notes=tuple(notes))
+    check_bellhop_case(case, path)
+    return case
 
 
 def arrivals_to_records(eig, ranges_m, depths_m) -> list[dict]:
     """[{range_m, depth_m, arrivals: [...]}] (the JSON layout of ``acoustix arrivals``), sorted by delay."""
     d = {k: np.asarray(getattr(eig, k)) for k in ("delay_s", "amplitude", "phase_rad", "launch_angle_rad", "arrival_angle_rad",
                                                   "n_surface", "n_bottom", "valid")}
+    valid = d["valid"]
+    # each receiver's valid slots in delay order, then every field as Python numbers in one
+    # conversion per field (not one NumPy scalar per value: the same numbers, many times faster)
+    order = np.argsort(np.where(valid, d["delay_s"], np.inf), axis=1, kind="stable")
+    count = valid.sum(axis=1).tolist()
+    take = lambda a: np.take_along_axis(a, order, axis=1).tolist()  # noqa: E731
+    cols = (take(d["delay_s"]), take(d["amplitude"]), take(d["phase_rad"]), take(np.degrees(d["launch_angle_rad"])),
+            take(np.degrees(d["arrival_angle_rad"])), take(d["n_surface"].astype(np.int64)), take(d["n_bottom"].astype(np.int64)))
     out = []
-    for i, (r, z) in enumerate(zip(np.asarray(ranges_m, float), np.asarray(depths_m, float))):
-        v = d["valid"][i]
-        order = np.argsort(np.where(v, d["delay_s"][i], np.inf))
-        arr = [
-            dict(delay_s=float(d["delay_s"][i][j]), amplitude=float(d["amplitude"][i][j]), phase_rad=float(d["phase_rad"][i][j]),
-                 launch_angle_deg=float(np.degrees(d["launch_angle_rad"][i][j])),
-                 arrival_angle_deg=float(np.degrees(d["arrival_angle_rad"][i][j])),
-                 n_surface=int(d["n_surface"][i][j]), n_bottom=int(d["n_bottom"][i][j]))
-            for j in order if v[j]
-        ]
-        out.append(dict(range_m=float(r), depth_m=float(z), arrivals=arr))
+    for i, (r, z) in enumerate(zip(np.asarray(ranges_m, float).tolist(), np.asarray(depths_m, float).tolist())):
+        delay, amp, phase, launch, arrival, n_s, n_b = (c[i] for c in cols)
+        arr = [dict(delay_s=delay[j], amplitude=amp[j], phase_rad=phase[j], launch_angle_deg=launch[j], arrival_angle_deg=arrival[j],
+                    n_surface=n_s[j], n_bottom=n_b[j]) for j in range(count[i])]
+        out.append(dict(range_m=r, depth_m=z, arrivals=arr))
     return out
 
 
 def write_arrivals_json(path, frequency_hz: float, source_depth_m: float, receivers: list[dict]) -> None:
-    """Write ``{frequency_hz, source_depth_m, receivers: [{range_m, depth_m, arrivals: [...]}]}``."""
-    data = dict(frequency_hz=float(frequency_hz), source_depth_m=float(source_depth_m), receivers=receivers)
-    Path(path).write_text(json.dumps(data, indent=1) + "\n")
+    """Write ``{frequency_hz, source_depth_m, receivers: [{range_m, depth_m, arrivals: [...]}]}``, one
+    receiver per line (each line compact JSON: Python's C encoder, where ``indent`` would use the
+    pure-Python one, several times slower on a grid of thousands of receivers)."""
+    head = json.dumps(dict(frequency_hz=float(frequency_hz), source_depth_m=float(source_depth_m)))[:-1]
+    body = ",\n".join(map(json.dumps, receivers))
+    Path(path).write_text(f'{head}, "receivers": [\n{body}\n]}}\n')
 
 
 def write_arr(path, frequency_hz: float, source_depth_m: float, depths_m, ranges_m, receivers: list[dict]) -> None:
