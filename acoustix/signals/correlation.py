@@ -135,7 +135,7 @@ def _analytic_weights(n_fft: int) -> np.ndarray:
     return w
 
 
-def _run(received, template, lags: str, block_bytes: int, analytic: bool):
+def _run(received, template, lags: str, block_bytes: int, analytic: bool, magnitude: bool = False):
     n_y, n_x = received.shape[-1], template.shape[-1]
     p = plan(n_y, n_x, lags)
     real_dtype = jnp.result_type(received.dtype, jnp.float32)
@@ -152,13 +152,34 @@ def _run(received, template, lags: str, block_bytes: int, analytic: bool):
         n_half = n_fft // 2 + 1
         Xk = Xc[:n_half] * jnp.asarray(_analytic_weights(n_fft), real_dtype)
         body_op = partial(_analytic_pair_body, n_fft=n_fft)
+        if magnitude:  # the envelope per block: the complex result is never held whole
+            body_op = partial(_abs_of, body_op)
     else:
         Xk = Xc
         body_op = _real_pair_body
     # FFT buffers of one pair of frames: a few complex [n_fft] arrays
     pairs_per_block = max(1, block_bytes // (4 * 2 * n_fft * cbytes))
 
-    if p.n_frames == 1:
+    if p.n_frames == 1 and lags != "full" and b % 2 == 0:
+        # blocks of pairs written into one preallocated output (in place in the loop): no stacked
+        # copy of the result, so the memory beyond input and output is one block's
+        n_keep, n_pairs = p.n_out, b // 2
+        c = min(pairs_per_block, n_pairs)
+        steps, rem = divmod(n_pairs, c)
+        out_dtype = (jnp.complex128 if real_dtype == jnp.float64 else jnp.complex64) if analytic and not magnitude \
+            else real_dtype
+
+        def pairs_at(start, count):
+            z = jax.lax.dynamic_slice_in_dim(flat, 2 * start, 2 * count, axis=0).reshape(count, 2, n_y)
+            return jax.vmap(lambda zz: body_op(zz, Xk, n_keep))(z).reshape(2 * count, n_keep)
+
+        def step(i, out):
+            return jax.lax.dynamic_update_slice_in_dim(out, pairs_at(i * c, c), 2 * i * c, axis=0)
+
+        out = jax.lax.fori_loop(0, steps, step, jnp.zeros((b, n_keep), out_dtype))
+        if rem:
+            out = jax.lax.dynamic_update_slice_in_dim(out, pairs_at(steps * c, rem), 2 * steps * c, axis=0)
+    elif p.n_frames == 1:
         n_keep = p.n_out if lags != "full" else n_y
         if b % 2:
             flat = jnp.concatenate([flat, jnp.zeros((1, n_y), flat.dtype)])
@@ -191,6 +212,10 @@ def _run(received, template, lags: str, block_bytes: int, analytic: bool):
         out = jax.lax.map(body, idx, batch_size=min(pairs_per_block, idx.shape[0]))
         out = out.reshape((b, nf * hop))[:, :p.n_out]
     return out.reshape(lead + out.shape[1:])
+
+
+def _abs_of(fn, *args, **kwargs):
+    return jnp.abs(fn(*args, **kwargs))
 
 
 def _real_pair_body(z, Xc, n_keep):
@@ -246,4 +271,4 @@ def envelope(received: jnp.ndarray, template: jnp.ndarray, lags: str = "causal",
 
     Returns: env [..., n_lags] real, >= 0.
     """
-    return jnp.abs(analytic_correlate(received, template, lags, block_bytes))
+    return _run(received, template, lags, block_bytes, analytic=True, magnitude=True)
