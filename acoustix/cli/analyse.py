@@ -171,7 +171,7 @@ def analyse_recording(path: Path, sig, *, sample_rate_hz: float | None = None, c
         "modulation": sig.modulation, "waveform": sig.waveform, "detector": sig.detector,
         "threshold_mode": "fixed_db" if threshold_db is not None else "cfar",
         "threshold_db": threshold_db, "false_alarm_probability": None if threshold_db is not None else p_fa,
-        "threshold_factor_re_floor": res.factor, "independent_cells": res.n_cells,
+        "threshold_factor_re_floor": res.factor, "independent_cells": res.n_cells if threshold_db is None else None,
         "noise_floor": float(np.median(res.floors)), "threshold": float(np.median(res.thresholds)),
         "blocks": len(res.floors), "blocks_over_candidate_limit": res.overflow_blocks,
         "group_gap_s": gap / fs,
