@@ -168,6 +168,9 @@ def open_wav(path: str | Path) -> WavReader:
             raise AcoustixError(f"{name}: truncated file: the header is cut short") from None
         except UnboundLocalError:  # scipy reached the end without a data chunk
             raise AcoustixError(f"{name}: no data chunk: truncated or not a WAV recording") from None
+        except (ZeroDivisionError, OverflowError, TypeError, IndexError, MemoryError) as exc:
+            # a header scipy cannot make sense of (zero channels or block align, absurd sizes)
+            raise AcoustixError(f"{name}: malformed WAV header ({type(exc).__name__}: {exc})") from None
     for w in caught:
         if "EOF" in str(w.message):
             raise AcoustixError(f"{name}: truncated file: {w.message}")
