@@ -166,6 +166,8 @@ def open_wav(path: str | Path) -> WavReader:
             raise AcoustixError(_explain(name, str(exc))) from None
         except (struct.error, EOFError):
             raise AcoustixError(f"{name}: truncated file: the header is cut short") from None
+        except (ZeroDivisionError, OverflowError):  # scipy divides by channels x bytes per sample
+            raise AcoustixError(f"{name}: invalid header: zero bytes per frame (channels x bits per sample / 8 = 0)") from None
         except UnboundLocalError:  # scipy reached the end without a data chunk
             raise AcoustixError(f"{name}: no data chunk: truncated or not a WAV recording") from None
     for w in caught:
