@@ -18,7 +18,6 @@ each ping is localised on its own).
 
 from __future__ import annotations
 
-import json
 from pathlib import Path
 
 
@@ -89,9 +88,11 @@ def read_pings(path: Path) -> list | None:
     one-ping ``{"delays_s": [...]}`` file."""
     from acoustix.errors import AcoustixError
 
+    from acoustix.validation import load_json
+
     try:
-        data = json.loads(Path(path).read_text(encoding="utf-8"))
-    except (FileNotFoundError, json.JSONDecodeError, UnicodeDecodeError):
+        data = load_json(path, "delays JSON")
+    except AcoustixError:
         return None  # read_delays reports it
     if not isinstance(data, dict) or "pings" not in data:
         return None
