@@ -166,8 +166,13 @@ def open_wav(path: str | Path) -> WavReader:
             raise AcoustixError(_explain(name, str(exc))) from None
         except (struct.error, EOFError):
             raise AcoustixError(f"{name}: truncated file: the header is cut short") from None
+        except (ZeroDivisionError, OverflowError):  # scipy divides by channels x bytes per sample
+            raise AcoustixError(f"{name}: invalid header: zero bytes per frame (channels x bits per sample / 8 = 0)") from None
         except UnboundLocalError:  # scipy reached the end without a data chunk
             raise AcoustixError(f"{name}: no data chunk: truncated or not a WAV recording") from None
+        except (ZeroDivisionError, OverflowError, TypeError, IndexError, MemoryError) as exc:
+            # a header scipy cannot make sense of (zero channels or block align, absurd sizes)
+            raise AcoustixError(f"{name}: malformed WAV header ({type(exc).__name__}: {exc})") from None
     for w in caught:
         if "EOF" in str(w.message):
             raise AcoustixError(f"{name}: truncated file: {w.message}")
