@@ -110,3 +110,25 @@ def test_arrivals_job_with_rays_and_sweep(tmp_path):
         assert sig.sum() == 1
         # Hermite interpolation between rays 1.3 deg apart
         assert float(row[col["delay_s"]]) == pytest.approx(float(np.asarray(img.delay_s)[sig][0]), abs=0.05e-6)
+
+
+def test_arrivals_job_default_method_traces_rays_in_a_gradient(tmp_path):
+    """Default ``arrivals.method = "auto"`` with a table profile runs the tracer. Truth: the direct path in
+    a linear gradient c = c0 + g z, T = acosh(1 + g^2 d^2 / (2 c1 c2)) / |g| (d the chord)."""
+    from acoustix.experiments.build import arrivals_method
+    from acoustix.experiments.config import load_config
+    from acoustix.experiments.jobs import get_job
+
+    p = tmp_path / "grad.toml"
+    p.write_text('[receivers]\nranges_m = [150.0]\ndepths_m = [30.0]\n'
+                 '[environment.ssp]\nkind = "table"\ndepths_m = [0.0, 100.0]\nspeeds_m_s = [1500.0, 1520.0]\n'
+                 '[rays]\nray_amount = 241\nangle_min_deg = -60.0\nangle_max_deg = 60.0\nds_m = 5.0\n')
+    cfg = load_config(p)
+    assert cfg.arrivals.method == "auto" and arrivals_method(cfg) == "rays"
+    a = get_job("arrivals").compute(cfg, np.array([0]))
+    first = float(np.min(a["delay_s"][0]))
+    g, c1, c2 = 0.2, 1500.0 + 0.2 * 65.0, 1500.0 + 0.2 * 30.0
+    exact = np.arccosh(1.0 + g**2 * (150.0**2 + 35.0**2) / (2.0 * c1 * c2)) / g
+    assert first == pytest.approx(exact, abs=1e-8)
+    straight = np.hypot(150.0, 35.0) / cfg.environment.sound_speed_m_s  # what the image method would say
+    assert abs(first - straight) > 1e-6
