@@ -35,6 +35,7 @@ import numpy as np
 
 from acoustix.environment import Environment, absorption, bathymetry, boundaries, make_environment, sound_speed_extremes, ssp
 from acoustix.errors import ConfigError
+from acoustix.experiments.config import image_model_applies  # defined there (no JAX), so that config validation can use it
 from acoustix.localisation import exhaustive as _ex
 from acoustix.localisation.gradient import GradientSettings, SearchBox
 from acoustix.localisation.gradient import search_box as _search_box
@@ -187,13 +188,6 @@ def bellhop_tracer_settings(case, max_range_m: float | None = None, n_max: int =
 
 # ---------------------------------------------------------------------------------------------
 # the gradient localiser: delay model, search box, settings
-
-
-def image_model_applies(cfg) -> bool:
-    """Whether ``cfg.environment`` is one the image method solves exactly (isovelocity water between
-    flat boundaries)."""
-    e = cfg.environment
-    return e.ssp.kind == "isovelocity" and not e.bathymetry.ranges_m
 
 
 def arrivals_method(cfg) -> str:

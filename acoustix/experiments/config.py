@@ -368,6 +368,13 @@ class Config:
         return hashlib.sha256(blob).hexdigest()[:16]
 
 
+def image_model_applies(cfg: Config) -> bool:
+    """Whether ``cfg.environment`` is one the image method solves exactly (isovelocity water between
+    flat boundaries). Also :func:`acoustix.experiments.build.image_model_applies`."""
+    e = cfg.environment
+    return e.ssp.kind == "isovelocity" and not e.bathymetry.ranges_m
+
+
 def check_geometry(cfg: Config, file: str | None = None, where: str = "") -> None:
     """Cross-field checks: transmitter and receivers inside the water column."""
     ctx = f" (sweep point {where})" if where else ""
@@ -399,14 +406,11 @@ def check_geometry(cfg: Config, file: str | None = None, where: str = "") -> Non
                 )
     if rec.count() == 0:
         raise ConfigError("expected at least one receiver", file=file, key="receivers")
-    if cfg.arrivals.method == "image":
-        from acoustix.experiments.build import image_model_applies  # imported only here: it loads JAX
-
-        if not image_model_applies(cfg):
-            e = cfg.environment
-            why = f"environment.ssp.kind = {e.ssp.kind!r}" if e.ssp.kind != "isovelocity" else "range-dependent bathymetry"
-            raise ConfigError(f"the image method is exact only for isovelocity water and a flat bottom, but this config has {why}{ctx}; "
-                              "use 'auto' or 'rays'", file=file, key="arrivals.method")
+    if cfg.arrivals.method == "image" and not image_model_applies(cfg):
+        e = cfg.environment
+        why = f"environment.ssp.kind = {e.ssp.kind!r}" if e.ssp.kind != "isovelocity" else "range-dependent bathymetry"
+        raise ConfigError(f"the image method is exact only for isovelocity water and a flat bottom, but this config has {why}{ctx}; "
+                          "use 'auto' or 'rays'", file=file, key="arrivals.method")
     from acoustix.validation import check_config_physics
 
     check_config_physics(cfg, file, ctx)
