@@ -115,3 +115,13 @@ def test_nees_bounds_closed_form():
     """chi2(3 M) / M: mean 3, bounds tighten as 1/sqrt(M)."""
     lo, hi = nees_bounds(3, 50)
     assert lo < 3.0 < hi and abs((hi - lo) - 2 * 1.96 * np.sqrt(6 / 50)) < 0.05
+
+
+def test_navigate_job_rejects_a_waypoint_below_the_bottom():
+    from acoustix.errors import ConfigError
+    from acoustix.experiments.config import config_from_mapping
+    from acoustix.experiments.jobs import get_job
+
+    cfg = config_from_mapping({"job": "navigate", "navigation": {"waypoints_m": [[50, 0, 10], [80, 0, 120]]}})
+    with pytest.raises(ConfigError, match=r"navigation.waypoints_m\[1\].*0\.\.100 m"):
+        get_job("navigate").n_items(cfg)
