@@ -6,8 +6,8 @@ mirror image across the line through the beacon parallel to it equally likely un
 A Gaussian filter cannot hold a ring or two modes; a bootstrap particle filter (Gordon, Salmond & Smith
 1993) can. It uses the EKF's state, prediction map and process noise
 (:func:`acoustix.navigation.ekf.propagate_mean`, :func:`~acoustix.navigation.ekf.process_noise`), and
-weights each particle by the robust delay likelihood of :mod:`acoustix.localisation.association`
-(nearest path per peak, the squared normalised residual capped at ``gate^2`` so a spurious peak costs a
+weights each particle by a robust delay likelihood (:func:`acoustix.localisation.association.associate`:
+nearest path per peak, the squared normalised residual capped at ``gate^2`` so a spurious peak costs a
 constant). The likelihood is tempered to ``sigma_floor_s`` (particles are metres apart, the delay noise
 is centimetres), and after systematic resampling the particles are roughened by a fraction of their
 spread. :func:`particle_then_ekf` hands the converged cloud (mean, covariance) to the EKF.
@@ -21,7 +21,7 @@ from dataclasses import dataclass
 import jax
 import jax.numpy as jnp
 
-from acoustix.localisation.association import associate, truncated_cost
+from acoustix.localisation.association import associate
 from acoustix.navigation.ekf import CLOCK, N_STATE, POS, US, FilterSettings, process_noise, propagate_mean, resynchronise, run_ekf
 from acoustix.navigation.mission import Measurements, model_delays_and_gradient
 
@@ -58,7 +58,8 @@ def _log_likelihood(model, x, velocity, obs_us, mask, sigma_us, gate):
     d, valid, g = model_delays_and_gradient(model, x[POS])
     pred = d / (1.0 - g @ velocity) * US
     _, res = associate(obs_us, pred, valid, x[CLOCK])
-    return -0.5 * truncated_cost(res, mask, sigma_us, gate)
+    z2 = jnp.minimum((res / sigma_us) ** 2, gate**2)  # a spurious peak costs at most gate^2
+    return -0.5 * jnp.sum(jnp.where(mask, z2, 0.0))
 
 
 def _systematic(key, w):
