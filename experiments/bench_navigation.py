@@ -10,6 +10,11 @@ Cases (shared machines make timings noisy: each record carries the load average)
 3. ``ekf_step_image``: one jitted EKF step (prediction, re-synchronisation, robust iterated update);
    warm median; target <= 1 ms.
 
+4. ``unknown_bearing_particle``: 4 runs of a 5 min survey (two turns) whose start bearing is unknown
+   (particles uniform on the ring of the start range): particle filter for 100 pings, then the EKF.
+   accuracy: the particle cloud's bearing error at pings 0, 20, 40, 60, 80, 99 and the EKF's horizontal
+   RMSE / final error afterwards.
+
 Usage: ``python experiments/bench_navigation.py [--out DIR] [--case NAME] [--list]``.
 """
 
@@ -78,6 +83,53 @@ def _step_run(state):
     return jax.block_until_ready(state["step"](*state["args"]))
 
 
+def _pf_setup():
+    import jax
+    import jax.numpy as jnp
+    import numpy as np
+
+    jax.config.update("jax_enable_x64", True)
+    from acoustix.localisation.models import ImageDelayModel
+    from acoustix.navigation import PingModel, SensorModel, filter_settings, initial_state, make_mission, simulate
+    from acoustix.navigation.particle import ParticleSettings, particle_then_ekf, ring_prior
+
+    model = ImageDelayModel(jnp.asarray(65.0), jnp.asarray(100.0), jnp.asarray(1500.0), max_bounces=2)
+    wp = [[60.0, -80.0, 30.0], [160.0, -80.0, 30.0], [160.0, -50.0, 40.0], [60.0, -50.0, 40.0], [60.0, -20.0, 40.0], [160.0, -20.0, 40.0]]
+    m = make_mission(wp, 1.5, 2.0)
+    sens = SensorModel(dvl_noise_m_s=0.02, heading_bias_rad=np.radians(0.1), scale_factor=0.01, random_walk_m_s_per_sqrt_s=5e-4,
+                       initial_position_sigma_m=3.0)
+    st = filter_settings(sens, 10e-6, 2.0, m.n_sub, n_starts=6, n_iterations=2)
+    ps = ParticleSettings()
+
+    def one(key):
+        k1, k2, k3 = jax.random.split(key, 3)
+        truth, meas = simulate(model, m, sens, PingModel(), k1)
+        _, P0 = initial_state(meas.dr_start_m, sens)
+        means, _, track = particle_then_ekf(model, st, ps, meas, ring_prior(k2, meas.dr_start_m, 3.0, 3.0, P0, ps.n_particles), k3, 100)
+        return truth.position_m, means, track.position_m
+
+    return {"fn": jax.jit(jax.vmap(one)), "keys": jax.random.split(jax.random.PRNGKey(0), 4)}
+
+
+def _pf_run(state):
+    import jax
+
+    return jax.block_until_ready(state["fn"](state["keys"]))
+
+
+def _pf_accuracy(state, out):
+    import numpy as np
+
+    tp, means, ek = (np.asarray(a) for a in out)
+    n = means.shape[1]
+    db = np.degrees(np.angle(np.exp(1j * (np.arctan2(means[..., 1], means[..., 0]) - np.arctan2(tp[:, :n, 1], tp[:, :n, 0])))))
+    e = ek - tp[:, n:]
+    h = np.hypot(e[..., 0], e[..., 1])
+    pick = [0, 20, 40, 60, 80, n - 1]
+    return {"bearing_error_deg_at_pings": {str(k): np.round(db[:, k], 2).tolist() for k in pick},
+            "ekf_horizontal_rmse_m": np.sqrt(np.mean(h**2, axis=1)).round(3).tolist(), "ekf_final_horizontal_error_m": h[:, -1].round(3).tolist()}
+
+
 CASES = [
     bench.Case("mission_30min_image", "one 30 min mission (900 pings), simulate + EKF scan, image model", _setup(1), _run,
                extra=_mission_extra, params={"pings": 900, "runs": 1}, n_warm=5),
@@ -85,6 +137,8 @@ CASES = [
                extra=_mission_extra, params={"pings": 900, "runs": 50}, n_warm=2),
     bench.Case("ekf_step_image", "one jitted EKF step (predict, resync, robust iterated update: 15 starts x 3 iterations)",
                _step_setup, _step_run, params={"n_starts": 15, "n_iterations": 3}, n_warm=50),
+    bench.Case("unknown_bearing_particle", "particle filter from an unknown start bearing (4000 particles, 100 pings), then EKF; 4 runs",
+               _pf_setup, _pf_run, accuracy=_pf_accuracy, params={"particles": 4000, "runs": 4}, n_warm=0),
 ]
 
 if __name__ == "__main__":

@@ -37,9 +37,9 @@ class ParticleSettings:
         n_particles: static.
     """
 
-    sigma_floor_s: jnp.ndarray = 100e-6
-    roughening: jnp.ndarray = 0.1
-    n_particles: int = dataclasses.field(default=2000, metadata=_static)
+    sigma_floor_s: jnp.ndarray = 1e-3
+    roughening: jnp.ndarray = 0.05
+    n_particles: int = dataclasses.field(default=4000, metadata=_static)
 
 
 def ring_prior(key, start_m, range_sigma_m, depth_sigma_m, P0, n: int):

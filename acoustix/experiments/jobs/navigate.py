@@ -48,7 +48,7 @@ def _check(cfg) -> None:
 
 
 def _use_image(cfg) -> bool:
-    from acoustix.localisation.models import image_model_applies
+    from acoustix.experiments.build import image_model_applies
 
     kind = cfg.navigation.delay_model
     if kind == "image" and not image_model_applies(cfg):
@@ -58,18 +58,18 @@ def _use_image(cfg) -> bool:
 
 def _build(cfg):
     """Config -> (delay model, mission, sensors, pings, filter settings)."""
-    from acoustix.localisation.models import eigenray_model_from_config, image_model_from_config
+    from acoustix.experiments.build import eigenray_delay_model, environment, image_delay_model
     from acoustix.navigation import FilterSettings, PingModel, SensorModel, make_mission
 
     _check(cfg)
     nav = cfg.navigation
     mission = make_mission(nav.waypoints_m, nav.speed_m_s, nav.ping_interval_s, dvl_rate_hz=nav.dvl_rate_hz, duration_s=nav.duration_s)
     if _use_image(cfg):
-        model = image_model_from_config(cfg)
+        model = image_delay_model(cfg)
         n_starts, n_iter = 15, 3
     else:
         reach = float(np.max(np.hypot(np.asarray(nav.waypoints_m)[:, 0], np.asarray(nav.waypoints_m)[:, 1]))) + 20.0
-        model = eigenray_model_from_config(cfg, max_range_m=reach)
+        model = eigenray_delay_model(environment(cfg), cfg.source.depth_m, reach, 2.0, max_bounces=cfg.arrivals.max_bounces)
         n_starts, n_iter = 3, 2
     sensors = SensorModel(
         dvl_noise_m_s=nav.dvl_noise_m_s, heading_bias_rad=np.radians(nav.heading_bias_deg), scale_factor=nav.scale_factor_error,
