@@ -15,10 +15,16 @@ from acoustix.navigation import (
 from acoustix.navigation.mission import received_delays, rotate_heading
 from acoustix.navigation.montecarlo import run_batch, run_keys
 
-MODEL = ImageDelayModel(jnp.asarray(65.0), jnp.asarray(100.0), jnp.asarray(1500.0), max_bounces=2)
+# plain floats: arrays made at import time would be float32 (x64 is switched on per test, conftest.py)
+MODEL = ImageDelayModel(65.0, 100.0, 1500.0, max_bounces=2)
 # a small survey: two legs and a turn, 80..170 m from the beacon, about 3.3 min at 1.5 m/s
 WAYPOINTS = [[60.0, -80.0, 30.0], [160.0, -80.0, 30.0], [160.0, -50.0, 40.0], [60.0, -50.0, 40.0]]
-SHORT = make_mission(WAYPOINTS, 1.5, 2.0, duration_s=60.0)  # the first, straight minute
+
+
+def _short():
+    return make_mission(WAYPOINTS, 1.5, 2.0, duration_s=60.0)  # the first, straight minute
+
+
 QUIET = SensorModel(dvl_noise_m_s=0.0, heading_bias_rad=0.0, scale_factor=0.0, random_walk_m_s_per_sqrt_s=0.0,
                     initial_position_sigma_m=0.0)
 
@@ -36,9 +42,9 @@ _simulate_jit = jax.jit(simulate)
 
 
 @jax.jit
-def _final_dr_errors(sens, keys):
+def _final_dr_errors(m, sens, keys):
     def one(k):
-        truth, meas = simulate(MODEL, SHORT, sens, PingModel(), k)
+        truth, meas = simulate(MODEL, m, sens, PingModel(), k)
         return (meas.dead_reckoning_m() - truth.position_m)[-1]
     return jax.vmap(one)(keys)
 
@@ -47,7 +53,7 @@ def test_dead_reckoning_constant_errors_closed_form():
     """With only a scale factor, a heading bias and a wrong start, dead reckoning is exactly
     ``p_dr - p = e0 + ((1 + s) R(beta) - I)(p - p0)``."""
     sens = dataclasses.replace(QUIET, heading_bias_rad=0.02, scale_factor=0.03, initial_position_sigma_m=3.0)
-    truth, meas = _simulate_jit(MODEL, SHORT, sens, PingModel(), jax.random.PRNGKey(3))
+    truth, meas = _simulate_jit(MODEL, _short(), sens, PingModel(), jax.random.PRNGKey(3))
     p0 = jnp.asarray(WAYPOINTS[0])
     want = (meas.dr_start_m - p0) + (1 + truth.scale_factor) * rotate_heading(truth.position_m - p0, truth.heading_bias_rad) - (truth.position_m - p0)
     np.testing.assert_allclose(meas.dead_reckoning_m() - truth.position_m, want, atol=1e-9)
@@ -60,9 +66,9 @@ def test_dead_reckoning_noise_statistics():
     keys = run_keys(0, jnp.arange(400))
     f = lambda v: jnp.asarray(v, dtype=float)  # noqa: E731
     T, dt = 60.0, 2.0 / 10
-    e = np.asarray(_final_dr_errors(dataclasses.replace(QUIET, dvl_noise_m_s=f(0.05), random_walk_m_s_per_sqrt_s=f(0.0)), keys))
+    e = np.asarray(_final_dr_errors(_short(), dataclasses.replace(QUIET, dvl_noise_m_s=f(0.05), random_walk_m_s_per_sqrt_s=f(0.0)), keys))
     np.testing.assert_allclose(np.var(e, axis=0), 0.05**2 * dt * T, rtol=0.15)
-    e = np.asarray(_final_dr_errors(dataclasses.replace(QUIET, dvl_noise_m_s=f(0.0), random_walk_m_s_per_sqrt_s=f(1e-3)), keys))
+    e = np.asarray(_final_dr_errors(_short(), dataclasses.replace(QUIET, dvl_noise_m_s=f(0.0), random_walk_m_s_per_sqrt_s=f(1e-3)), keys))
     np.testing.assert_allclose(np.var(e, axis=0), 1e-6 * T**3 / 3, rtol=0.15)
 
 
