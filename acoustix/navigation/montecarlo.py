@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-from functools import partial
 
 import jax
 import jax.numpy as jnp
@@ -32,7 +31,7 @@ def run_mission(truth_model, model, m: Mission, sensors: SensorModel, pings: Pin
     }
 
 
-@partial(jax.jit, static_argnames=())
+@jax.jit
 def run_batch(truth_model, model, m: Mission, sensors: SensorModel, pings: PingModel, st: FilterSettings, keys) -> dict:
     """:func:`run_mission` vmapped over ``keys [n_runs, 2]``: every array gains a leading run axis."""
     return jax.vmap(lambda k: run_mission(truth_model, model, m, sensors, pings, st, k))(keys)

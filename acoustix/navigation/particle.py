@@ -22,7 +22,7 @@ import jax
 import jax.numpy as jnp
 
 from acoustix.localisation.association import associate
-from acoustix.navigation.ekf import CLOCK, N_STATE, POS, US, FilterSettings, process_noise, propagate_mean, resynchronise, run_ekf
+from acoustix.navigation.ekf import CLOCK, N_STATE, POS, US, FilterSettings, process_noise, propagate_mean, run_ekf
 from acoustix.navigation.mission import Measurements, model_delays_and_gradient
 
 _static = dict(static=True)
