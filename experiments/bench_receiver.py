@@ -87,9 +87,23 @@ def _setup(pings: bool):
 
 
 def _run(state):
+    import resource
+
     from acoustix.cli.analyse import analyse_recording
 
-    return analyse_recording(state["path"], state["sig"])["summary"]
+    r0 = resource.getrusage(resource.RUSAGE_SELF)
+    summary = analyse_recording(state["path"], state["sig"])["summary"]
+    r1 = resource.getrusage(resource.RUSAGE_SELF)
+    # CPU seconds of this process (all threads): a figure the machine's load does not inflate
+    summary["cpu_s"] = (r1.ru_utime - r0.ru_utime) + (r1.ru_stime - r0.ru_stime)
+    return summary
+
+
+def _nearest(a, sorted_b):
+    """|a - nearest element of sorted_b| per element of a."""
+    j = np.clip(np.searchsorted(sorted_b, a), 1, len(sorted_b) - 1) if len(sorted_b) > 1 else np.zeros(len(a), int)
+    d = np.abs(a - sorted_b[j])
+    return np.minimum(d, np.abs(a - sorted_b[j - 1])) if len(sorted_b) > 1 else d
 
 
 def _accuracy(state, summary):
@@ -99,11 +113,12 @@ def _accuracy(state, summary):
     out = {"repetitions_inserted": int(len(starts)), "repetitions_found": int(len(firsts)),
            "arrivals": int(len(summary["arrivals"])), "false_alarm_probability": summary["false_alarm_probability"],
            "threshold_factor_re_floor": summary["threshold_factor_re_floor"],
-           "blocks_over_candidate_limit": summary["blocks_over_candidate_limit"]}
+           "blocks_over_candidate_limit": summary["blocks_over_candidate_limit"], "cpu_s_last_run": summary["cpu_s"]}
     if len(starts) and len(strongest):
-        err = np.abs(strongest[:, None] - starts[None, :]).min(axis=1)
-        hit = np.abs(starts[:, None] - strongest[None, :]).min(axis=1) <= 1.0
-        out.update({"pings_detected_fraction": float(hit.mean()),
+        err = _nearest(strongest, starts)
+        every = np.sort(np.array([a["delay_s"] for a in summary["arrivals"]]) * FS_HZ)
+        out.update({"pings_detected_fraction": float(np.mean(_nearest(starts, np.sort(strongest)) <= 1.0)),
+                    "pings_with_an_arrival_within_1_sample": float(np.mean(_nearest(starts, every) <= 1.0)),
                     "max_abs_error_samples_of_strongest": float(err.max()),
                     "repetitions_not_at_a_ping": int(np.sum(err > 1.0))})
     shutil.rmtree(state["folder"], ignore_errors=True)

@@ -11,6 +11,7 @@ def add_parser(sub) -> None:
     p.add_argument("input", type=Path, help="a Bellhop 2-D .env file or an acoustix config (.toml)")
     p.add_argument("--json", type=Path, required=True, help="write the arrivals here (JSON)")
     p.add_argument("--arr", type=Path, help="also write Bellhop's ASCII .arr layout")
+    p.add_argument("--max-memory", type=float, metavar="GB", help="refuse a trace estimated past this memory (default 8)")
     p.set_defaults(func=_main)
 
 
@@ -24,7 +25,7 @@ def load_case(path: Path) -> dict:
     from acoustix.errors import AcoustixError
     from acoustix.precision import set_precision
 
-    if path.suffix == ".env":
+    if path.suffix.lower() == ".env":
         from acoustix.experiments import build
         from acoustix.experiments.config import default_config
         from acoustix.io.bellhop import read_env
@@ -35,7 +36,7 @@ def load_case(path: Path) -> dict:
                     depths_m=case.receiver_depths_m, tracer=build.bellhop_tracer_settings(case),
                     frequency_hz=float(case.environment.frequency_hz), rbox_m=case.rbox_m,
                     source_depths_m=[float(v) for v in case.source_depths_m], bellhop=case)
-    if path.suffix == ".toml":
+    if path.suffix.lower() == ".toml":
         import numpy as np
 
         from acoustix.experiments import build
@@ -61,6 +62,12 @@ def compute(case: dict):
     from acoustix.experiments.buckets import bucketed_arrivals_kwargs
     from acoustix.rays.arrivals import grid_arrivals
 
+    from acoustix.experiments.guards import check_memory, fan_bytes
+
+    tr = case["tracer"]
+    n_rays, n_rec = len(tr.launch_angles_rad), len(case["ranges_m"]) * len(case["depths_m"])
+    check_memory(fan_bytes(n_rays, tr.n_steps) + 2.0 * n_rays * len(case["ranges_m"]) * 8 * 8 + n_rec * tr.n_max * 10 * 8 * 4,
+                 f"tracing {n_rays:,} rays x {tr.n_steps:,} steps to {n_rec:,} receivers", limit_gb=case.get("max_memory_gb"))
     kw = bucketed_arrivals_kwargs(case["tracer"].arrivals_kwargs(), case["ranges_m"])
     return grid_arrivals(case["env"], case["source_depth_m"], case["ranges_m"], case["depths_m"], **kw)
 
@@ -72,9 +79,16 @@ def _main(args) -> int:
 
     from acoustix.io.bellhop import arrivals_to_records, write_arr, write_arrivals_json
     from acoustix.progress import stage
+    from acoustix.validation import check_output_file
 
+    check_output_file(args.json, "--json")
+    check_output_file(args.arr, "--arr")
     with stage(f"reading {args.input}"):
         case = load_case(args.input)
+    if args.max_memory is not None:
+        from acoustix.validation import check_finite_number
+
+        case["max_memory_gb"] = check_finite_number(args.max_memory, "--max-memory", gt=0)
     n_rx = len(case["ranges_m"]) * len(case["depths_m"])
     with stage(f"tracing {len(case['tracer'].launch_angles_rad)} rays to {n_rx} receivers "
                "(the first run on a machine also compiles the tracer)"):
