@@ -59,7 +59,7 @@ def thesis_loop(fan, delays, d_t, x_t):
 
 
 @pytest.fixture(scope="module")
-def small_fan(x64_module):
+def small_fan():
     from acoustix.environment.environment import isovelocity_waveguide
 
     env = isovelocity_waveguide(100.0, 1500.0)
@@ -89,7 +89,7 @@ def test_vectorised_search_equals_thesis_loop(small_fan):
 
 
 @pytest.fixture(scope="module")
-def thesis_fan(x64_module):
+def thesis_fan():
     from acoustix.environment.environment import isovelocity_waveguide
 
     env = isovelocity_waveguide(100.0, 1500.0)
@@ -150,7 +150,7 @@ def test_unsynchronised_search_recovers_position_and_emission_time(thesis_fan):
     assert not np.any(np.asarray(fix.ambiguous))
 
 
-def test_unsynchronised_mirror_case_returns_both(x64_module):
+def test_unsynchronised_mirror_case_returns_both():
     """Thesis fig. 7.5: transmitter at mid-depth, receiver at (r, z) and its mirror (r, 100 - z)
     explain the same delays; with the emission time unknown too, both come back."""
     from acoustix.environment.environment import isovelocity_waveguide
