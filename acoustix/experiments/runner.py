@@ -349,6 +349,8 @@ def _run_body(cfg, job, run_dir, resuming, t0, stages, source_text, progress, lo
         "n_points": len(points),
         "result": job_summary,
     }
+    # the job's headline keys (e.g. ``navigation``) also stand at the top, where they do not collide
+    summary.update({k: v for k, v in job_summary.items() if k not in summary and k != "points"} if isinstance(job_summary, dict) else {})
     atomic_write_json(run_dir / "summary.json", summary)
     stages["assemble_s"] = time.perf_counter() - t2
 

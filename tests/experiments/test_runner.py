@@ -65,6 +65,9 @@ def test_sweep_results_match_direct_evaluation(tmp_path):
         [(zs, c) for zs in ("30.0", "65.0") for c in ("1480.0", "1500.0", "1520.0")])]
     summary = json.loads((res.run_dir / "summary.json").read_text())
     assert summary["n_points"] == 6 and summary["sweep"]["source.depth_m"] == [30.0, 65.0]
+    # the job's headline keys stand at the top level too (not its per-point list, nor over the runner's own keys)
+    lifted = {k for k in summary["result"] if k not in ("points", "name", "description", "job", "config_hash", "sweep", "n_points")}
+    assert all(summary[k] == summary["result"][k] for k in lifted) and "points" not in summary
 
 
 def test_rerun_with_out_resumes_and_other_config_is_refused(tmp_path):
