@@ -18,33 +18,20 @@ import numpy as np
 
 
 def atomic_write_bytes(path: Path, data: bytes) -> None:
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-    try:
-        with os.fdopen(fd, "wb") as f:
-            f.write(data)
-            f.flush()
-            os.fsync(f.fileno())
-        _apply_umask(tmp)
-        os.replace(tmp, path)
-    except BaseException:
-        try:
-            os.unlink(tmp)
-        except FileNotFoundError:
-            pass
-        raise
+    with atomic_writer(path, binary=True) as f:
+        f.write(data)
 
 
 @contextlib.contextmanager
-def atomic_writer(path: Path):
-    """A text file handle whose contents replace ``path`` atomically when the block ends without an
-    error (temporary file in the same folder, fsync, rename); on an error the temporary is removed."""
+def atomic_writer(path: Path, *, binary: bool = False):
+    """A file handle (text, or bytes with ``binary``) whose contents replace ``path`` atomically when
+    the block ends without an error (temporary file in the same folder, fsync, rename); on an error
+    the temporary is removed."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
     try:
-        with os.fdopen(fd, "w", encoding="utf-8", newline="") as f:
+        with (os.fdopen(fd, "wb") if binary else os.fdopen(fd, "w", encoding="utf-8", newline="")) as f:
             yield f
             f.flush()
             os.fsync(f.fileno())
