@@ -397,19 +397,12 @@ def write_arr(path, frequency_hz: float, source_depth_m: float, depths_m, ranges
     grid). Per arrival: amplitude, phase (deg), delay (real, imag), launch and arrival angles (deg),
     surface and bottom bounces.
     """
+    from acoustix.io.bellhop_out import write_arr_ascii
+
     depths_m, ranges_m = np.asarray(depths_m, float), np.asarray(ranges_m, float)
     if len(receivers) != len(depths_m) * len(ranges_m):
         raise AcoustixError(f"{path}: .arr needs a rectilinear grid ({len(depths_m)} x {len(ranges_m)}), got {len(receivers)} receivers")
-    lines = ["'2D'", f"{frequency_hz:.6f}", f"1 {source_depth_m:.6f}",
-             f"{len(depths_m)} " + " ".join(f"{z:.6f}" for z in depths_m),
-             f"{len(ranges_m)} " + " ".join(f"{r:.6f}" for r in ranges_m)]
-    lines.append(str(max((len(r["arrivals"]) for r in receivers), default=0)))
-    for rec in receivers:
-        lines.append(str(len(rec["arrivals"])))
-        for a in rec["arrivals"]:
-            lines.append(f"{a['amplitude']:.8e} {np.degrees(a['phase_rad']):.6f} {a['delay_s']:.10e} 0.0 "
-                         f"{a['launch_angle_deg']:.6f} {a['arrival_angle_deg']:.6f} {a['n_surface']} {a['n_bottom']}")
-    Path(path).write_text("\n".join(lines) + "\n")
+    write_arr_ascii(path, frequency_hz, [source_depth_m], depths_m, ranges_m, [receivers])
 
 
 def read_arr(path) -> dict:
