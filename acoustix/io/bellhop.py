@@ -406,27 +406,9 @@ def write_arr(path, frequency_hz: float, source_depth_m: float, depths_m, ranges
 
 
 def read_arr(path) -> dict:
-    """Read a 2-D ASCII ``.arr`` (as written by :func:`write_arr` or Bellhop) into the JSON layout."""
-    toks = Path(path).read_text().split()
-    i = 0
-    if toks[0].strip("'") != "2D":
-        raise AcoustixError(f"{path}: expected a 2-D arrivals file starting with '2D'")
-    freq = float(toks[1])
-    nsd = int(toks[2])
-    sd = [float(t) for t in toks[3:3 + nsd]]
-    i = 3 + nsd
-    nrd = int(toks[i]); rd = [float(t) for t in toks[i + 1:i + 1 + nrd]]; i += 1 + nrd
-    nr = int(toks[i]); rr = [float(t) for t in toks[i + 1:i + 1 + nr]]; i += 1 + nr
-    i += 1  # max arrivals
-    recs = []
-    for z in rd:
-        for r in rr:
-            n = int(float(toks[i])); i += 1
-            arr = []
-            for _ in range(n):
-                v = toks[i:i + 8]; i += 8
-                arr.append(dict(delay_s=float(v[2]), amplitude=float(v[0]), phase_rad=float(np.radians(float(v[1]))),
-                                launch_angle_deg=float(v[4]), arrival_angle_deg=float(v[5]), n_surface=int(float(v[6])),
-                                n_bottom=int(float(v[7]))))
-            recs.append(dict(range_m=r, depth_m=z, arrivals=arr))
-    return dict(frequency_hz=freq, source_depth_m=sd[0], receivers=recs)
+    """Read a 2-D ``.arr`` (ASCII as written by :func:`write_arr` or Bellhop, or binary) into the JSON
+    layout, for its first source (:func:`acoustix.io.bellhop_out.read_arr_any` reads every source)."""
+    from acoustix.io.bellhop_out import read_arr_any
+
+    a = read_arr_any(path)
+    return dict(frequency_hz=a["frequency_hz"], source_depth_m=a["source_depths_m"][0], receivers=a["sources"][0])
