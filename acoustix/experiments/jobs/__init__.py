@@ -22,7 +22,7 @@ _JOB_MODULES = ("acoustix.experiments.jobs.arrivals", "acoustix.experiments.jobs
                 "acoustix.experiments.jobs.tl", "acoustix.experiments.jobs.self_calibration", "acoustix.experiments.jobs.navigate")
 _REGISTRY: dict[str, "Job"] = {}
 
-__all__ = ["Job", "PointResult", "get_job", "job_names", "per_config_cache", "register"]
+__all__ = ["Job", "PointResult", "figure_points", "get_job", "job_names", "per_config_cache", "point_label", "register"]
 
 
 @dataclass(frozen=True)
@@ -80,6 +80,18 @@ def per_config_cache(max_entries: int):
         return wrapper
 
     return decorate
+
+
+def point_label(values: dict, default: str = "(single point)") -> str:
+    """A sweep point's parameters as ``k=v, ...`` (``default`` for a run without a sweep)."""
+    return ", ".join(f"{k}={v}" for k, v in values.items()) or default
+
+
+def figure_points(points: list, run_dir, stem: str, max_points: int = 6):
+    """(point, path, title) of the first ``max_points`` points: ``<stem>.png`` for one point, else
+    ``<stem>_pNNN.png``; the title is the point's parameters (the config's name without a sweep)."""
+    for i, p in enumerate(points[:max_points]):
+        yield p, run_dir / (f"{stem}_p{i:03d}.png" if len(points) > 1 else f"{stem}.png"), point_label(p.values, p.config.name)
 
 
 def register(job: Job) -> Job:

@@ -17,7 +17,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from acoustix.experiments.jobs import Job, PointResult, register
+from acoustix.experiments.jobs import Job, PointResult, figure_points, point_label, register
 from acoustix.rays.image import image_arrivals
 
 
@@ -155,9 +155,7 @@ def _figures(cfg, points: list[PointResult], run_dir: Path) -> list[str]:
     if cfg.receivers.positions_m is not None:
         return []
     written = []
-    for i, p in enumerate(points[:6]):
-        path = run_dir / (f"delays_p{i:03d}.png" if len(points) > 1 else "delays.png")
-        title = ", ".join(f"{k}={v}" for k, v in p.values.items()) or cfg.name
+    for p, path, title in figure_points(points, run_dir, "delays"):
         plot_path_delay_maps(
             p.config.receivers.ranges_m.to_numpy(), p.config.receivers.depths_m.to_numpy(),
             np.where(p.arrays.get("valid", True), p.arrays["delay_s"], np.nan), p.arrays["n_surface"], p.arrays["n_bottom"], path, title=title,
@@ -169,7 +167,7 @@ def _figures(cfg, points: list[PointResult], run_dir: Path) -> list[str]:
 def _report(summary: dict) -> str:
     lines = []
     for p in summary["points"]:
-        params = ", ".join(f"{k}={v}" for k, v in p["parameters"].items()) or "(single point)"
+        params = point_label(p["parameters"])
         fa = p["first_arrival_s"]
         lines.append(
             f"  {params}: {p['n_receivers']} receivers x {p['n_paths_per_receiver']} eigenrays; "

@@ -26,7 +26,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from acoustix.errors import ConfigError
-from acoustix.experiments.jobs import Job, PointResult, register
+from acoustix.experiments.jobs import Job, PointResult, point_label, register
 
 SETTLE_S = 300.0  # RMSEs and NEES are taken after the first 5 minutes
 
@@ -223,7 +223,7 @@ def _report(summary: dict) -> str:
     for p in summary["points"]:
         n = p["navigation"]
         f, d = n["filter"], n["dead_reckoning"]
-        params = ", ".join(f"{k}={v}" for k, v in p["parameters"].items()) or "(single point)"
+        params = point_label(p["parameters"])
         lines.append(
             f"  {params}: {n['monte_carlo']} runs of {n['mission_s'] / 60:.1f} min; filter horizontal RMSE {f['horizontal_rmse_m']:.3f} m, "
             f"depth RMSE {f['depth_rmse_m']:.3f} m, final {f['final_horizontal_error_m']:.2f} m; dead reckoning final "

@@ -13,7 +13,7 @@ from pathlib import Path
 
 import numpy as np
 
-from acoustix.experiments.jobs import Job, PointResult, per_config_cache, register
+from acoustix.experiments.jobs import Job, PointResult, figure_points, per_config_cache, point_label, register
 
 
 @per_config_cache(max_entries=4)
@@ -79,13 +79,11 @@ def _figures(cfg, points: list[PointResult], run_dir: Path) -> list[str]:
     from acoustix.plotting.tl import plot_tl
 
     written = []
-    for i, p in enumerate(points[:6]):
+    for p, path, title in figure_points(points, run_dir, "tl"):
         c = p.config
         nz, nr = len(c.receivers.depths_m), len(c.receivers.ranges_m)
         field = SimpleNamespace(tl_db=p.arrays["tl_db"].reshape(nz, nr), depths_m=c.receivers.depths_m.to_numpy(),
                                 ranges_m=c.receivers.ranges_m.to_numpy())
-        path = run_dir / (f"tl_p{i:03d}.png" if len(points) > 1 else "tl.png")
-        title = ", ".join(f"{k}={v}" for k, v in p.values.items()) or c.name
         plot_tl(field, env=build.environment(c), path=path, title=f"TL: {title}")
         written.append(str(path))
     return written
@@ -94,7 +92,7 @@ def _figures(cfg, points: list[PointResult], run_dir: Path) -> list[str]:
 def _report(summary: dict) -> str:
     lines = []
     for p in summary["points"]:
-        params = ", ".join(f"{k}={v}" for k, v in p["parameters"].items()) or "(single point)"
+        params = point_label(p["parameters"])
         t = p["tl_db"]
         span = f"TL {t['min']:.1f}..{t['max']:.1f} dB (median {t['median']:.1f})" if t["min"] is not None else "no field"
         lines.append(f"  {params}: {p['n_receivers']} receivers, {span}")
