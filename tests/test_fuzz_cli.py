@@ -201,6 +201,8 @@ def test_fuzz_every_entry_point(tmp_path, capsys, monkeypatch):
         "config": _config_cases(rng), "axis": _axis_cases(rng), "env": _env_cases(rng, tmp_path), "json": _json_cases(rng, tmp_path),
         "wav": _wav_cases(rng, tmp_path), "flags": _flag_cases(rng, tmp_path),
     }
+    if not (reference_dir() / "bellhop" / "iso_rays.env").exists():
+        del gens["env"]  # the .env cases mutate a reference file; without the reference data the rest still run
     counts = dict.fromkeys(gens, 0)
     start = time.perf_counter()
     n = 0

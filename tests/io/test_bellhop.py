@@ -46,7 +46,10 @@ def test_unsupported_option_names_it_and_the_line(tmp_path):
 
 
 def test_bty_file_is_read(tmp_path):
-    text = (reference_dir() / "bellhop" / "iso_A_2001_step1.env").read_text()
+    src = reference_dir() / "bellhop" / "iso_A_2001_step1.env"
+    if not src.exists():
+        pytest.skip(f"Bellhop reference data not found at {src} (set ACOUSTIX_REFERENCE_DIR)")
+    text = src.read_text()
     env = tmp_path / "slope.env"
     env.write_text(text.replace("'A' 0.0", "'A*' 0.0"))
     (tmp_path / "slope.bty").write_text("'L'\n3\n0.0 100.0\n0.1 95.0\n0.3 120.0\n")
