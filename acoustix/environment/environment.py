@@ -57,9 +57,6 @@ def sound_speed_extremes(env: Environment, n_depths: int = 256) -> tuple[float, 
     import numpy as np
 
     depth_max = float(np.max(np.asarray(env.bathymetry.depth_m)))
-    c = np.asarray(_sound_speed_at(env.ssp, np.linspace(0.0, depth_max, n_depths)))
+    c = np.asarray(_ssp.sound_speed(env.ssp, np.linspace(0.0, depth_max, n_depths)))  # jitted: one program per shape
     return float(c.min()), float(c.max())
 
-
-# one compiled program per shape (eagerly, each of a profile's operations would compile on its own)
-_sound_speed_at = jax.jit(_ssp.sound_speed)

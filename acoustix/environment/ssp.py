@@ -20,6 +20,7 @@ end segments.
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from functools import partial
 
 import jax
 import jax.numpy as jnp
@@ -182,6 +183,23 @@ def _spline_slopes(h, delta):
     return jnp.linalg.solve(a, rhs)
 
 
+@partial(jax.jit, static_argnames="kind")
+def _table_coefficients(depth_m, sound_speed_m_s, kind: str):
+    """(node depths [n], cubic coefficients [n-1, 4]) of a table, in the precision of JAX's floats.
+    One compiled program per table size and kind: run eagerly, each operation would compile (and, in
+    a new process, load from the cache) on its own."""
+    c = jnp.asarray(sound_speed_m_s, dtype=jnp.result_type(float))
+    z = jnp.asarray(depth_m, dtype=c.dtype)
+    h = z[1:] - z[:-1]
+    delta = (c[1:] - c[:-1]) / h
+    if kind == "c-linear":
+        return z, jnp.stack([c[:-1], delta, jnp.zeros_like(delta), jnp.zeros_like(delta)], axis=-1)
+    m = _pchip_slopes(h, delta) if kind == "pchip" else _spline_slopes(h, delta)
+    a2 = (3.0 * delta - 2.0 * m[:-1] - m[1:]) / h
+    a3 = (m[:-1] + m[1:] - 2.0 * delta) / h**2
+    return z, jnp.stack([c[:-1], m[:-1], a2, a3], axis=-1)
+
+
 def tabulated(depth_m, sound_speed_m_s, kind: str = "c-linear") -> SoundSpeedProfile:
     """A tabulated profile (Bellhop SSP options C, P, S: ``"c-linear"``, ``"pchip"``, ``"spline"``).
 
@@ -197,19 +215,9 @@ def tabulated(depth_m, sound_speed_m_s, kind: str = "c-linear") -> SoundSpeedPro
         raise AcoustixError(f"sound-speed table: expected at least 2 depths, got {z_np.size}")
     if np.any(np.diff(z_np) <= 0):
         raise AcoustixError(f"sound-speed table: depths must increase strictly, got {z_np.tolist()}")
-    c = jnp.asarray(sound_speed_m_s, dtype=jnp.result_type(float))
-    if c.shape != z_np.shape:
-        raise AcoustixError(f"sound-speed table: {z_np.size} depths but {c.shape} speeds")
-    z = jnp.asarray(z_np, dtype=c.dtype)
-    h = z[1:] - z[:-1]
-    delta = (c[1:] - c[:-1]) / h
-    if kind == "c-linear":
-        coef = jnp.stack([c[:-1], delta, jnp.zeros_like(delta), jnp.zeros_like(delta)], axis=-1)
-    else:
-        m = _pchip_slopes(h, delta) if kind == "pchip" else _spline_slopes(h, delta)
-        a2 = (3.0 * delta - 2.0 * m[:-1] - m[1:]) / h
-        a3 = (m[:-1] + m[1:] - 2.0 * delta) / h**2
-        coef = jnp.stack([c[:-1], m[:-1], a2, a3], axis=-1)
+    if np.shape(sound_speed_m_s) != z_np.shape:
+        raise AcoustixError(f"sound-speed table: {z_np.size} depths but {np.shape(sound_speed_m_s)} speeds")
+    z, coef = _table_coefficients(z_np, sound_speed_m_s, kind)
     # Lookup cells of half the shortest segment hold at most one node, so one comparison fixes the index.
     cell = float(np.min(np.diff(z_np))) / 2.0
     cells = (z_np[-1] - z_np[0]) / cell
@@ -220,7 +228,7 @@ def tabulated(depth_m, sound_speed_m_s, kind: str = "c-linear") -> SoundSpeedPro
     n_cells = int(np.ceil(cells)) + 2
     starts = z_np[0] + cell * np.arange(n_cells)
     lookup = np.clip(np.searchsorted(z_np, starts, side="right") - 1, 0, z_np.size - 2)
-    return SoundSpeedProfile(z, coef, jnp.asarray(lookup, dtype=jnp.int32), jnp.zeros(4, c.dtype), kind, cell, float(z_np[0]))
+    return SoundSpeedProfile(z, coef, jnp.asarray(lookup, dtype=jnp.int32), jnp.asarray(np.zeros(4, z.dtype)), kind, cell, float(z_np[0]))
 
 
 def munk(axis_depth_m=1300.0, scale_depth_m=1300.0, c_axis_m_s=1500.0, epsilon=0.00737) -> SoundSpeedProfile:
@@ -302,6 +310,10 @@ def evaluate(ssp: SoundSpeedProfile, depth_m, segment=None):
     return c, cz, czz
 
 
+@jax.jit
 def sound_speed(ssp: SoundSpeedProfile, depth_m):
-    """c [m/s] at ``depth_m`` (any shape)."""
+    """c [m/s] at ``depth_m`` (any shape).
+
+    Jit-compiled, so a host-side call (step budgets, thresholds) is one program per shape rather than
+    one per operation; inside a traced function it is inlined like the rest."""
     return evaluate(ssp, depth_m)[0]
