@@ -22,6 +22,13 @@ write to lets them run code as you: keep it private (it is created with mode 070
 Nothing here imports JAX unless JAX is already imported: before that, the settings go into the
 ``JAX_*`` environment variables that JAX reads when it is first imported (they are inherited by worker
 processes, e.g. a local Dask cluster, too).
+
+JAX's cache saves the XLA compile, but every new process still traces the Python function to a jaxpr
+and lowers it to StableHLO (and hashes that) before it can look the executable up: for the ray tracer
+that is a large part of a warm process's overhead. :func:`persistent_jit` is ``jax.jit`` that keeps
+the compiled executable under its own key in ``<cache folder>/programs/`` (the acoustix code, the
+JAX version, the machine, the function, its argument shapes/dtypes and its static arguments), so a
+later process loads it and calls it without tracing, lowering or hashing anything.
 """
 
 from __future__ import annotations
@@ -32,7 +39,7 @@ import warnings
 from pathlib import Path
 
 __all__ = ["CACHE_DIR_ENV", "MIN_COMPILE_ENV", "DISABLE_VALUES", "MIN_COMPILE_TIME_S", "cache_dir", "default_cache_dir",
-           "enable_compilation_cache", "disable_compilation_cache"]
+           "enable_compilation_cache", "disable_compilation_cache", "persistent_jit", "programs_dir"]
 
 CACHE_DIR_ENV = "ACOUSTIX_CACHE_DIR"
 MIN_COMPILE_ENV = "ACOUSTIX_CACHE_MIN_COMPILE_S"
@@ -130,3 +137,286 @@ def _update_jax(settings: dict) -> None:
         cc.reset_cache()  # JAX opens its cache once; forget the old folder so the new one is used
     for key, value in settings.items():
         jax.config.update(key, value)
+
+
+# ---------------------------------------------------------------------------------------------
+# persistent_jit: executables under acoustix's own key, loaded without tracing or lowering
+
+_FORMAT = "1"  # bump when the key or file layout changes
+_SUFFIX = ".xla"
+
+
+def programs_dir() -> Path | None:
+    """Where :func:`persistent_jit` keeps compiled programs: ``programs/`` in the compilation cache
+    folder in use (None while the compilation cache is off, and then nothing is stored)."""
+    if "jax" not in sys.modules:
+        return None
+    import jax
+
+    folder = jax.config.jax_compilation_cache_dir
+    return Path(folder) / "programs" if folder else None
+
+
+_CODE_HASH: list[str] = []
+
+
+def _code_fingerprint() -> str:
+    """A hash of the acoustix sources (every .py file of the package), computed once per process: a
+    stored program is used only by the code that produced it, released or not (~15 ms)."""
+    if not _CODE_HASH:
+        import hashlib
+
+        root = Path(__file__).resolve().parent
+        h = hashlib.sha256()
+        for path in sorted(root.rglob("*.py")):
+            h.update(path.relative_to(root).as_posix().encode())
+            h.update(path.read_bytes())
+        _CODE_HASH.append(h.hexdigest())
+    return _CODE_HASH[0]
+
+
+def _source_hash(fun) -> str:
+    """A hash of the file that defines ``fun`` (for functions outside acoustix; acoustix's own code is
+    covered by :func:`_code_fingerprint`), or of its bytecode when there is no file."""
+    import hashlib
+    import inspect
+
+    try:
+        return hashlib.sha256(Path(inspect.getsourcefile(fun) or "").read_bytes()).hexdigest()
+    except (OSError, TypeError):
+        code = getattr(fun, "__code__", None)
+        return hashlib.sha256(repr((code.co_code, code.co_consts, code.co_names)).encode() if code else b"").hexdigest()
+
+
+def _machine() -> str:
+    """The CPU model and feature flags (an executable holds machine code for this CPU), once per process."""
+    if not _MACHINE:
+        import platform
+
+        text = platform.machine() + platform.processor()
+        try:
+            with open("/proc/cpuinfo", encoding="utf-8", errors="replace") as f:
+                text += next((line for line in f if line.startswith(("flags", "Features"))), "")
+        except OSError:
+            pass
+        _MACHINE.append(text)
+    return _MACHINE[0]
+
+
+_MACHINE: list[str] = []
+
+
+def persistent_jit(fun=None, *, static_argnames: tuple[str, ...] | str = ()):
+    """``jax.jit(fun, static_argnames=...)`` whose compiled programs persist across processes.
+
+    Called from host code (no argument is a tracer) with the compilation cache on
+    (:func:`enable_compilation_cache`), the program for these argument shapes, dtypes and static
+    values is compiled once and its executable written to :func:`programs_dir`; a later process
+    reads it back and calls it, skipping the Python tracing, the lowering to StableHLO and JAX's
+    cache lookup. The results are those of ``jax.jit(fun)`` (the same program, compiled once).
+    Called inside a trace (``jit``, ``grad``, ``vmap``), with the cache off, or for a program whose
+    executable cannot be serialized, it is plain ``jax.jit``. The jitted function's own methods
+    (``lower``, ``trace``, ``_cache_size``, ...) are available on the result.
+
+    The key: the acoustix sources (a hash of the package's files), the acoustix, JAX and jaxlib
+    versions, the backend, its platform version, device kind and count, the CPU's feature flags,
+    ``$XLA_FLAGS``, ``jax_enable_x64`` and the default matmul precision, the function's module and
+    name and the contents of the file defining it, the argument tree (with its static fields), every
+    argument leaf's shape, dtype and weak type, and the static arguments' ``repr``. So a function
+    whose code lives outside acoustix and outside its own file (a helper module you edit) can be
+    served a stale program: use plain ``jax.jit`` for such code, or clear the folder. A static value or tree whose ``repr`` is elided
+    (``...``) or holds a memory address is not stored (its ``repr`` would not identify it). An
+    unreadable or corrupt file gives a RuntimeWarning, is removed, and the program is compiled again.
+    A file holds pickled tree structures and machine code: as with JAX's own cache, a folder others
+    can write lets them run code as you; keep it private (it is created with mode 0700).
+
+    Usable as a decorator: ``@persistent_jit`` or ``@partial(persistent_jit, static_argnames=("n",))``.
+    """
+    if fun is None:
+        return lambda f: persistent_jit(f, static_argnames=static_argnames)
+    return _PersistentJit(fun, (static_argnames,) if isinstance(static_argnames, str) else tuple(static_argnames))
+
+
+class _PersistentJit:
+    def __init__(self, fun, static_argnames: tuple[str, ...]):
+        import functools
+        import inspect
+
+        import jax
+
+        self._jitted = jax.jit(fun, static_argnames=static_argnames)
+        self._static = frozenset(static_argnames)
+        self._signature = inspect.signature(fun)
+        self._name = f"{fun.__module__}.{fun.__qualname__}"
+        self._source = _source_hash(fun)
+        self._programs: dict[str, tuple] = {}  # key -> (compiled call over the leaves, output tree), this process
+        self._plain: set[str] = set()  # keys that are not stored: plain jit
+        functools.update_wrapper(self, fun)
+
+    def __getattr__(self, name):  # lower, trace, eval_shape, ...
+        return getattr(self._jitted, name)
+
+    def _cache_size(self) -> int:
+        """Programs compiled or loaded in this process (stored ones plus plain-jit ones)."""
+        return len(self._programs) + self._jitted._cache_size()
+
+    def __call__(self, *args, **kwargs):
+        folder = programs_dir()
+        if folder is None:
+            return self._jitted(*args, **kwargs)
+        import jax
+
+        bound = self._signature.bind(*args, **kwargs)
+        bound.apply_defaults()
+        static = {k: v for k, v in bound.arguments.items() if k in self._static}
+        pos, kw = [], {}  # the dynamic arguments, in one canonical form
+        for name, value in bound.arguments.items():
+            kind = self._signature.parameters[name].kind
+            if name in self._static:
+                continue
+            if kind is kind.VAR_POSITIONAL:
+                pos.extend(value)
+            elif kind is kind.VAR_KEYWORD:
+                kw.update(value)
+            elif kind is kind.KEYWORD_ONLY:
+                kw[name] = value
+            else:
+                pos.append(value)
+        leaves, tree = jax.tree_util.tree_flatten((tuple(pos), kw))
+        if any(isinstance(x, jax.core.Tracer) for x in leaves):
+            return self._jitted(*args, **kwargs)
+        key = self._key(tree, leaves, static)
+        if key is None or key in self._plain:
+            return self._jitted(*args, **kwargs)
+        program = self._programs.get(key)
+        if program is None:
+            program = self._load_or_compile(folder, key, tree, leaves, static)
+            if program is None:
+                self._plain.add(key)
+                return self._jitted(*args, **kwargs)
+            self._programs[key] = program
+        call, out_tree = program
+        return jax.tree_util.tree_unflatten(out_tree, call(*leaves))
+
+    def _key(self, tree, leaves, static) -> str | None:
+        import hashlib
+
+        import jax
+        import jaxlib
+        import numpy as np
+
+        from acoustix._version import __version__
+
+        texts = [str(tree), repr(sorted(static.items()))]
+        if any("..." in t or " at 0x" in t for t in texts):
+            return None
+        avals = []
+        for x in leaves:
+            aval = jax.typeof(x)
+            avals.append(f"{aval.shape}:{np.dtype(aval.dtype).str}:{getattr(aval, 'weak_type', False)}")
+        device = jax.local_devices()[0]
+        parts = [_FORMAT, __version__, _code_fingerprint(), jax.__version__, jaxlib.__version__, _machine(),
+                 device.platform, device.client.platform_version, device.device_kind, str(jax.local_device_count()),
+                 os.environ.get("XLA_FLAGS", ""), str(jax.config.jax_enable_x64), str(jax.config.jax_default_matmul_precision),
+                 self._name, self._source, *texts, *avals]
+        return hashlib.sha256("\0".join(parts).encode()).hexdigest()[:40]
+
+    def _plain_leaves(self, tree, static):
+        """The plain-jit function over argument leaves, returning the result's leaves."""
+        import jax
+
+        def call(*xs):
+            pos, kw = jax.tree_util.tree_unflatten(tree, xs)
+            return jax.tree_util.tree_leaves(self._jitted(*pos, **kw, **static))
+
+        return call
+
+    def _load_or_compile(self, folder: Path, key: str, tree, leaves, static):
+        """(compiled call over the argument leaves, output tree) for ``key``: loaded from its file, or
+        compiled now (and stored); None if the executable cannot be serialized."""
+        import pickle
+        import zlib
+
+        import jax
+        from jax.experimental import serialize_executable as se
+
+        path = folder / f"{self.__name__}-{key}{_SUFFIX}"
+        if path.is_file():
+            try:
+                data = path.read_bytes()
+                if not data.startswith(_MAGIC):
+                    raise ValueError("not an acoustix stored program")
+                in_tree, out_tree, compiled_in, compiled_out, payload = pickle.loads(zlib.decompress(data[len(_MAGIC):]))
+                if in_tree != tree:
+                    raise ValueError("its argument tree differs from the call's")
+                return _Checked(se.deserialize_and_load(payload, compiled_in, compiled_out), path, self._plain_leaves(tree, static)), out_tree
+            except Exception as exc:  # noqa: BLE001 - a damaged or foreign file: warn, remove, compile again
+                warnings.warn(f"acoustix: stored program {path} is unreadable ({type(exc).__name__}: {exc}); "
+                              "removing it and compiling the program again", RuntimeWarning, stacklevel=3)
+                path.unlink(missing_ok=True)
+        trees = []
+
+        def flat(*xs):  # the program over the argument leaves, returning the result's leaves
+            pos, kw = jax.tree_util.tree_unflatten(tree, xs)
+            out_leaves, out_tree = jax.tree_util.tree_flatten(self._jitted(*pos, **kw, **static))
+            trees.append(out_tree)
+            return out_leaves
+
+        try:
+            compiled = _compile_fresh(jax.jit(flat).lower(*leaves))
+            payload, compiled_in, compiled_out = se.serialize(compiled)
+            data = _MAGIC + zlib.compress(pickle.dumps((tree, trees[-1], compiled_in, compiled_out, payload)), 1)
+        except Exception:  # noqa: BLE001 - not serializable (e.g. captured constants, host callbacks): plain jit
+            return None
+        try:
+            folder.mkdir(parents=True, exist_ok=True, mode=0o700)
+            tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
+            tmp.write_bytes(data)
+            os.replace(tmp, path)  # atomic: a concurrent reader sees the whole file or none
+        except OSError as exc:
+            warnings.warn(f"acoustix: cannot store the compiled program in {folder} ({exc.strerror or exc}); "
+                          "later processes will compile it again", RuntimeWarning, stacklevel=3)
+        return compiled, trees[-1]
+
+
+def _compile_fresh(lowered):
+    """``lowered.compile()`` by XLA itself, never loaded from JAX's cache: an XLA:CPU executable that
+    was loaded from JAX's cache serializes incompletely (a later load fails with "Function ...
+    not found"), so what is stored must come from a real compile."""
+    import jax
+    from jax.experimental.compilation_cache import compilation_cache as cc
+
+    if not jax.config.jax_enable_compilation_cache:
+        return lowered.compile()
+    cc.reset_cache()  # JAX decides once per process whether its cache is used: ask it again, with the cache off
+    jax.config.update("jax_enable_compilation_cache", False)
+    try:
+        return lowered.compile()
+    finally:
+        jax.config.update("jax_enable_compilation_cache", True)
+        cc.reset_cache()
+
+
+class _Checked:
+    """A loaded executable whose first call is checked: if it fails, the file is removed (with a
+    warning) and the call is made by plain jit instead, from then on."""
+
+    def __init__(self, compiled, path: Path, plain):
+        self._compiled, self._path, self._plain, self._ok = compiled, path, plain, False
+
+    def __call__(self, *leaves):
+        if self._ok:
+            return self._compiled(*leaves)
+        try:
+            out = self._compiled(*leaves)
+        except Exception as exc:  # noqa: BLE001 - a stored executable that does not run: recompute
+            warnings.warn(f"acoustix: stored program {self._path} failed to run ({type(exc).__name__}: {exc}); "
+                          "removing it and compiling the program again", RuntimeWarning, stacklevel=3)
+            self._path.unlink(missing_ok=True)
+            self._compiled, self._ok = self._plain, True
+            return self._plain(*leaves)
+        self._ok = True
+        return out
+
+
+_MAGIC = b"acoustix-program-" + _FORMAT.encode() + b"\n"
