@@ -261,15 +261,41 @@ class _PersistentJit:
         return len(self._programs) + self._jitted._cache_size()
 
     def __call__(self, *args, **kwargs):
-        folder = programs_dir()
-        if folder is None:
+        program = self._program(args, kwargs)
+        if program is None:
             return self._jitted(*args, **kwargs)
         import jax
 
-        bound = self._signature.bind(*args, **kwargs)
+        call, out_tree, leaves = program
+        return jax.tree_util.tree_unflatten(out_tree, call(*leaves))
+
+    def compile(self, *args, **kwargs):
+        """The program for these arguments (arrays, or ``jax.ShapeDtypeStruct`` for their shapes),
+        compiled or loaded now: ``jitted.lower(*args, **kwargs).compile()``, stored like a call. The
+        result is called with the dynamic arguments (static ones left out), like JAX's ``Compiled``."""
+        program = self._program(args, kwargs)
+        if program is None:
+            return self._jitted.lower(*args, **kwargs).compile()
+        import jax
+
+        call, out_tree, _ = program
+
+        def run(*a, **k):
+            return jax.tree_util.tree_unflatten(out_tree, call(*self._dynamic(a, k, static_given=False)[0]))
+
+        return run
+
+    def _dynamic(self, args, kwargs, static_given: bool = True):
+        """(argument leaves, their tree, the static arguments) of a call, in one canonical form."""
+        import jax
+
+        if static_given:
+            bound = self._signature.bind(*args, **kwargs)
+        else:  # a Compiled-style call: the dynamic arguments only
+            bound = self._signature.bind_partial(*args, **kwargs)
         bound.apply_defaults()
         static = {k: v for k, v in bound.arguments.items() if k in self._static}
-        pos, kw = [], {}  # the dynamic arguments, in one canonical form
+        pos, kw = [], {}
         for name, value in bound.arguments.items():
             kind = self._signature.parameters[name].kind
             if name in self._static:
@@ -283,20 +309,30 @@ class _PersistentJit:
             else:
                 pos.append(value)
         leaves, tree = jax.tree_util.tree_flatten((tuple(pos), kw))
+        return leaves, tree, static
+
+    def _program(self, args, kwargs):
+        """(call over the argument leaves, output tree, the leaves) from this process, the folder or a
+        compile; None where plain jit is used (cache off, traced arguments, not storable)."""
+        folder = programs_dir()
+        if folder is None:
+            return None
+        import jax
+
+        leaves, tree, static = self._dynamic(args, kwargs)
         if any(isinstance(x, jax.core.Tracer) for x in leaves):
-            return self._jitted(*args, **kwargs)
+            return None
         key = self._key(tree, leaves, static)
         if key is None or key in self._plain:
-            return self._jitted(*args, **kwargs)
+            return None
         program = self._programs.get(key)
         if program is None:
             program = self._load_or_compile(folder, key, tree, leaves, static)
             if program is None:
                 self._plain.add(key)
-                return self._jitted(*args, **kwargs)
+                return None
             self._programs[key] = program
-        call, out_tree = program
-        return jax.tree_util.tree_unflatten(out_tree, call(*leaves))
+        return program[0], program[1], leaves
 
     def _key(self, tree, leaves, static) -> str | None:
         import hashlib
@@ -312,7 +348,7 @@ class _PersistentJit:
             return None
         avals = []
         for x in leaves:
-            aval = jax.typeof(x)
+            aval = x if isinstance(x, jax.ShapeDtypeStruct) else jax.typeof(x)
             avals.append(f"{aval.shape}:{np.dtype(aval.dtype).str}:{getattr(aval, 'weak_type', False)}")
         device = jax.local_devices()[0]
         parts = [_FORMAT, __version__, _code_fingerprint(), jax.__version__, jaxlib.__version__, _machine(),
@@ -353,7 +389,7 @@ class _PersistentJit:
             except Exception as exc:  # noqa: BLE001 - a damaged or foreign file: warn, remove, compile again
                 warnings.warn(f"acoustix: stored program {path} is unreadable ({type(exc).__name__}: {exc}); "
                               "removing it and compiling the program again", RuntimeWarning, stacklevel=3)
-                path.unlink(missing_ok=True)
+                _replace(path)
         trees = []
 
         def flat(*xs):  # the program over the argument leaves, returning the result's leaves
@@ -362,8 +398,17 @@ class _PersistentJit:
             trees.append(out_tree)
             return out_leaves
 
+        # Named by the key, so JAX's own cache holds this module only if this key was compiled before;
+        # an executable loaded from JAX's cache serializes incompletely (see _compile_fresh).
+        flat.__name__ = flat.__qualname__ = f"{self.__name__}_{key[:16]}"
         try:
-            compiled = _compile_fresh(jax.jit(flat).lower(*leaves))
+            lowered = jax.jit(flat).lower(*leaves)
+            marker = path.with_name(path.name + _FRESH)
+            if marker.exists():  # its file was damaged: JAX's cache may hold the module, compile without it
+                compiled = _compile_fresh(lowered)
+                marker.unlink(missing_ok=True)
+            else:
+                compiled = lowered.compile()
             payload, compiled_in, compiled_out = se.serialize(compiled)
             data = _MAGIC + zlib.compress(pickle.dumps((tree, trees[-1], compiled_in, compiled_out, payload)), 1)
         except Exception:  # noqa: BLE001 - not serializable (e.g. captured constants, host callbacks): plain jit
@@ -379,10 +424,24 @@ class _PersistentJit:
         return compiled, trees[-1]
 
 
+_FRESH = ".fresh"
+
+
+def _replace(path: Path) -> None:
+    """Remove a stored program that cannot be used, and mark it to be compiled without JAX's cache."""
+    path.unlink(missing_ok=True)
+    try:
+        path.with_name(path.name + _FRESH).touch()
+    except OSError:
+        pass
+
+
 def _compile_fresh(lowered):
     """``lowered.compile()`` by XLA itself, never loaded from JAX's cache: an XLA:CPU executable that
     was loaded from JAX's cache serializes incompletely (a later load fails with "Function ...
-    not found"), so what is stored must come from a real compile."""
+    not found"), so what is stored must come from a real compile. JAX's cache is off meanwhile for
+    the whole process (JAX has no per-compile switch); this runs only after a stored file was
+    damaged."""
     import jax
     from jax.experimental.compilation_cache import compilation_cache as cc
 
@@ -412,7 +471,7 @@ class _Checked:
         except Exception as exc:  # noqa: BLE001 - a stored executable that does not run: recompute
             warnings.warn(f"acoustix: stored program {self._path} failed to run ({type(exc).__name__}: {exc}); "
                           "removing it and compiling the program again", RuntimeWarning, stacklevel=3)
-            self._path.unlink(missing_ok=True)
+            _replace(self._path)
             self._compiled, self._ok = self._plain, True
             return self._plain(*leaves)
         self._ok = True

@@ -99,6 +99,9 @@ def test_traced_calls_and_a_disabled_cache_are_plain_jit(tmp_path):
                            jax.vmap(lambda v: ref(x, v, k=2))(jnp.stack([w, 2 * w])), rtol=1e-6)
         assert len(list((tmp_path / "c" / "programs").iterdir())) == 1
         assert g._cache_size() >= 1 and g.__name__ == "_g" and g.lower(x, w, k=3) is not None
+        # ahead of time, from shapes: the same stored program, called with the dynamic arguments
+        c = g.compile(jax.ShapeDtypeStruct(x.shape, x.dtype), jax.ShapeDtypeStruct((), w.dtype, weak_type=True), k=3)
+        assert np.array_equal(c(x, w), ref(x, w, k=3))
     finally:
         cache.enable_compilation_cache(os.environ.get(cache.CACHE_DIR_ENV) or None)
     cache.disable_compilation_cache()

@@ -21,7 +21,7 @@ import numpy as np
 from acoustix.errors import AcoustixError
 from acoustix.experiments import build
 
-__all__ = ["compile_and_run", "localise_delays"]
+__all__ = ["compile_and_run", "localise_delays", "stored_program"]
 
 
 def _validate(delays_s, unsynchronised: bool, where: str) -> np.ndarray:
@@ -124,7 +124,7 @@ def localise_delays(cfg, delays_s, *, method: str = "gradient", unsynchronised: 
                 shape = (box.n_range * box.n_depth, model.n_paths)
                 spec = (jax.ShapeDtypeStruct(shape, obs.dtype), jax.ShapeDtypeStruct(shape, jnp.bool_))
                 t0 = time.perf_counter()
-                compiled = gr.localise_one_jit.lower(model, box, st, obs, mask, spec).compile()
+                compiled = stored_program(gr.localise_one_jit).compile(model, box, st, obs, mask, spec)
                 compile_s = time.perf_counter() - t0
                 grid_pred, extra["coarse_grid_s"] = pending.result()
             t1 = time.perf_counter()
@@ -204,8 +204,23 @@ def localise_delays(cfg, delays_s, *, method: str = "gradient", unsynchronised: 
     return out
 
 
+_STORED: dict = {}
+
+
+def stored_program(jitted, static_argnames: tuple[str, ...] = ()):
+    """``jitted`` (a ``jax.jit`` function) as :func:`acoustix.cache.persistent_jit`, made once per
+    function: a later process loads its compiled program instead of tracing and compiling it."""
+    from acoustix.cache import persistent_jit
+
+    key = (jitted, static_argnames)
+    if key not in _STORED:
+        _STORED[key] = persistent_jit(getattr(jitted, "__wrapped__", jitted), static_argnames=static_argnames)
+    return _STORED[key]
+
+
 def compile_and_run(jitted, *args, **static):
-    """Compile ``jitted`` for ``args`` ahead of time, then time the call alone.
+    """Compile ``jitted`` for ``args`` ahead of time (or load the program a previous process stored:
+    :func:`stored_program`), then time the call alone.
 
     Returns:
         (compile_s, runtime_s, result).
@@ -213,7 +228,7 @@ def compile_and_run(jitted, *args, **static):
     import jax
 
     t0 = time.perf_counter()
-    compiled = jitted.lower(*args, **static).compile()
+    compiled = stored_program(jitted, tuple(static)).compile(*args, **static)
     t1 = time.perf_counter()
     out = jax.block_until_ready(compiled(*args))
     return t1 - t0, time.perf_counter() - t1, out
