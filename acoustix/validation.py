@@ -20,6 +20,7 @@ Bounds chosen here (the issue is silent on exact numbers):
 from __future__ import annotations
 
 import math
+from contextlib import contextmanager
 from pathlib import PurePath
 
 import numpy as np
@@ -30,6 +31,7 @@ __all__ = [
     "SOUND_SPEED_BOUNDS_M_S",
     "MAX_VECTOR_VALUES",
     "check_run_name",
+    "read_errors",
     "load_json",
     "check_count",
     "check_finite_number",
@@ -72,6 +74,23 @@ def check_run_name(name: str, file: str | None = None, key: str = "name") -> str
     return name
 
 
+@contextmanager
+def read_errors(path, expected: str):
+    """Inside it, reading ``path`` fails with a one-line AcoustixError naming the file: missing, a
+    folder, not UTF-8 text, or another OS error. ``expected`` names what the file should be
+    (``"a WAV file"``)."""
+    try:
+        yield
+    except FileNotFoundError:
+        raise AcoustixError(f"{path}: no such file") from None
+    except IsADirectoryError:
+        raise AcoustixError(f"{path}: is a directory, expected {expected}") from None
+    except UnicodeDecodeError as exc:
+        raise AcoustixError(f"{path}: not UTF-8 text ({exc.reason} at byte {exc.start}); expected {expected}") from None
+    except OSError as exc:
+        raise AcoustixError(f"{path}: cannot read: {exc.strerror}") from None
+
+
 def load_json(path, what: str = "JSON"):
     """Parse a JSON file strictly: a clear error for a missing file, a folder, bytes that are not
     UTF-8, a syntax error, NaN/Infinity tokens, integers too long to convert, or nesting deeper
@@ -80,16 +99,8 @@ def load_json(path, what: str = "JSON"):
     from pathlib import Path
 
     p = Path(path)
-    try:
+    with read_errors(p, f"a {what} file"):
         text = p.read_text(encoding="utf-8")
-    except FileNotFoundError:
-        raise AcoustixError(f"{p}: no such file") from None
-    except IsADirectoryError:
-        raise AcoustixError(f"{p}: is a directory, expected a {what} file") from None
-    except UnicodeDecodeError as exc:
-        raise AcoustixError(f"{p}: not UTF-8 text ({exc.reason} at byte {exc.start}); expected a {what} file") from None
-    except OSError as exc:
-        raise AcoustixError(f"{p}: cannot read: {exc.strerror}") from None
 
     def constant(name):
         raise ValueError(f"{name} is not a JSON number")

@@ -27,6 +27,7 @@ from pathlib import Path
 import numpy as np
 
 from acoustix.errors import AcoustixError
+from acoustix.validation import read_errors
 
 __all__ = ["Wav", "WavReader", "open_wav", "read_wav", "write_wav", "select_channel", "resample"]
 
@@ -135,16 +136,10 @@ def open_wav(path: str | Path) -> WavReader:
 
     path = Path(path)
     name = str(path)
-    try:
+    with read_errors(name, "a WAV file"):
         size = path.stat().st_size
         if path.is_dir():
             raise IsADirectoryError
-    except FileNotFoundError:
-        raise AcoustixError(f"{name}: no such file") from None
-    except IsADirectoryError:
-        raise AcoustixError(f"{name}: is a directory, expected a WAV file") from None
-    except OSError as exc:
-        raise AcoustixError(f"{name}: cannot read: {exc.strerror}") from None
     if size == 0:
         raise AcoustixError(f"{name}: empty file, expected a WAV recording")
     with open(path, "rb") as f:

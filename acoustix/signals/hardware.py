@@ -209,22 +209,13 @@ def sample_levels(
     raise AcoustixError(f"sampling method: expected 'point' or 'average', got {method!r}")
 
 
-def hardware_signal(
-    chips,
-    scheme: str = "bpsk",
-    sample_rate_hz: float = 1_000_000.0,
-    *,
-    method: str = "average",
-    freq_one_hz: float = DEFAULT_FREQ_ONE_HZ,
-    freq_zero_hz: float = DEFAULT_FREQ_ZERO_HZ,
-    clock_hz: float = DEFAULT_CLOCK_HZ,
-    symbol_cycles: int | None = None,
-    symbol_s: float = DEFAULT_SYMBOL_S,
-) -> np.ndarray:
+def hardware_signal(chips, scheme: str = "bpsk", sample_rate_hz: float = 1_000_000.0, *, method: str = "average",
+                    **transmitter) -> np.ndarray:
     """:func:`hardware_waveform` sampled at ``sample_rate_hz`` (:func:`sample_levels`), +-1 valued.
+    ``transmitter``: :func:`hardware_waveform`'s keyword arguments (``freq_one_hz``, ``freq_zero_hz``,
+    ``clock_hz``, ``symbol_cycles``, ``symbol_s``).
 
     Returns: x [n_samples] float64.
     """
-    w = hardware_waveform(chips, scheme, freq_one_hz=freq_one_hz, freq_zero_hz=freq_zero_hz,
-                          clock_hz=clock_hz, symbol_cycles=symbol_cycles, symbol_s=symbol_s)
-    return sample_levels(w, clock_hz, sample_rate_hz, method=method)
+    w = hardware_waveform(chips, scheme, **transmitter)
+    return sample_levels(w, transmitter.get("clock_hz", DEFAULT_CLOCK_HZ), sample_rate_hz, method=method)

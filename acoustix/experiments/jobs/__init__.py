@@ -22,7 +22,8 @@ _JOB_MODULES = ("acoustix.experiments.jobs.arrivals", "acoustix.experiments.jobs
                 "acoustix.experiments.jobs.tl", "acoustix.experiments.jobs.self_calibration", "acoustix.experiments.jobs.navigate")
 _REGISTRY: dict[str, "Job"] = {}
 
-__all__ = ["Job", "PointResult", "figure_points", "get_job", "job_names", "per_config_cache", "point_label", "register"]
+__all__ = ["Job", "PointResult", "figure_points", "get_job", "job_names", "per_config_cache", "point_label", "point_report",
+           "receiver_items", "register"]
 
 
 @dataclass(frozen=True)
@@ -85,6 +86,23 @@ def per_config_cache(max_entries: int):
 def point_label(values: dict, default: str = "(single point)") -> str:
     """A sweep point's parameters as ``k=v, ...`` (``default`` for a run without a sweep)."""
     return ", ".join(f"{k}={v}" for k, v in values.items()) or default
+
+
+def point_report(summary: dict, line: Callable[[dict, str], str]) -> str:
+    """The text printed at the end of a run: ``line(point, label)`` for every point of ``summary``
+    (``label`` from :func:`point_label`), one point per line."""
+    return "\n".join(line(p, point_label(p["parameters"])) for p in summary["points"])
+
+
+def receiver_items(check: Callable[[Any], None] | None = None) -> Callable[[Any], int]:
+    """The ``n_items`` of a job whose items are the config's receivers; ``check(cfg)`` runs first."""
+
+    def n_items(cfg) -> int:
+        if check is not None:
+            check(cfg)
+        return cfg.receivers.count()
+
+    return n_items
 
 
 def figure_points(points: list, run_dir, stem: str, max_points: int = 6):

@@ -17,7 +17,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from acoustix.experiments.jobs import Job, PointResult, figure_points, point_label, register
+from acoustix.experiments.jobs import Job, PointResult, figure_points, point_report, receiver_items, register
 from acoustix.rays.image import image_arrivals
 
 
@@ -31,10 +31,6 @@ def _batched_image(max_bounces: int):
         return jax.tree_util.tree_map(lambda a: a[order], arr)
 
     return jax.jit(jax.vmap(one, in_axes=(None, 0, 0, None, None)))
-
-
-def _n_items(cfg) -> int:
-    return cfg.receivers.count()
 
 
 def _compute(cfg, idx: np.ndarray) -> dict[str, np.ndarray]:
@@ -164,18 +160,12 @@ def _figures(cfg, points: list[PointResult], run_dir: Path) -> list[str]:
     return written
 
 
-def _report(summary: dict) -> str:
-    lines = []
-    for p in summary["points"]:
-        params = point_label(p["parameters"])
-        fa = p["first_arrival_s"]
-        lines.append(
-            f"  {params}: {p['n_receivers']} receivers x {p['n_paths_per_receiver']} eigenrays; "
+def _report_point(p: dict, params: str) -> str:
+    fa = p["first_arrival_s"]
+    return (f"  {params}: {p['n_receivers']} receivers x {p['n_paths_per_receiver']} eigenrays; "
             f"first arrival {fa['min'] * 1e3:.3f}..{fa['max'] * 1e3:.3f} ms, "
-            f"mean delay spread {p['delay_spread_s']['mean'] * 1e3:.3f} ms"
-        )
-    return "\n".join(lines)
+            f"mean delay spread {p['delay_spread_s']['mean'] * 1e3:.3f} ms")
 
 
 JOB = register(Job("arrivals", "eigenray delays, angles and bounce counts for every receiver",
-                   _n_items, _compute, _table, _summarise, _figures, _report))
+                   receiver_items(), _compute, _table, _summarise, _figures, lambda s: point_report(s, _report_point)))

@@ -23,7 +23,7 @@ import numpy as np
 
 from acoustix.errors import ConfigError
 from acoustix.experiments import build
-from acoustix.experiments.jobs import Job, PointResult, per_config_cache, register
+from acoustix.experiments.jobs import Job, PointResult, per_config_cache, receiver_items, register
 
 # Thesis Table 7.1 (ds m, ray_amount) -> its row: fail %, max (r, z) solved, mean e_r, mean e_z,
 # max e_r, max e_z (m), mean time per fix (s).
@@ -144,11 +144,6 @@ def max_delay_s(cfg, first: bool = False) -> float:
 def _exhaustive_parts(cfg):
     """The exhaustive localiser's fan (traced as far as the box's latest eigenray) and settings."""
     return build.exhaustive_fan(cfg, max_delay_s(cfg))
-
-
-def _n_items(cfg) -> int:
-    _check(cfg)
-    return cfg.receivers.count()
 
 
 def _compute(cfg, idx: np.ndarray) -> dict[str, np.ndarray]:
@@ -352,4 +347,4 @@ def _report(summary: dict) -> str:
 
 
 JOB = register(Job("localise", "gradient-refined and exhaustive (thesis 7.1) localisers on every receiver, with noise/dropped/spurious/unsynchronised scenarios",
-                   _n_items, _compute, _table, _summarise, _figures, _report))
+                   receiver_items(_check), _compute, _table, _summarise, _figures, _report))

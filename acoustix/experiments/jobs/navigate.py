@@ -26,7 +26,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from acoustix.errors import ConfigError
-from acoustix.experiments.jobs import Job, PointResult, point_label, register
+from acoustix.experiments.jobs import Job, PointResult, point_report, register
 
 SETTLE_S = 300.0  # RMSEs and NEES are taken after the first 5 minutes
 
@@ -218,29 +218,14 @@ def _figures(cfg, points: list[PointResult], run_dir: Path) -> list[str]:
     return written
 
 
-def _report(summary: dict) -> str:
-    lines = []
-    for p in summary["points"]:
-        n = p["navigation"]
-        f, d = n["filter"], n["dead_reckoning"]
-        params = point_label(p["parameters"])
-        lines.append(
-            f"  {params}: {n['monte_carlo']} runs of {n['mission_s'] / 60:.1f} min; filter horizontal RMSE {f['horizontal_rmse_m']:.3f} m, "
+def _report_point(p: dict, params: str) -> str:
+    n = p["navigation"]
+    f, d = n["filter"], n["dead_reckoning"]
+    return (f"  {params}: {n['monte_carlo']} runs of {n['mission_s'] / 60:.1f} min; filter horizontal RMSE {f['horizontal_rmse_m']:.3f} m, "
             f"depth RMSE {f['depth_rmse_m']:.3f} m, final {f['final_horizontal_error_m']:.2f} m; dead reckoning final "
             f"{d['final_horizontal_error_m']:.1f} m; NEES {f['nees_mean']:.2f} (95 % {f['nees_bounds'][0]:.2f}..{f['nees_bounds'][1]:.2f}); "
             f"{n['realtime_factor']:.0f}x real time")
-    return "\n".join(lines)
 
 
-JOB = register(
-    Job(
-        name="navigate",
-        summary="track a moving vehicle from one beacon's multipath delays fused with dead reckoning (EKF, Monte Carlo)",
-        n_items=_n_items,
-        compute=_compute,
-        table=_table,
-        summarise=_summarise,
-        figures=_figures,
-        report=_report,
-    )
-)
+JOB = register(Job("navigate", "track a moving vehicle from one beacon's multipath delays fused with dead reckoning (EKF, Monte Carlo)",
+                   _n_items, _compute, _table, _summarise, _figures, lambda s: point_report(s, _report_point)))

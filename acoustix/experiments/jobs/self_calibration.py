@@ -33,7 +33,7 @@ import numpy as np
 
 from acoustix.errors import ConfigError
 from acoustix.experiments import build
-from acoustix.experiments.jobs import Job, PointResult, register
+from acoustix.experiments.jobs import Job, PointResult, receiver_items, register
 
 _UNSYNC_OFFSET_S = 1.0
 
@@ -130,11 +130,6 @@ def _truth_bounds(truth, st, ranges, depths):
 
         _truth_bounds_jit = jax.jit(jax.vmap(one, in_axes=(None, None, None, 0, 0)), static_argnums=2)
     return [np.asarray(a) for a in _truth_bounds_jit(truth, st.sigma_s, st.unsynchronised, jnp.asarray(ranges), jnp.asarray(depths))]
-
-
-def _n_items(cfg) -> int:
-    _check(cfg)
-    return cfg.receivers.count()
 
 
 def _compute(cfg, idx: np.ndarray) -> dict[str, np.ndarray]:
@@ -409,15 +404,5 @@ def _report(summary: dict) -> str:
     return "\n".join(lines)
 
 
-JOB = register(
-    Job(
-        name="self_calibration",
-        summary="self-calibrating localisation: nominal-model fixes vs joint position + ocean estimation from one ping and from tracks",
-        n_items=_n_items,
-        compute=_compute,
-        table=_table,
-        summarise=_summarise,
-        figures=_figures,
-        report=_report,
-    )
-)
+JOB = register(Job("self_calibration", "self-calibrating localisation: nominal-model fixes vs joint position + ocean estimation from one ping and from tracks",
+                   receiver_items(_check), _compute, _table, _summarise, _figures, _report))

@@ -13,7 +13,7 @@ from pathlib import Path
 
 import numpy as np
 
-from acoustix.experiments.jobs import Job, PointResult, figure_points, per_config_cache, point_label, register
+from acoustix.experiments.jobs import Job, PointResult, figure_points, per_config_cache, point_report, receiver_items, register
 
 
 @per_config_cache(max_entries=4)
@@ -37,10 +37,6 @@ def _grid_field(cfg):
     f = pressure_field(env, cfg.source.depth_m, jnp.asarray(fan), jnp.asarray(uz), jnp.asarray(ur), ds, n_steps=n_steps,
                        settings=FieldSettings(min_boundary_amplitude=cfg.rays.min_boundary_amplitude))
     return np.asarray(f.pressure), uz, ur
-
-
-def _n_items(cfg) -> int:
-    return cfg.receivers.count()
 
 
 def _compute(cfg, idx: np.ndarray) -> dict[str, np.ndarray]:
@@ -89,15 +85,11 @@ def _figures(cfg, points: list[PointResult], run_dir: Path) -> list[str]:
     return written
 
 
-def _report(summary: dict) -> str:
-    lines = []
-    for p in summary["points"]:
-        params = point_label(p["parameters"])
-        t = p["tl_db"]
-        span = f"TL {t['min']:.1f}..{t['max']:.1f} dB (median {t['median']:.1f})" if t["min"] is not None else "no field"
-        lines.append(f"  {params}: {p['n_receivers']} receivers, {span}")
-    return "\n".join(lines)
+def _report_point(p: dict, params: str) -> str:
+    t = p["tl_db"]
+    span = f"TL {t['min']:.1f}..{t['max']:.1f} dB (median {t['median']:.1f})" if t["min"] is not None else "no field"
+    return f"  {params}: {p['n_receivers']} receivers, {span}"
 
 
 JOB = register(Job("tl", "transmission loss (coherent geometric-hat beam sum) at every receiver",
-                   _n_items, _compute, _table, _summarise, _figures, _report))
+                   receiver_items(), _compute, _table, _summarise, _figures, lambda s: point_report(s, _report_point)))
