@@ -10,7 +10,7 @@ program's choice: call :func:`set_precision` (or ``jax.config.update("jax_enable
 before building anything; the physics tests run in float64.
 """
 
-from importlib import import_module
+from acoustix._lazy import lazy_exports
 from acoustix._version import __version__
 from acoustix.cache import enable_compilation_cache
 from acoustix.errors import AcoustixError, ConfigError
@@ -41,15 +41,4 @@ _SUBPACKAGES = ("environment", "rays", "signals", "localisation", "io", "plottin
 __all__ = ["__version__", "AcoustixError", "ConfigError", "enable_compilation_cache", *sorted(_LAZY)]
 
 
-def __getattr__(name: str):
-    if name in _LAZY:
-        value = getattr(import_module(_LAZY[name]), name)
-        globals()[name] = value  # later look-ups skip this function
-        return value
-    if name in _SUBPACKAGES:
-        return import_module(f"acoustix.{name}")
-    raise AttributeError(f"module 'acoustix' has no attribute {name!r}")
-
-
-def __dir__():
-    return sorted(set(globals()) | set(_LAZY) | set(_SUBPACKAGES))
+__getattr__, __dir__ = lazy_exports(__name__, _LAZY, _SUBPACKAGES)

@@ -85,21 +85,39 @@ def test_only_the_precision_module_sets_jax_precision():
     assert not bad, f"jax_enable_x64 set outside acoustix/precision.py: {bad}"
 
 
-# acoustix/signals/__init__.py is being reworked on another branch (issue 18); drop it from this set
-# once that lands with its __all__.
-_PENDING_ALL = {"signals/__init__.py"}
-
-
 def test_every_package_declares_its_public_names():
     missing = []
     for init in sorted(PKG.rglob("__init__.py")):
-        if str(init.relative_to(PKG)) in _PENDING_ALL:
-            continue
         tree = ast.parse(init.read_text(encoding="utf-8"))
         names = {t.id for node in ast.walk(tree) if isinstance(node, ast.Assign) for t in node.targets if isinstance(t, ast.Name)}
         if "__all__" not in names:
             missing.append(str(init.relative_to(PKG)))
     assert not missing, f"packages without __all__: {missing}"
+
+
+def test_every_public_name_of_every_package_resolves():
+    """A name is the package's attribute or one of its modules (``from package import *`` imports those)."""
+    import importlib
+    import importlib.util
+
+    missing = []
+    for init in sorted(PKG.rglob("__init__.py")):
+        name = ".".join(("acoustix", *init.parent.relative_to(PKG).parts))
+        mod = importlib.import_module(name)
+        missing += [f"{name}.{n}" for n in mod.__all__ if getattr(mod, n, None) is None and importlib.util.find_spec(f"{name}.{n}") is None]
+    assert not missing, f"names in __all__ that do not resolve: {missing}"
+
+
+def test_numpy_only_signal_modules_load_no_jax():
+    """The HDL tests and ``acoustix sequence`` use codes/hardware/modulation without JAX."""
+    import subprocess
+    import sys
+
+    code = ("import sys; from acoustix.signals import codes, hardware, modulation; import acoustix.signals as s; s.make_code; "
+            "assert 'jax' not in sys.modules; s.pick_peaks; assert 'jax' in sys.modules")
+    res = subprocess.run([sys.executable, "-c", code], cwd=PKG.parent, capture_output=True, text=True, timeout=120,
+                         env={"JAX_PLATFORMS": "cpu", "PATH": "/usr/bin:/bin", "PYTHONPATH": str(PKG.parent)})
+    assert res.returncode == 0, res.stderr
 
 
 def test_checker_sees_a_violation(tmp_path):
