@@ -27,7 +27,7 @@ that is worst determined), so callers report such parameters as inseparable inst
 
 from __future__ import annotations
 
-from typing import NamedTuple
+from dataclasses import dataclass
 
 import jax
 import jax.numpy as jnp
@@ -35,7 +35,9 @@ import jax.numpy as jnp
 from acoustix.localisation.uncertainty import inv_small
 
 
-class Identifiability(NamedTuple):
+@jax.tree_util.register_dataclass
+@dataclass(frozen=True)
+class Identifiability:
     """Rank [] int, condition_number [], eigenvalues [n] (ascending) of the Jacobi-scaled Fisher
     information, and null_direction [n]: the unit eigenvector of the smallest eigenvalue, in scaled
     units (positions ping by ping, then the environment)."""

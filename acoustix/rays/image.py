@@ -25,13 +25,16 @@ convention of Bellhop's arrivals files.
 
 from __future__ import annotations
 
-from typing import NamedTuple
+from dataclasses import dataclass
 
+import jax
 import jax.numpy as jnp
 import numpy as np
 
 
-class ImageArrivals(NamedTuple):
+@jax.tree_util.register_dataclass
+@dataclass(frozen=True)
+class ImageArrivals:
     """Eigenrays of one or many receivers, one entry per path signature.
 
     All arrays have shape ``[..., n_paths]``, where ``...`` is the receivers' broadcast shape and the

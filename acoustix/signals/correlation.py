@@ -40,9 +40,9 @@ axes):
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from functools import partial
-from typing import NamedTuple
 
 import jax
 import jax.numpy as jnp
@@ -58,7 +58,8 @@ LAGS = ("causal", "full", "valid")
 DEFAULT_BLOCK_BYTES = 4 << 20
 
 
-class Plan(NamedTuple):
+@dataclasses.dataclass(frozen=True)
+class Plan:
     """How one correlation is computed (all static integers).
 
     ``n_out`` lags starting at lag ``first_lag``; ``n_frames`` frames of ``n_fft`` samples hopping by
@@ -105,7 +106,7 @@ def plan(n_y: int, n_x: int, lags: str = "causal") -> Plan:
     best = Plan(next_fast_len(span), next_fast_len(span) - n_x + 1, 1, n_out, first_lag(n_x, lags))
     if lags == "full":
         # one frame reads the negative lags from the wrapped end of the circular correlation
-        best = best._replace(n_fft=next_fast_len(n_y + n_x - 1))
+        best = dataclasses.replace(best, n_fft=next_fast_len(n_y + n_x - 1))
     single = best.n_fft
     best_cost = _cost(1, single) * 1.05  # framing has overheads: prefer one FFT when close
     for k in (2, 3, 4, 6, 8, 12, 16, 24, 32, 48, 64, 96, 128):

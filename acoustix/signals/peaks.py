@@ -19,14 +19,16 @@ amplitude 0.
 
 from __future__ import annotations
 
+from dataclasses import dataclass
 from functools import partial
-from typing import NamedTuple
 
 import jax
 import jax.numpy as jnp
 
 
-class Peaks(NamedTuple):
+@jax.tree_util.register_dataclass
+@dataclass(frozen=True)
+class Peaks:
     """Detected peaks; all arrays [..., max_peaks], sorted by index, invalid slots last."""
 
     index: jnp.ndarray      # fractional sample index (lag), nan where invalid
