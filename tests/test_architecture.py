@@ -120,6 +120,16 @@ def test_numpy_only_signal_modules_load_no_jax():
     assert res.returncode == 0, res.stderr
 
 
+def test_no_namedtuple_results():
+    """Results and settings are frozen dataclasses (results registered as pytrees), never NamedTuples."""
+    bad = []
+    for path in sorted(PKG.rglob("*.py")):
+        for node in ast.walk(ast.parse(path.read_text(encoding="utf-8"))):
+            if isinstance(node, ast.ClassDef) and any(getattr(b, "id", getattr(b, "attr", None)) == "NamedTuple" for b in node.bases):
+                bad.append(f"{path.relative_to(PKG)}:{node.lineno} {node.name}")
+    assert not bad, f"NamedTuple classes: {bad}"
+
+
 def test_checker_sees_a_violation(tmp_path):
     """The checks above would fail on a module that breaks the rules (they are not vacuous)."""
     src = "from acoustix.experiments.config import Config\nimport jax\n\ndef f(cfg):\n    jax.config.update('jax_enable_x64', True)\n"

@@ -18,7 +18,6 @@ arrival.
 
 from __future__ import annotations
 
-import json
 import logging
 import time
 from pathlib import Path

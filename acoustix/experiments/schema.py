@@ -365,9 +365,3 @@ def replace_path(obj, path: str, value):
     if not rest:
         return dataclasses.replace(obj, **{head: value})
     return dataclasses.replace(obj, **{head: replace_path(getattr(obj, head), rest, value)})
-
-
-def get_path(obj, path: str):
-    for part in path.split("."):
-        obj = getattr(obj, part)
-    return obj

@@ -3,16 +3,17 @@
 Observed peaks carry no labels: a peak may be missing (a path too weak to detect), or spurious (noise,
 a sidelobe, an unmodelled reflector). Each observed delay is therefore matched to the *nearest* valid
 predicted delay, which makes a missing path harmless (a prediction nobody claims costs nothing), and
-the residuals are scored with a bounded loss so that a spurious peak adds at most a constant
-(:func:`truncated_cost`). :func:`unique_inliers` finally keeps at most one observation per predicted
-path, so two peaks can never both be explained by the same eigenray.
+the residuals are scored with a bounded loss so that a spurious peak adds at most a constant (the
+localisers cap each observation's squared normalised residual at ``gate_sigmas**2``).
+:func:`unique_inliers` finally keeps at most one observation per predicted path, so two peaks can
+never both be explained by the same eigenray.
 """
 
 from __future__ import annotations
 
 import jax.numpy as jnp
 
-__all__ = ["associate", "residual_matrix", "truncated_cost", "unique_inliers"]
+__all__ = ["associate", "residual_matrix", "unique_inliers"]
 
 _FAR_S = 1e3  # a residual no real delay produces: marks an invalid prediction or observation
 
@@ -38,14 +39,6 @@ def associate(observed_s, predicted_s, predicted_valid, emission_s=0.0):
     res = residual_matrix(observed_s, predicted_s, predicted_valid, emission_s)
     path = jnp.argmin(jnp.abs(res), axis=1)
     return path, jnp.take_along_axis(res, path[:, None], axis=1)[:, 0]
-
-
-def truncated_cost(residual_s, observed_mask, sigma_s, gate_sigmas):
-    """Sum of squared normalised residuals, each capped at ``gate_sigmas**2`` (a spurious peak costs
-    at most that). Returns a scalar; ``observed_mask [n_obs]`` drops padding. (Used by the particle
-    filter's likelihood, :mod:`acoustix.navigation.particle`.)"""
-    z2 = (residual_s / sigma_s) ** 2
-    return jnp.sum(jnp.where(observed_mask, jnp.minimum(z2, gate_sigmas**2), 0.0))
 
 
 def unique_inliers(path, residual_s, observed_mask, gate_s):

@@ -10,9 +10,11 @@ import numpy as np
 from acoustix.plotting.maps import _pyplot
 
 _DPI = 100
+#: units of the estimated environment parameters (profile coefficients have their own)
+_UNITS = {"sound_speed": "m/s", "water_depth": "m", "source_depth": "m"}
 
 
-def _map(ax, fig, ranges_m, depths_m, values, title, cmap="viridis", symmetric=False):
+def _map(ax, fig, ranges_m, depths_m, values, title, label, cmap="viridis", symmetric=False):
     img = np.asarray(values, float).reshape(len(depths_m), len(ranges_m))
     finite = img[np.isfinite(img)]
     # colour limits from the 1st/99th percentiles: a handful of outliers (e.g. fixes in a rival
@@ -31,7 +33,9 @@ def _map(ax, fig, ranges_m, depths_m, values, title, cmap="viridis", symmetric=F
     ax.set_xlabel("range (m)", fontsize=7)
     ax.set_ylabel("depth (m)", fontsize=7)
     ax.tick_params(labelsize=7)
-    fig.colorbar(im, ax=ax, shrink=0.85).ax.tick_params(labelsize=7)
+    cb = fig.colorbar(im, ax=ax, shrink=0.85)
+    cb.set_label(label, fontsize=7)
+    cb.ax.tick_params(labelsize=7)
 
 
 def plot_bias_maps(ranges_m, depths_m, arrays: dict, names: list[str], truth: dict, path: Path):
@@ -44,13 +48,14 @@ def plot_bias_maps(ranges_m, depths_m, arrays: dict, names: list[str], truth: di
     fig, axes = plt.subplots(rows, cols, figsize=(4.2 * cols, 3.0 * rows), squeeze=False)
     e_nom = np.hypot(arrays["true_range_m"] - arrays["nominal_range_m"], arrays["true_depth_m"] - arrays["nominal_depth_m"])
     e_j = np.hypot(arrays["true_range_m"] - arrays["joint_range_m"], arrays["true_depth_m"] - arrays["joint_depth_m"])
-    panels = [(e_nom, "nominal model: |e| (m)", "magma", False), (e_j, "joint (one ping): |e| (m)", "magma", False),
-              (e_j / arrays["crlb_joint_m"], "joint |e| / joint CRLB", "magma", False)]
-    units = {"sound_speed": "m/s", "water_depth": "m", "source_depth": "m"}
+    panels = [(e_nom, "nominal model: |e| (m)", "|e| (m)", "magma", False),
+              (e_j, "joint (one ping): |e| (m)", "|e| (m)", "magma", False),
+              (e_j / arrays["crlb_joint_m"], "joint |e| / joint CRLB", "|e| / CRLB", "magma", False)]
     for k, n in enumerate(names):
-        panels.append((arrays["joint_environment"][:, k] - truth[n], f"{n}: estimate - truth ({units.get(n, '')})", "coolwarm", True))
-    for ax, (v, title, cmap, sym) in zip(axes.ravel(), panels):
-        _map(ax, fig, ranges_m, depths_m, v, title, cmap, sym)
+        unit = f" ({_UNITS[n]})" if n in _UNITS else ""
+        panels.append((arrays["joint_environment"][:, k] - truth[n], f"{n}: estimate - truth{unit}", f"error{unit}", "coolwarm", True))
+    for ax, (v, title, label, cmap, sym) in zip(axes.ravel(), panels):
+        _map(ax, fig, ranges_m, depths_m, v, title, label, cmap, sym)
     for ax in axes.ravel()[len(panels):]:
         ax.axis("off")
     fig.subplots_adjust(left=0.06, right=0.97, bottom=0.1, top=0.93, wspace=0.35, hspace=0.45)
@@ -75,6 +80,7 @@ def plot_error_vs_pings(tracks: list[dict], names: list[str], path: Path):
             ax.loglog(n, crlb[0] * np.sqrt(n[0] / n), "k-", lw=0.6, label="1/sqrt(N)")
         ax.set_title(name, fontsize=8)
         ax.set_xlabel("pings N", fontsize=7)
+        ax.set_ylabel(f"{name} std / RMSE" + (f" ({_UNITS[name]})" if name in _UNITS else ""), fontsize=7)
         ax.tick_params(labelsize=7)
         ax.legend(fontsize=6)
     ax = axes[0][-1]
@@ -82,6 +88,7 @@ def plot_error_vs_pings(tracks: list[dict], names: list[str], path: Path):
     ax.loglog(n, [t["position_crlb_m"] for t in tracks], "^:", label="joint CRLB")
     ax.set_title("position (m)", fontsize=8)
     ax.set_xlabel("pings N", fontsize=7)
+    ax.set_ylabel("position RMSE / CRLB (m)", fontsize=7)
     ax.tick_params(labelsize=7)
     ax.legend(fontsize=6)
     fig.subplots_adjust(left=0.07, right=0.98, bottom=0.16, top=0.9, wspace=0.3)

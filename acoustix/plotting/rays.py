@@ -6,6 +6,27 @@ from pathlib import Path
 
 import numpy as np
 
+__all__ = ["RAY_COLOURS", "draw_ray", "plot_rays", "ray_class"]
+
+
+#: colour of each class of ray (as arlpy and Bellhop's plotray draw them)
+RAY_COLOURS = {"no reflection": "k", "surface only": "tab:blue", "bottom only": "tab:brown", "surface and bottom": "tab:purple"}
+
+
+def ray_class(n_surface: int, n_bottom: int) -> str:
+    """A ray's class from its reflection counts (a key of :data:`RAY_COLOURS`)."""
+    if n_surface == n_bottom == 0:
+        return "no reflection"
+    return "surface only" if n_bottom == 0 else "bottom only" if n_surface == 0 else "surface and bottom"
+
+
+def draw_ray(ax, range_m, depth_m, n_surface: int, n_bottom: int, drawn: set) -> None:
+    """One ray in its class's colour; the first ray of each class (not yet in ``drawn``) gets the
+    legend entry, so a legend has one entry per class however many rays it has."""
+    kind = ray_class(n_surface, n_bottom)
+    ax.plot(range_m, depth_m, lw=0.6, color=RAY_COLOURS[kind], label=None if kind in drawn else f"rays: {kind}")
+    drawn.add(kind)
+
 
 def plot_rays(trajectories, env, source_depth_m: float, max_range_m: float, path: Path, *, title: str = "") -> str:
     """Draw ``trajectories`` ([n_rays, n_steps+1] RayState) coloured by their reflections (a legend
@@ -20,14 +41,9 @@ def plot_rays(trajectories, env, source_depth_m: float, max_range_m: float, path
     ns = np.asarray(trajectories.n_surface)[:, -1]
     nb = np.asarray(trajectories.n_bottom)[:, -1]
     fig, ax = plt.subplots(figsize=(9, 4.5))
-    classes = {"no reflection": "k", "surface only": "tab:blue", "bottom only": "tab:brown", "surface and bottom": "tab:purple"}
-    drawn = set()
+    drawn: set = set()
     for i in range(r.shape[0]):
-        kind = ("no reflection" if ns[i] == nb[i] == 0 else "surface only" if nb[i] == 0 else "bottom only" if ns[i] == 0
-                else "surface and bottom")
-        # one legend entry per class of ray, however many rays it has
-        ax.plot(r[i], z[i], lw=0.6, color=classes[kind], label=None if kind in drawn else f"rays: {kind}")
-        drawn.add(kind)
+        draw_ray(ax, r[i], z[i], ns[i], nb[i], drawn)
     br = np.asarray(env.bathymetry.range_m)
     bd = np.asarray(env.bathymetry.depth_m)
     xs = np.concatenate([[0.0], br[(br > 0) & (br < max_range_m)], [max_range_m]])

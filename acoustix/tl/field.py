@@ -29,7 +29,7 @@ depth and the receiver positions (the fan is traced with a ``while_loop``: use `
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from functools import partial
 
 import jax
