@@ -17,7 +17,7 @@ from dataclasses import dataclass
 
 from acoustix.errors import AcoustixError
 
-__all__ = ["RunEstimate", "estimate_run", "check_run", "check_memory", "fan_bytes", "DEFAULT_MAX_MEMORY_GB", "WARN_S"]
+__all__ = ["RunEstimate", "estimate_run", "check_run", "check_memory", "check_disk", "fan_bytes", "DEFAULT_MAX_MEMORY_GB", "WARN_S"]
 
 DEFAULT_MAX_MEMORY_GB = 8.0
 WARN_S = 600.0
@@ -36,9 +36,10 @@ _ITEM_OVERHEAD_S = 1e-6  # bookkeeping of one item
 
 @dataclass(frozen=True)
 class RunEstimate:
-    """n_points: sweep points; n_items: items over all points; chunk_bytes: the largest chunk's
-    working memory; results_bytes: the assembled arrays of all points (summaries and figures read
-    them together); seconds: compute time."""
+    """n_points: sweep points; n_items: items over all points; chunk_bytes: the working memory of the
+    largest chunk, plus the per-item temporaries of the largest point's summary (the assembled arrays
+    are memory-mapped files, so they cost disk, not memory); results_bytes: what the run writes to
+    disk (chunk files, the assembled arrays while it assembles, results.csv); seconds: compute time."""
 
     n_points: int
     n_items: int
@@ -49,7 +50,7 @@ class RunEstimate:
 
     def describe(self) -> str:
         return (f"{self.n_points:,} sweep point(s), {self.n_items:,} item(s); about {_gb(self.chunk_bytes)} per chunk, "
-                f"{_gb(self.results_bytes)} of results, {_duration(self.seconds)} of compute ({self.what})")
+                f"{_gb(self.results_bytes)} of results on disk, {_duration(self.seconds)} of compute ({self.what})")
 
 
 def _gb(b: float) -> str:
@@ -80,13 +81,33 @@ def check_memory(need_bytes: float, what: str, *, limit_gb: float | None = None,
                             f"more than the {limit:g} GB limit; reduce it, or raise the limit ({how_to_raise})")
 
 
+def check_disk(need_bytes: float, folder, what: str) -> None:
+    """Refuse (one line) when ``need_bytes`` will not fit in the free space of ``folder`` (or of its
+    nearest existing parent: the run folder is made later)."""
+    import shutil
+    from pathlib import Path
+
+    here = Path(folder).absolute()
+    while not here.exists() and here != here.parent:
+        here = here.parent
+    try:
+        free = shutil.disk_usage(here).free
+    except OSError:
+        return  # nothing to measure against: the writes themselves report a full disk
+    if not math.isfinite(need_bytes) or need_bytes > free:
+        raise AcoustixError(f"{what} would write about {_gb(need_bytes) if math.isfinite(need_bytes) else 'unbounded data'} into "
+                            f"{folder}, which has {_gb(free)} free; shrink the sweep or the receivers, or set output.dir to a larger disk")
+
+
 def _n_image_paths(max_bounces: int) -> int:
     # direct + two families of images per bounce count (Jensen et al. 2011, 3.2)
     return 2 * int(max_bounces) + 1
 
 
-# Per eigenray slot of an item: the job's 9 arrays plus the 12 columns of its results table.
-_SLOT_BYTES = 21 * _F8
+# On disk per eigenray slot of an item: the job's 9 arrays in its chunk file and in the assembled copy,
+# and one results.csv row (about 150 characters).
+_SLOT_BYTES = 2 * 9 * _F8 + 150
+_SUMMARY_ITEM_BYTES = 16 * _F8  # a summary's per-item temporaries (positions, masks, per-item statistics)
 _CSV_ROW_S = 3e-6  # one results.csv row as text
 
 
@@ -118,7 +139,7 @@ def _localise_point(cfg, n: int, chunk: int) -> tuple[float, float, float, str]:
 
     loc = cfg.localise
     paths = _n_image_paths(cfg.arrivals.max_bounces)
-    per_item = 80 * _F8  # about 40 result fields, and the table's copy
+    per_item = 2 * 40 * _F8 + 800  # about 40 result fields (chunk file and assembled copy) and their CSV text
     mem = min(chunk, loc.batch_size) * paths * 64 * _F8
     secs = 0.0
     what = []
@@ -168,7 +189,7 @@ def estimate_run(cfg) -> RunEstimate:
             mem, res, secs, what = chunk * 1e3, n * 1e3, 0.0, cfg.job
         else:
             mem, res, secs, what = est(pcfg, n, chunk)
-        chunk_bytes, results_bytes = max(chunk_bytes, mem), results_bytes + res
+        chunk_bytes, results_bytes = max(chunk_bytes, mem + n * _SUMMARY_ITEM_BYTES), results_bytes + res
         seconds_per_point.append(secs)
         n_items_sample.append(n)
     scale = len(points) / len(sample)
@@ -186,13 +207,12 @@ def check_run(cfg, *, max_memory_gb: float | None = None, max_hours: float | Non
     mem_gb = max_memory_gb if max_memory_gb is not None else getattr(cfg.run, "max_memory_gb", DEFAULT_MAX_MEMORY_GB)
     hours = max_hours if max_hours is not None else getattr(cfg.run, "max_hours", 2.0)
     how = "run.max_memory_gb in the config or --max-memory GB"
-    check_memory(est.chunk_bytes, f"one chunk of {min(cfg.run.chunk_size, max(est.n_items, 1)):,} item(s) ({est.what})",
+    check_memory(est.chunk_bytes, f"one chunk of {min(cfg.run.chunk_size, max(est.n_items, 1)):,} item(s) ({est.what}) with the largest point's summary",
                  limit_gb=mem_gb, how_to_raise=how + "; or lower run.chunk_size")
-    check_memory(est.results_bytes, f"assembling the results of {est.n_items:,} item(s) over {est.n_points:,} sweep point(s)",
-                 limit_gb=mem_gb, how_to_raise=how)
     if est.seconds > hours * 3600.0:
         raise AcoustixError(f"this run is estimated at {_duration(est.seconds)} of compute ({est.describe()}), more than the "
                             f"{hours:g} h limit; shrink the sweep or the receivers, or raise the limit (run.max_hours or --max-hours H)")
+    check_disk(est.results_bytes, cfg.output.dir, f"the results of {est.n_items:,} item(s) over {est.n_points:,} sweep point(s)")
     if log is not None and est.seconds > WARN_S:
         log(f"warning: this run is estimated at {_duration(est.seconds)} ({est.describe()}); Ctrl-C keeps the finished chunks")
     return est

@@ -24,6 +24,7 @@ import csv
 import json
 import logging
 import platform
+import shutil
 import subprocess
 import sys
 import time
@@ -169,10 +170,48 @@ def _fmt(v) -> str:
     return str(v)
 
 
-def _write_csv(path: Path, points: list[PointResult], job: Job, block_rows: int = 65536) -> None:
-    """``results.csv`` streamed to a temporary file in blocks of rows, then renamed into place: the
-    table of one sweep point at a time, never the whole text (several times the arrays' size as
-    Python strings) in memory."""
+_ASSEMBLED = ".assembled"  # <run>/.assembled/pPPPP/<array>.npy while the run assembles (removed after)
+
+
+def _assemble_point(run_dir: Path, pi: int, chunks: list[tuple[int, int]], cfg_hash: str, folder: Path) -> dict[str, np.ndarray]:
+    """The arrays of sweep point ``pi`` from its chunk files (``chunks``: (chunk number, rows)), each
+    concatenated into an ``.npy`` file in ``folder`` and returned memory-mapped (copy-on-write), so
+    assembling a point costs one chunk of memory whatever its item count: summaries, ``results.csv``
+    and figures then read pages of the files, which the OS can drop and read again."""
+    arrays: dict[str, np.ndarray] = {}
+    total = sum(n for _, n in chunks)
+    offset = 0
+    for ci, n_rows in chunks:
+        path = _chunk_path(run_dir, pi, ci)
+        c, _ = load_chunk(path, cfg_hash)
+        if c is None:
+            raise AcoustixError(f"{run_dir}: chunk {path.name} of point {pi} vanished or was damaged while assembling; run again to recompute it")
+        if not arrays:
+            folder.mkdir(parents=True, exist_ok=True)
+            for k, v in c.items():
+                shape = (total, *v.shape[1:])
+                arrays[k] = (np.lib.format.open_memmap(folder / f"{k}.npy", mode="w+", dtype=v.dtype, shape=shape)
+                             if total and int(np.prod(shape)) else np.empty(shape, v.dtype))
+        for k, v in c.items():
+            if k not in arrays or v.shape[1:] != arrays[k].shape[1:] or len(v) != n_rows or v.dtype != arrays[k].dtype:
+                raise AcoustixError(f"{path}: array {k!r} of shape {v.shape} ({v.dtype}) does not match the point's other chunks; "
+                                    "run again with --fresh")
+            arrays[k][offset:offset + n_rows] = v
+        offset += n_rows
+        del c
+    for k, a in list(arrays.items()):
+        if isinstance(a, np.memmap):
+            a.flush()
+            del a
+            arrays[k] = np.load(folder / f"{k}.npy", mmap_mode="c")
+    return arrays
+
+
+def _write_csv(path: Path, points: list[PointResult], job: Job, block_rows: int = 65536, block_items: int = 4096) -> None:
+    """``results.csv`` streamed to a temporary file in blocks of rows, then renamed into place: one
+    sweep point at a time, never the whole text (several times the arrays' size as Python strings) in
+    memory. A job whose table is row-wise in its items (``job.table_by_items``) is asked for its
+    table ``block_items`` items at a time, so the columns, too, take bounded memory."""
     from acoustix.experiments.io import atomic_writer
 
     with atomic_writer(path) as f:
@@ -180,17 +219,28 @@ def _write_csv(path: Path, points: list[PointResult], job: Job, block_rows: int 
         param_names = list(points[0].values) if points else []
         header = None
         for i, p in enumerate(points):
-            cols = job.table(p.config, p.arrays)
-            names = list(cols)
-            if header is None:
-                header = ["point", *param_names, *names]
-                w.writerow(header)
             prefix = [str(i), *(_fmt(p.values[k]) for k in param_names)]
-            n = len(cols[names[0]]) if names else 0
-            for start in range(0, n, block_rows):
-                block = [_column_text(np.asarray(cols[k])[start:start + block_rows]) for k in names]
-                w.writerows(prefix + list(row) for row in zip(*block))
-            del cols
+            for cols in _point_tables(job, p, block_items):
+                names = list(cols)
+                if header is None:
+                    header = ["point", *param_names, *names]
+                    w.writerow(header)
+                n = len(cols[names[0]]) if names else 0
+                for start in range(0, n, block_rows):
+                    block = [_column_text(np.asarray(cols[k])[start:start + block_rows]) for k in names]
+                    w.writerows(prefix + list(row) for row in zip(*block))
+                del cols
+
+
+def _point_tables(job: Job, p: PointResult, block_items: int):
+    """The table of one point, whole or (``job.table_by_items``) in blocks of items."""
+    if not job.table_by_items:
+        yield job.table(p.config, p.arrays)
+        return
+    n = len(next(iter(p.arrays.values()))) if p.arrays else 0
+    for start in range(0, max(n, 1), block_items):
+        stop = min(start + block_items, n)
+        yield job.table(p.config, {k: np.asarray(v[start:stop]) for k, v in p.arrays.items()}, items=np.arange(start, stop))
 
 
 def _column_text(col) -> list[str]:
@@ -332,11 +382,11 @@ def _run_body(cfg, job, run_dir, resuming, t0, stages, source_text, progress, lo
     # Assemble from the chunk files only (identical whether or not the run was resumed).
     t2 = time.perf_counter()
     results = []
+    assembled = run_dir / _ASSEMBLED
+    shutil.rmtree(assembled, ignore_errors=True)  # a killed run's leftovers
     for pi, (values, pcfg) in enumerate(zip(points, point_cfgs)):
-        chunks = [load_chunk(_chunk_path(run_dir, pi, ci), cfg_hash)[0] for ppi, ci, _ in plan if ppi == pi]
-        if any(c is None for c in chunks):
-            raise AcoustixError(f"{run_dir}: a chunk of point {pi} vanished or was damaged while assembling; run again to recompute it")
-        arrays = {k: np.concatenate([c[k] for c in chunks]) for k in chunks[0]} if chunks else {}
+        chunks = [(ci, len(idx)) for ppi, ci, idx in plan if ppi == pi]
+        arrays = _assemble_point(run_dir, pi, chunks, cfg_hash, assembled / f"p{pi:04d}")
         results.append(PointResult(values=values, config=pcfg, arrays=arrays))
     _write_csv(run_dir / "results.csv", results, job)
     job_summary = job.summarise(cfg, results)
@@ -358,6 +408,8 @@ def _run_body(cfg, job, run_dir, resuming, t0, stages, source_text, progress, lo
     with stage(f"job {cfg.job}: drawing figures"):
         figures = job.figures(cfg, results, run_dir) if (cfg.output.figures and job.figures) else []
     stages["figures_s"] = time.perf_counter() - t3
+    del results
+    shutil.rmtree(assembled, ignore_errors=True)
     stages["total_s"] = time.perf_counter() - t0 + stages.get("load_config_s", 0.0)
 
     meta.update(

@@ -21,8 +21,8 @@ def write(tmp_path, text, name="c.toml"):
 
 
 @pytest.mark.parametrize("text, needle", [
-    ('[receivers]\nranges_m = { start = 1.0, stop = 10000.0, step = 1.0 }\ndepths_m = { start = 1.0, stop = 99.0, num = 1000 }\n',
-     "run.max_memory_gb"),
+    ('[receivers]\nranges_m = { start = 1.0, stop = 10000.0, step = 1.0 }\ndepths_m = { start = 1.0, stop = 99.0, num = 1000 }\n'
+     '[run]\nchunk_size = 10000000\n', "run.max_memory_gb"),
     ('[arrivals]\nmethod = "rays"\n[rays]\nray_amount = 1000000000\n', "ray"),
     ('[receivers]\nranges_m = { start = 50.0, stop = 200.0, step = 1e-9 }\n', "larger step"),
     ('[environment.ssp]\nkind = "table"\ndepths_m = [0.0, 1e-9, 100.0]\nspeeds_m_s = [1500.0, 1500.0, 1500.0]\n', "lookup grid"),
@@ -40,14 +40,59 @@ def test_limit_is_raisable_and_not_in_hash(tmp_path):
     from acoustix.experiments.config import load_config
     from acoustix.experiments.guards import check_run
 
-    big = '[receivers]\nranges_m = { start = 1.0, stop = 10000.0, step = 1.0 }\ndepths_m = { start = 1.0, stop = 99.0, num = 1000 }\n'
+    big = ('[receivers]\nranges_m = { start = 1.0, stop = 10000.0, step = 1.0 }\ndepths_m = { start = 1.0, stop = 99.0, num = 1000 }\n'
+           '[run]\nchunk_size = 10000000\n')
     cfg = load_config(write(tmp_path, big))
     with pytest.raises(Exception, match="max_memory_gb"):
         check_run(cfg)
     est = check_run(cfg, max_memory_gb=1e4, max_hours=1e3)
     assert est.n_items == 10_000_000
-    raised = load_config(write(tmp_path, big + "[run]\nmax_memory_gb = 1e4\n", "b.toml"))
+    raised = load_config(write(tmp_path, big + "max_memory_gb = 1e4\n", "b.toml"))
     assert raised.hash() == cfg.hash()
+
+
+def test_results_past_the_free_disk_are_refused(tmp_path, monkeypatch):
+    import shutil
+    from collections import namedtuple
+
+    from acoustix.experiments.config import load_config
+    from acoustix.experiments.guards import check_run
+
+    cfg = load_config(write(tmp_path, SMALL + f'dir = "{tmp_path / "not" / "made"}"\n'))
+    check_run(cfg)  # a few kB: fits
+    usage = namedtuple("usage", "total used free")
+    seen = []
+    monkeypatch.setattr(shutil, "disk_usage", lambda p: seen.append(p) or usage(10**9, 10**9 - 100, 100))
+    with pytest.raises(Exception, match=r"would write about .* which has 0\.1 kB free|free; shrink"):
+        check_run(cfg)
+    assert seen and seen[-1] == tmp_path  # the nearest existing parent of output.dir
+
+
+def test_csv_in_item_blocks_is_byte_identical(tmp_path, acx):
+    """A row-wise table asked for one item at a time writes the bytes of the whole table."""
+    import dataclasses
+
+    from acoustix.experiments.jobs import PointResult, get_job
+    from acoustix.experiments.runner import _write_csv
+
+    cfg = write(tmp_path, SMALL)
+    res = acx("run", cfg, "--out", tmp_path / "run")
+    assert res.returncode == 0, res.stderr
+    from acoustix.experiments.config import load_config
+
+    c = load_config(cfg)
+    job = get_job("arrivals")
+    assert job.table_by_items
+    d = np.load(tmp_path / "run" / "chunks" / "p0000-c00000.npz")
+    arrays = {k: np.concatenate([np.load(tmp_path / "run" / "chunks" / f"p0000-c0000{i}.npz")[k] for i in range(3)]) for k in d.files
+              if not k.startswith("_")}
+    pts = [PointResult({}, c, arrays)]
+    _write_csv(tmp_path / "blocks.csv", pts, job, block_items=1)
+    _write_csv(tmp_path / "whole.csv", pts, dataclasses.replace(job, table_by_items=False))
+    whole = (tmp_path / "whole.csv").read_bytes()
+    assert whole == (tmp_path / "blocks.csv").read_bytes() == (tmp_path / "run" / "results.csv").read_bytes()
+    assert whole.count(b"\n") > 6  # several eigenrays per receiver
+    assert not (tmp_path / "run" / ".assembled").exists()  # the memory-mapped copy is removed after the run
 
 
 def test_chunk_size_past_the_items_is_one_chunk(tmp_path, acx):

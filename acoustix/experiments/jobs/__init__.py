@@ -6,7 +6,8 @@ A job is data plus pure-ish functions (see :class:`Job`); a module registers one
 The runner splits a job's items (receivers, Monte-Carlo trials, ...) into fixed-size chunks, pads the
 last one to the same size (so each sweep point reuses one compiled shape), calls ``compute`` per chunk,
 and saves each chunk atomically; ``table``, ``summarise``, ``figures`` and ``report`` then turn the
-assembled arrays into the run folder's CSV, summary, PNGs and the lines printed on the terminal.
+assembled arrays (memory-mapped, so assembling costs one chunk of memory) into the run folder's CSV,
+summary, PNGs and the lines printed on the terminal.
 """
 
 from __future__ import annotations
@@ -46,6 +47,9 @@ class Job:
             leading dimension chunk_size. Indices past the real items repeat the last one (padding);
             the runner drops those rows.
         table: (config, arrays of one point [n_items, ...]) -> dict of equal-length 1-D columns.
+            With ``table_by_items``, the table is row-wise in the items and is called as
+            ``table(config, arrays of items[k] only, items=indices)`` on blocks of items, so a run's
+            ``results.csv`` is written in bounded memory whatever its item count.
         summarise: (config, [PointResult]) -> JSON-able dict for summary.json.
         figures: (config, [PointResult], run folder) -> list of written PNG paths, or None.
         report: summary dict -> text printed at the end of the run.
@@ -59,6 +63,7 @@ class Job:
     summarise: Callable[[Any, list[PointResult]], dict]
     figures: Callable[[Any, list[PointResult], Path], list[str]] | None = None
     report: Callable[[dict], str] | None = None
+    table_by_items: bool = False
 
 
 def per_config_cache(max_entries: int):

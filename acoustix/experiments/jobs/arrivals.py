@@ -110,17 +110,19 @@ def _compute_rays(cfg, r, z, all_ranges):
 _COLUMNS = ("n_surface", "n_bottom", "delay_s", "launch_angle_deg", "arrival_angle_deg", "path_length_m", "amplitude", "phase_rad")
 
 
-def _table(cfg, arrays: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
+def _table(cfg, arrays: dict[str, np.ndarray], items: np.ndarray | None = None) -> dict[str, np.ndarray]:
+    """One row per valid eigenray of the receivers ``items`` (default all; ``arrays`` hold those)."""
     n, n_paths = arrays["delay_s"].shape
+    items = np.arange(n) if items is None else np.asarray(items)
     valid = arrays.get("valid", np.ones((n, n_paths), bool))
     # rank among the valid eigenrays of a receiver (padding slots of the ray tracer are dropped)
     rank = np.cumsum(valid, axis=1) - 1
     ranges, depths = cfg.receivers.positions()
     keep = valid.ravel()
     cols = {
-        "receiver": np.repeat(np.arange(n), n_paths)[keep],
-        "range_m": np.repeat(ranges, n_paths)[keep],
-        "depth_m": np.repeat(depths, n_paths)[keep],
+        "receiver": np.repeat(items, n_paths)[keep],
+        "range_m": np.repeat(ranges[items], n_paths)[keep],
+        "depth_m": np.repeat(depths[items], n_paths)[keep],
         "path": rank.ravel()[keep],
     }
     for key in _COLUMNS:
@@ -131,22 +133,38 @@ def _table(cfg, arrays: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
 def _summarise(cfg, points: list[PointResult]) -> dict:
     out = []
     for p in points:
-        d = p.arrays["delay_s"]
-        valid = p.arrays.get("valid", np.ones(d.shape, bool))
-        first = np.where(valid.any(axis=1), np.min(np.where(valid, d, np.inf), axis=1), np.nan)
-        last = np.where(valid.any(axis=1), np.max(np.where(valid, d, -np.inf), axis=1), np.nan)
-        out.append(
-            {
-                "parameters": p.values,
-                "n_receivers": int(d.shape[0]),
-                "n_paths_per_receiver": int(valid.sum(axis=1).max()),
-                "first_arrival_s": {"min": float(np.nanmin(first)), "max": float(np.nanmax(first))},
-                "delay_spread_s": {"mean": float(np.nanmean(last - first)), "max": float(np.nanmax(last - first))},
-            }
-        )
+        out.append({"parameters": p.values, **_delay_stats(p.arrays)})
     from acoustix.experiments.build import arrivals_method
 
     return {"method": arrivals_method(cfg), "method_setting": cfg.arrivals.method, "points": out}
+
+
+def _delay_stats(arrays: dict[str, np.ndarray], block: int = 65536) -> dict:
+    """First-arrival and delay-spread statistics of one point, reduced ``block`` receivers at a time
+    (bounded memory for any receiver count); NaN where no receiver has an eigenray."""
+    d_all = arrays["delay_s"]
+    n = d_all.shape[0]
+    n_paths, spread_max = 0, -np.inf
+    first_min, first_max, spread_sum, n_spread = np.inf, -np.inf, 0.0, 0
+    for start in range(0, n, block):
+        d = np.asarray(d_all[start:start + block])
+        valid = np.asarray(arrays["valid"][start:start + block]) if "valid" in arrays else np.ones(d.shape, bool)
+        has = valid.any(axis=1)
+        n_paths = max(n_paths, int(valid.sum(axis=1).max(initial=0)))
+        if not has.any():
+            continue
+        first = np.min(np.where(valid, d, np.inf), axis=1)
+        spread = np.where(has, np.max(np.where(valid, d, -np.inf), axis=1) - first, 0.0)  # zeros where nanmean drops
+        first_min, first_max = min(first_min, float(first[has].min())), max(first_max, float(first[has].max()))
+        spread_max = max(spread_max, float(spread[has].max()))
+        spread_sum, n_spread = spread_sum + float(spread.sum()), n_spread + int(has.sum())
+    nan = float("nan")
+    return {
+        "n_receivers": int(n),
+        "n_paths_per_receiver": int(max(n_paths, 0)),
+        "first_arrival_s": {"min": first_min if n_spread else nan, "max": first_max if n_spread else nan},
+        "delay_spread_s": {"mean": spread_sum / n_spread if n_spread else nan, "max": spread_max if n_spread else nan},
+    }
 
 
 def _figures(cfg, points: list[PointResult], run_dir: Path) -> list[str]:
@@ -156,12 +174,19 @@ def _figures(cfg, points: list[PointResult], run_dir: Path) -> list[str]:
         return []
     written = []
     for p, path, title in figure_points(points, run_dir, "delays"):
-        plot_path_delay_maps(
-            p.config.receivers.ranges_m.to_numpy(), p.config.receivers.depths_m.to_numpy(),
-            np.where(p.arrays.get("valid", True), p.arrays["delay_s"], np.nan), p.arrays["n_surface"], p.arrays["n_bottom"], path, title=title,
-        )
+        ranges, depths = p.config.receivers.ranges_m.to_numpy(), p.config.receivers.depths_m.to_numpy()
+        # a map shows at most ~_MAP_CELLS cells a side: larger grids are drawn on every k-th receiver
+        ir = np.arange(0, len(ranges), -(-len(ranges) // _MAP_CELLS))
+        iz = np.arange(0, len(depths), -(-len(depths) // _MAP_CELLS))
+        rows = (iz[:, None] * len(ranges) + ir[None, :]).ravel()  # depth-major receiver order
+        a = {k: np.asarray(p.arrays[k][rows]) for k in ("delay_s", "n_surface", "n_bottom", "valid") if k in p.arrays}
+        plot_path_delay_maps(ranges[ir], depths[iz], np.where(a.get("valid", True), a["delay_s"], np.nan), a["n_surface"], a["n_bottom"],
+                             path, title=title)
         written.append(str(path))
     return written
+
+
+_MAP_CELLS = 400  # a 3.2-inch panel at 110 dpi is ~350 pixels wide
 
 
 def _report(summary: dict) -> str:
@@ -178,4 +203,4 @@ def _report(summary: dict) -> str:
 
 
 JOB = register(Job("arrivals", "eigenray delays, angles and bounce counts for every receiver",
-                   _n_items, _compute, _table, _summarise, _figures, _report))
+                   _n_items, _compute, _table, _summarise, _figures, _report, table_by_items=True))

@@ -235,9 +235,10 @@ def _exhaustive_fixes(cfg, obs, mask, n: int) -> dict[str, np.ndarray]:
     )
 
 
-def _table(cfg, arrays: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
+def _table(cfg, arrays: dict[str, np.ndarray], items: np.ndarray | None = None) -> dict[str, np.ndarray]:
+    """One row per receiver of ``items`` (default all; ``arrays`` hold those)."""
     n = len(arrays["true_range_m"])
-    return {"receiver": np.arange(n), **{k: v for k, v in arrays.items()}}
+    return {"receiver": np.arange(n) if items is None else np.asarray(items), **{k: v for k, v in arrays.items()}}
 
 
 def localiser_stats(arrays: dict[str, np.ndarray], name: str) -> dict | None:
@@ -352,4 +353,4 @@ def _report(summary: dict) -> str:
 
 
 JOB = register(Job("localise", "gradient-refined and exhaustive (thesis 7.1) localisers on every receiver, with noise/dropped/spurious/unsynchronised scenarios",
-                   _n_items, _compute, _table, _summarise, _figures, _report))
+                   _n_items, _compute, _table, _summarise, _figures, _report, table_by_items=True))

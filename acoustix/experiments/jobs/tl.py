@@ -54,9 +54,11 @@ def _compute(cfg, idx: np.ndarray) -> dict[str, np.ndarray]:
     return {"tl_db": tl, "pressure_re": v.real, "pressure_im": v.imag}
 
 
-def _table(cfg, arrays: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
+def _table(cfg, arrays: dict[str, np.ndarray], items: np.ndarray | None = None) -> dict[str, np.ndarray]:
+    """One row per receiver of ``items`` (default all; ``arrays`` hold those)."""
     ranges, depths = cfg.receivers.positions()
-    return {"receiver": np.arange(len(ranges)), "range_m": ranges, "depth_m": depths, **{k: arrays[k] for k in ("tl_db", "pressure_re", "pressure_im")}}
+    items = np.arange(len(ranges)) if items is None else np.asarray(items)
+    return {"receiver": items, "range_m": ranges[items], "depth_m": depths[items], **{k: arrays[k] for k in ("tl_db", "pressure_re", "pressure_im")}}
 
 
 def _summarise(cfg, points: list[PointResult]) -> dict:
@@ -100,4 +102,4 @@ def _report(summary: dict) -> str:
 
 
 JOB = register(Job("tl", "transmission loss (coherent geometric-hat beam sum) at every receiver",
-                   _n_items, _compute, _table, _summarise, _figures, _report))
+                   _n_items, _compute, _table, _summarise, _figures, _report, table_by_items=True))
