@@ -137,7 +137,7 @@ class RaysConfig:
     max_steps: int = setting(0, ge=0, doc="Step budget per ray (0: enough to reach the farthest receiver)")
     max_arrivals: int = setting(48, ge=1, le=1024, doc="Eigenray slots per receiver")
     min_boundary_amplitude: float = setting(0.005, ge=0, lt=1, doc="Stop a ray when its product of |R| falls below this (Bellhop: 0.005)")
-    order: int = setting(4, ge=2, le=4, doc="Runge-Kutta order: 2 (midpoint) or 4")
+    order: Literal[2, 4] = setting(4, doc="Runge-Kutta order: 2 (midpoint) or 4 (classic)")
 
 
 @dataclass(frozen=True)

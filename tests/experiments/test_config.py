@@ -75,6 +75,7 @@ def test_every_shipped_config_validates():
         ("[surface]\nkind = 'vacuum'\n", "surface", "unknown key"),
         ("[environment.surface]\nkind = 'soft'\n", "environment.surface.kind", "expected one of 'vacuum', 'rigid'"),
         ("job = 'nope'\n", "job", "expected one of"),
+        ("[rays]\norder = 3\n", "rays.order", "expected one of 2, 4, got integer 3"),  # no silent 4th order
         ("[sweep]\nray_amont = [1, 2]\n", "sweep.ray_amont", "unknown sweep parameter"),
         ("[sweep]\nsound_speed_m_s = [1500.0]\n", "sweep.sound_speed_m_s", "ambiguous parameter; write one of: environment.sound_speed_m_s, environment.bottom.sound_speed_m_s"),
         ("[sweep]\n\"source.depth_m\" = 30.0\n", "sweep.source.depth_m", "non-empty list"),
