@@ -109,6 +109,13 @@ def localise_delays(cfg, delays_s, *, method: str = "gradient", unsynchronised: 
     mask = jnp.ones(d.shape, bool)
     extra = {}
     if method == "gradient":
+        # The observation count padded to a bucket (8, 12, 16, ...; padding masked out, which the
+        # localiser ignores), so that a new count reuses the compiled localiser.
+        from acoustix.experiments.buckets import bucket
+
+        n_pad = bucket(len(d)) - len(d)
+        obs = jnp.asarray(np.concatenate([d, np.full(n_pad, d[-1])]))
+        mask = jnp.asarray(np.arange(len(d) + n_pad) < len(d))
         if hasattr(model, "grid_delays"):
             # One batched fan over the whole coarse grid (compilation included), in a second thread
             # while the localiser compiles: the compiled program needs only the grid's shape.

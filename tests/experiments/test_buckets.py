@@ -78,3 +78,24 @@ def test_similar_case_reuses_the_compiled_tracer_and_padding_changes_nothing(x64
             core = d[inside][th[inside] < np.radians(59.0)]
             assert np.all(np.min(np.abs(core[:, None] - found[None, :]), axis=1) < 1e-7), (r, z)
             k += 1
+
+
+def test_a_new_delay_count_reuses_the_compiled_localiser(tmp_path):
+    """4 and then 5 observed delays (image-method model, exact delays) are one compiled localiser:
+    the count is padded to a bucket with masked entries, and both fixes are exact."""
+    from acoustix.experiments.config import default_config
+    from acoustix.experiments.fix import localise_delays, stored_program
+    from acoustix.localisation import gradient as gr
+
+    def image(r, z, zs=65.0, depth=100.0, c=1500.0):  # direct, S, B, SB, BS paths (vacuum surface, flat bottom)
+        return sorted(float(np.hypot(r, z - zi) / c) for zi in (zs, -zs, 2 * depth - zs, zs - 2 * depth, zs + 2 * depth))
+
+    cfg = default_config().at({"source.depth_m": 65.0})
+    program = stored_program(gr.localise_one_jit)
+    before = program._cache_size()
+    for n, (r, z) in ((4, (140.0, 25.0)), (5, (90.0, 70.0))):
+        res = localise_delays(cfg, image(r, z)[:n], method="gradient", unsynchronised=False, sigma_s=None, where="delays")
+        best = res["solutions"][0]
+        assert res["converged"] and abs(best["range_m"] - r) < 1e-3 and abs(best["depth_m"] - z) < 1e-3
+        assert res["n_delays"] == n
+    assert program._cache_size() - before <= 1
