@@ -16,7 +16,11 @@ walk).
 
 Measurement: the delay vector of every path the ``DelayModel`` predicts, plus the clock offset, with the
 first-order correction for the vehicle's motion while the ping travels,
-``tau_i = tau_i(p) / (1 - grad tau_i . v)`` (``v`` the predicted velocity over the last interval). The
+``tau_i = tau_i(p) / (1 - grad tau_i . v)``, where ``v`` is the DVL sample taken during the flight
+(corrected by the state's bias, heading and scale: :func:`dvl_velocity`). The velocity of the interval
+*before* the ping is wrong at every turn that falls near an emission (by up to 2 m/s x 0.1 s = 20 cm,
+~130 us); the sample's own white noise enters the measurement covariance as
+``sigma_v^2 (d tau / d v)(d tau / d v)^T`` (about 1 us per path, correlated between paths). The
 gradient comes from :func:`acoustix.localisation.uncertainty.delay_jacobian` (forward-mode JAX, or a
 model's own closed form), so any delay model plugs in.
 
@@ -169,16 +173,24 @@ def resynchronise(x, P, surfaced, st: FilterSettings):
     return jnp.where(surfaced, x.at[CLOCK].set(0.0), x), jnp.where(surfaced, P_new, P)
 
 
+def dvl_velocity(x, dvl_m_s):
+    """The vehicle's velocity [3] from one DVL sample, corrected by the state's bias, heading bias and
+    scale factor (the inverse of the sensor model, as in :func:`propagate_mean`)."""
+    return rotate_heading(dvl_m_s - x[BIAS], -x[BETA]) / (1.0 + x[SCALE])
+
+
 def predicted_delays_us(model, x, velocity_m_s):
     """Predicted measured delays [n_paths] (us, clock included), their validity, Jacobian
-    [n_paths, 10] and position Hessian [n_paths, 3, 3] (us/m^2)."""
+    [n_paths, 10], position Hessian [n_paths, 3, 3] (us/m^2) and the delays' sensitivity to the
+    velocity [n_paths, 3] (us per m/s)."""
     d, valid, g = model_delays_and_gradient(model, x[POS])
     hess = jax.jacfwd(lambda p: model_delays_and_gradient(model, p)[2])(x[POS])
     factor = 1.0 / (1.0 - g @ velocity_m_s)
     pred = d * factor * US + x[CLOCK]
     H = jnp.zeros((d.shape[0], N_STATE)).at[:, POS].set(g * factor[:, None] * US).at[:, CLOCK].set(1.0)
     hess = jnp.where(valid[:, None, None], hess * US, 0.0)
-    return jnp.where(valid, pred, 0.0), valid, jnp.where(valid[:, None], H, 0.0), hess
+    dv = jnp.where(valid[:, None], (d * factor**2)[:, None] * g * US, 0.0)
+    return jnp.where(valid, pred, 0.0), valid, jnp.where(valid[:, None], H, 0.0), hess, dv
 
 
 def second_order_terms(hess_us, P_pos):
@@ -237,8 +249,9 @@ def _iterated_update(model, x_pred, P_pred, velocity_m_s, obs_us, mask, x_start,
     n_obs = obs_us.shape[0]
     xi = x_start
     for _ in range(st.n_iterations):
-        pred, valid, H, hess = predicted_delays_us(model, xi, velocity_m_s)
+        pred, valid, H, hess, dv = predicted_delays_us(model, xi, velocity_m_s)
         bias, C = second_order_terms(hess, P_pred[POS, POS])
+        C = C + st.dvl_noise_m_s**2 * dv @ dv.T  # the flight-time DVL sample's white noise
         lin = pred + H @ (x_pred - xi)
         path, used = associate_ping(obs_us, mask, pred, valid, H, P_pred, jnp.diag(C), st)
         Ho = H[path] * used[:, None]
@@ -292,11 +305,15 @@ def update(model, x_pred, P_pred, velocity_m_s, obs_s, mask, st: FilterSettings)
     return xi, 0.5 * (P + P.T), jnp.sum(used), nis
 
 
-def ekf_step(model, st: FilterSettings, x, P, increment_m, obs_s, mask, surfaced):
+def ekf_step(model, st: FilterSettings, x, P, increment_m, dvl_after_m_s, obs_s, mask, surfaced):
     """Prediction over one ping interval, re-synchronisation if surfaced, update with the ping.
+
+    Args:
+        increment_m [3]: the DR increment over the interval; dvl_after_m_s [3]: the DVL sample during
+        the ping's flight; obs_s [n_obs], mask [n_obs]; surfaced [] bool.
     Returns x [10], P [10, 10], n_used, nis."""
     x_pred, P_pred = predict(x, P, increment_m, st)
-    velocity = (x_pred[POS] - x[POS]) / st.ping_interval_s
+    velocity = dvl_velocity(x_pred, dvl_after_m_s)
     x_pred, P_pred = resynchronise(x_pred, P_pred, surfaced, st)
     return update(model, x_pred, P_pred, velocity, obs_s, mask, st)
 
@@ -306,10 +323,10 @@ def run_ekf(model, st: FilterSettings, meas: Measurements, x0, P0, start: int = 
 
     def step(carry, inp):
         x, P = carry
-        inc, obs, mask, surf = inp
-        x, P, n_used, nis = ekf_step(model, st, x, P, inc, obs, mask, surf)
+        inc, vel, obs, mask, surf = inp
+        x, P, n_used, nis = ekf_step(model, st, x, P, inc, vel, obs, mask, surf)
         return (x, P), (x, P, n_used, nis)
 
-    inputs = (meas.dr_increment_m[start:], meas.delay_s[start:], meas.mask[start:], meas.surfaced[start:])
+    inputs = (meas.dr_increment_m[start:], meas.dvl_after_m_s[start:], meas.delay_s[start:], meas.mask[start:], meas.surfaced[start:])
     _, (xs, Ps, n_used, nis) = jax.lax.scan(step, (x0, P0), inputs)
     return FilterTrack(state=xs, covariance=Ps, n_used=n_used, nis=nis)

@@ -200,6 +200,9 @@ class Measurements:
     Attributes:
         dr_start_m [3]: the (wrong) initial position dead reckoning starts from.
         dr_increment_m [n_pings, 3]: sum of ``v_meas * dt`` over the interval ending at ping k.
+        dvl_after_m_s [n_pings, 3]: the DVL sample that starts at ping k's emission (the velocity
+            while its paths travel; the receiver has it once the ping is heard), for the filter's
+            motion-during-flight correction.
         delay_s [n_pings, n_obs]: measured delays (receiver clock minus scheduled emission), sorted,
             ``n_obs = n_paths + n_spurious``; entries where ``mask`` is False are padding.
         mask [n_pings, n_obs] bool.
@@ -208,6 +211,7 @@ class Measurements:
 
     dr_start_m: jnp.ndarray
     dr_increment_m: jnp.ndarray
+    dvl_after_m_s: jnp.ndarray
     delay_s: jnp.ndarray
     mask: jnp.ndarray
     surfaced: jnp.ndarray
@@ -274,18 +278,21 @@ def simulate(model, m: Mission, sensors: SensorModel, pings: PingModel, key) -> 
     k_bias, k_scale, k_dvl, k_rw, k_start, k_clk0, k_sign, k_resync, k_noise, k_loss, k_spur = jax.random.split(key, 11)
     dt = m.ping_interval_s / m.n_sub
     t_ping = ping_times_s(m)
-    # DVL sample start times [n_pings, n_sub]; each sample is the mean velocity over [t, t + dt].
-    t_s = (t_ping - m.ping_interval_s)[:, None] + dt * jnp.arange(m.n_sub)[None, :]
-    v_true = (position_at(m, t_s + dt) - position_at(m, t_s)) / dt  # [n_pings, n_sub, 3]
+    # DVL samples j = 0..n_pings * n_sub (one past the last ping: the sample during its flight); sample
+    # j is the mean velocity over [j dt, (j + 1) dt].
+    n_total = m.n_pings * m.n_sub + 1
+    t_s = dt * jnp.arange(n_total)
+    v_true = (position_at(m, t_s + dt) - position_at(m, t_s)) / dt  # [n_total, 3]
     beta = sensors.heading_bias_rad * jax.random.normal(k_bias)
     scale = sensors.scale_factor * jax.random.normal(k_scale)
-    n_total = m.n_pings * m.n_sub
     steps = sensors.random_walk_m_s_per_sqrt_s * jnp.sqrt(dt) * jax.random.normal(k_rw, (n_total, 3))
-    bias = (jnp.cumsum(steps, axis=0) - steps).reshape(m.n_pings, m.n_sub, 3)  # b_v(0) = 0
-    noise = sensors.dvl_noise_m_s * jax.random.normal(k_dvl, (m.n_pings, m.n_sub, 3))
+    bias = jnp.cumsum(steps, axis=0) - steps  # b_v(0) = 0
+    noise = sensors.dvl_noise_m_s * jax.random.normal(k_dvl, (n_total, 3))
     v_meas = (1.0 + scale) * rotate_heading(v_true, beta) + bias + noise
-    dr_inc = jnp.sum(v_meas, axis=1) * dt
-    bias_at_ping = bias[:, -1] + steps.reshape(m.n_pings, m.n_sub, 3)[:, -1]  # b_v at t_k
+    dr_inc = jnp.sum(v_meas[:-1].reshape(m.n_pings, m.n_sub, 3), axis=1) * dt
+    after = (jnp.arange(m.n_pings) + 1) * m.n_sub  # the sample that starts at emission t_k
+    dvl_after = v_meas[after]
+    bias_at_ping = bias[after]  # b_v at t_k
 
     p_start = m.waypoints_m[0]
     dr_start = p_start + sensors.initial_position_sigma_m * jax.random.normal(k_start, (3,))
@@ -325,5 +332,5 @@ def simulate(model, m: Mission, sensors: SensorModel, pings: PingModel, key) -> 
 
     truth = Truth(position_m=pos, heading_bias_rad=beta, scale_factor=scale, dvl_bias_m_s=bias_at_ping,
                   clock_offset_s=offset, clock_drift=drift, delay_s=delay, valid=valid, initial_position_m=p_start)
-    meas = Measurements(dr_start_m=dr_start, dr_increment_m=dr_inc, delay_s=obs, mask=obs_mask, surfaced=surfaced)
+    meas = Measurements(dr_start_m=dr_start, dr_increment_m=dr_inc, dvl_after_m_s=dvl_after, delay_s=obs, mask=obs_mask, surfaced=surfaced)
     return truth, meas

@@ -22,7 +22,7 @@ import jax
 import jax.numpy as jnp
 
 from acoustix.localisation.association import associate
-from acoustix.navigation.ekf import CLOCK, N_STATE, POS, US, FilterSettings, process_noise, propagate_mean, run_ekf
+from acoustix.navigation.ekf import CLOCK, N_STATE, POS, US, FilterSettings, dvl_velocity, process_noise, propagate_mean, run_ekf
 from acoustix.navigation.mission import Measurements, model_delays_and_gradient
 
 _static = dict(static=True)
@@ -78,10 +78,10 @@ def run_particle(model, st: FilterSettings, ps: ParticleSettings, meas: Measurem
 
     def step(carry, inp):
         X, logw, k = carry
-        inc, obs, mask, surf = inp
+        inc, dvl, obs, mask, surf = inp
         k, k1, k2, k3 = jax.random.split(k, 4)
         Xp = jax.vmap(lambda x: propagate_mean(x, inc, st.ping_interval_s))(X) + jax.random.normal(k1, (n, N_STATE)) @ L.T
-        vel = (Xp[:, POS] - X[:, POS]) / st.ping_interval_s
+        vel = jax.vmap(lambda x: dvl_velocity(x, dvl))(Xp)
         if not st.synchronised:
             r = jax.random.normal(k3, (n,)) * st.resync_sigma_s * US
             Xp = jnp.where(surf, Xp.at[:, CLOCK].set(r), Xp)
@@ -101,7 +101,7 @@ def run_particle(model, st: FilterSettings, ps: ParticleSettings, meas: Measurem
         logw = jnp.where(resample, jnp.full(n, -jnp.log(n)), logw)
         return (X, logw, k), (mean, cov)
 
-    inputs = (meas.dr_increment_m[:n_pings], meas.delay_s[:n_pings], meas.mask[:n_pings], meas.surfaced[:n_pings])
+    inputs = (meas.dr_increment_m[:n_pings], meas.dvl_after_m_s[:n_pings], meas.delay_s[:n_pings], meas.mask[:n_pings], meas.surfaced[:n_pings])
     (X, logw, _), (means, covs) = jax.lax.scan(step, (particles, jnp.full(n, -jnp.log(n)), key), inputs)
     return X, jnp.exp(logw), means, covs
 
