@@ -73,8 +73,8 @@ def _step_setup():
     model, mission, sensors, pings, st = _build(cfg)
     truth, meas = jax.jit(simulate)(model, mission, sensors, pings, jax.random.PRNGKey(0))
     x0, P0 = initial_state(truth.position_m[99], sensors)
-    step = jax.jit(lambda x, P, inc, obs, mask, surf: ekf_step(model, st, x, P, inc, obs, mask, surf))
-    return {"step": step, "args": (x0, P0 * 0.01, meas.dr_increment_m[100], meas.delay_s[100], meas.mask[100], jnp.asarray(False))}
+    step = jax.jit(lambda x, P, inc, vel, obs, mask, surf: ekf_step(model, st, x, P, inc, vel, obs, mask, surf))
+    return {"step": step, "args": (x0, P0 * 0.01, meas.dr_increment_m[100], meas.dvl_after_m_s[100], meas.delay_s[100], meas.mask[100], jnp.asarray(False))}
 
 
 def _step_run(state):

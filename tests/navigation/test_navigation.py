@@ -101,9 +101,10 @@ def test_ekf_tracks_truth_consistently():
     """Unsynchronised clock (1 ms offset, 1 ppm drift), 20 % lost pings, one spurious peak per ping:
     after its first minute the filter is within 1 m horizontally and 0.1 m in depth, its errors lie
     within 3 sigma of its own covariance at least 95 % of the time, the clock offset is recovered to a
-    few microseconds, and dead reckoning alone is worse. NEES: the filter is somewhat overconfident on
-    such short missions (range-only curvature, the unobservable rotation about the beacon), so the
-    check is a factor 3 above the 99.9 % chi-square bound, not the bound itself."""
+    few microseconds, and dead reckoning alone is worse. NEES: the Monte-Carlo mean (over pings after
+    the first minute) lies inside the 95 % chi-square interval of a consistent filter's mean, chi2(3 M) / M
+    (the filter is overconfident if its motion-during-flight model takes the velocity of the interval
+    before the ping: NEES ~6 on this mission)."""
     sync = False
     m, out = _nav(sync, ping_loss=0.2, n_spurious=1)
     late = ping_times_s(m) > 60.0
@@ -113,8 +114,8 @@ def test_ekf_tracks_truth_consistently():
     assert np.sqrt(np.mean(e[..., 2] ** 2)) < 0.1
     sig = np.sqrt(np.diagonal(out["covariance_m2"][:, late], axis1=-2, axis2=-1))
     assert np.mean(np.abs(e) < 3 * sig) > 0.95
-    lo, hi = nees_bounds(3, out["nees"].shape[0] * int(late.sum()), 0.999)
-    assert 0.5 * lo < np.mean(out["nees"][:, late]) < 3.0 * hi
+    lo, hi = nees_bounds(3, out["nees"].shape[0], 0.95)
+    assert lo < np.mean(out["nees"][:, late]) < hi, (np.mean(out["nees"][:, late]), lo, hi)
     dr = (out["dead_reckoning_m"] - out["truth_m"])[:, -1]
     assert np.mean(np.hypot(dr[:, 0], dr[:, 1])) > 2 * np.mean(h[:, -1])
     if not sync:
