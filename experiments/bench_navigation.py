@@ -15,6 +15,15 @@ Cases (shared machines make timings noisy: each record carries the load average)
    accuracy: the particle cloud's bearing error at pings 0, 20, 40, 60, 80, 99 and the EKF's horizontal
    RMSE / final error afterwards.
 
+5. ``mission_30min_rays_reuse``: one 30 min mission of ``configs/navigation_refracting.toml`` (table
+   SSP, the ray tracer for truth and filter) with ray reuse on (each ping's eigenrays Newton-started
+   from the last ping's, a fresh search every 15 pings or when a path is lost); warm median; the
+   real-time factor is in ``extra``; target >= 50.
+6. ``eigenrays_fresh_vs_warm``: one evaluation of the refracting delay model at a position 3 m from the
+   last: fresh search (181-ray fan, bracketing) vs warm start (Newton from the last launch angles,
+   the reuse step budget); ``extra`` has both times, the speed-up and the largest delay difference
+   against a fresh search refined by Newton.
+
 Usage: ``python experiments/bench_navigation.py [--out DIR] [--case NAME] [--list]``.
 """
 
@@ -37,7 +46,7 @@ def _setup(n_runs: int):
         from acoustix.navigation.montecarlo import run_keys
 
         cfg = load_config(ROOT / "configs" / "navigation.toml")
-        model, mission, sensors, pings, st = _build(cfg)
+        model, mission, sensors, pings, st, _ = _build(cfg)
         return {"args": (model, model, mission, sensors, pings, st), "keys": run_keys(0, range(n_runs)), "n_runs": n_runs,
                 "mission_s": float(mission.n_pings * cfg.navigation.ping_interval_s)}
     return setup
@@ -70,7 +79,7 @@ def _step_setup():
     from acoustix.navigation.ekf import ekf_step
 
     cfg = load_config(ROOT / "configs" / "navigation.toml")
-    model, mission, sensors, pings, st = _build(cfg)
+    model, mission, sensors, pings, st, _ = _build(cfg)
     truth, meas = jax.jit(simulate)(model, mission, sensors, pings, jax.random.PRNGKey(0))
     x0, P0 = initial_state(truth.position_m[99], sensors)
     step = jax.jit(lambda x, P, inc, vel, obs, mask, surf: ekf_step(model, st, x, P, inc, vel, obs, mask, surf))
@@ -130,6 +139,89 @@ def _pf_accuracy(state, out):
             "ekf_horizontal_rmse_m": np.sqrt(np.mean(h**2, axis=1)).round(3).tolist(), "ekf_final_horizontal_error_m": h[:, -1].round(3).tolist()}
 
 
+def _rays_setup():
+    import jax
+
+    jax.config.update("jax_enable_x64", True)
+    from acoustix.experiments.config import load_config
+    from acoustix.experiments.jobs.navigate import _build
+    from acoustix.navigation.montecarlo import run_keys, run_single
+
+    cfg = load_config(ROOT / "configs" / "navigation_refracting.toml")
+    model, mission, sensors, pings, st, reuse = _build(cfg)
+    key = run_keys(0, [0])[0]
+    fn = run_single.lower(model, model, mission, sensors, pings, st, key, reuse).compile()
+    return {"fn": fn, "args": (model, model, mission, sensors, pings, st, key, reuse), "n_runs": 1,
+            "mission_s": float(mission.n_pings * cfg.navigation.ping_interval_s), "reuse": reuse}
+
+
+def _rays_run(state):
+    import jax
+
+    return jax.block_until_ready(state["fn"](*state["args"]))
+
+
+def _rays_extra(state, out):
+    import numpy as np
+
+    e = out["filter_m"] - out["truth_m"]
+    h = np.hypot(e[150:, 0], e[150:, 1])
+    return {"mission_s": state["mission_s"], "n_steps_reuse": state["reuse"].n_steps, "refresh_every": state["reuse"].refresh_every,
+            "fresh_fraction_truth": float(np.mean(out["fresh_truth"])), "fresh_fraction_filter": float(np.mean(out["fresh_filter"])),
+            "horizontal_rmse_after_300s_m": float(np.sqrt(np.mean(h**2))), "depth_rmse_after_300s_m": float(np.sqrt(np.mean(e[150:, 2] ** 2))),
+            "nees_mean_after_300s": float(np.mean(out["nees"][150:]))}
+
+
+def _eval_setup():
+    import dataclasses
+    import time
+
+    import jax
+    import numpy as np
+
+    jax.config.update("jax_enable_x64", True)
+    from acoustix.experiments.config import load_config
+    from acoustix.experiments.jobs.navigate import _build
+    from acoustix.navigation.rayreuse import WarmEigenrayModel, fresh_launch_angles
+
+    cfg = load_config(ROOT / "configs" / "navigation_refracting.toml")
+    model, _, _, _, _, reuse = _build(cfg)
+    r0, z0, r1, z1 = 150.0, 30.0, 152.8, 30.9
+    th, ok = jax.jit(lambda r, z: fresh_launch_angles(model, r, z, reuse.n_keep))(r0, z0)
+    fresh = jax.jit(lambda r, z: model(r, z))
+    refined = dataclasses.replace(model, refine=True)
+    fresh_newton = jax.jit(lambda r, z: refined(r, z))
+    warm = jax.jit(lambda th, ok, r, z: WarmEigenrayModel(model, th, ok, reuse.newton_iters, reuse.n_steps)(r, z))
+
+    def timed(f, *a, n=5):
+        jax.block_until_ready(f(*a))
+        t = []
+        for _ in range(n):
+            t0 = time.perf_counter()
+            jax.block_until_ready(f(*a))
+            t.append(time.perf_counter() - t0)
+        return float(np.median(t))
+
+    dw, vw = warm(th, ok, r1, z1)
+    df, vf = fresh_newton(r1, z1)
+    got, want = np.sort(np.asarray(dw)[np.asarray(vw)]), np.sort(np.asarray(df)[np.asarray(vf)])
+    same = len(got) == len(want)
+    return {"fn": warm, "args": (th, ok, r1, z1), "fresh_s": timed(fresh, r1, z1), "fresh_newton_s": timed(fresh_newton, r1, z1),
+            "warm_s": timed(warm, th, ok, r1, z1), "paths": [len(got), len(want)],
+            "max_delay_difference_s": float(np.max(np.abs(got - want))) if same else None}
+
+
+def _eval_run(state):
+    import jax
+
+    return jax.block_until_ready(state["fn"](*state["args"]))
+
+
+def _eval_extra(state, out):
+    return {k: state[k] for k in ("fresh_s", "fresh_newton_s", "warm_s", "paths", "max_delay_difference_s")} | {
+        "speedup_vs_fresh": state["fresh_s"] / state["warm_s"], "speedup_vs_fresh_newton": state["fresh_newton_s"] / state["warm_s"]}
+
+
 CASES = [
     bench.Case("mission_30min_image", "one 30 min mission (900 pings), simulate + EKF scan, image model", _setup(1), _run,
                extra=_mission_extra, params={"pings": 900, "runs": 1}, n_warm=5),
@@ -139,6 +231,10 @@ CASES = [
                _step_setup, _step_run, params={"n_starts": 15, "n_iterations": 3}, n_warm=50),
     bench.Case("unknown_bearing_particle", "particle filter from an unknown start bearing (4000 particles, 100 pings), then EKF; 4 runs",
                _pf_setup, _pf_run, accuracy=_pf_accuracy, params={"particles": 4000, "runs": 4}, n_warm=0),
+    bench.Case("mission_30min_rays_reuse", "one 30 min refracting mission (900 pings) through the ray tracer, ray reuse on", _rays_setup, _rays_run,
+               extra=_rays_extra, params={"pings": 900, "runs": 1}, n_warm=2),
+    bench.Case("eigenrays_fresh_vs_warm", "one refracting eigenray evaluation: fresh fan search vs Newton from the last ping's angles",
+               _eval_setup, _eval_run, extra=_eval_extra, params={"fan_rays": 181}, n_warm=5),
 ]
 
 if __name__ == "__main__":

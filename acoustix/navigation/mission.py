@@ -269,11 +269,14 @@ def received_delays(model, m: Mission, t_emit_s, n_iter: int):
     return d, v
 
 
-def simulate(model, m: Mission, sensors: SensorModel, pings: PingModel, key) -> tuple[Truth, Measurements]:
+def simulate(model, m: Mission, sensors: SensorModel, pings: PingModel, key, true_delays=None) -> tuple[Truth, Measurements]:
     """One run of the mission: the truth and what the vehicle measures. Pure; jit/vmap over ``key``.
 
     Args:
         model: the delay model that is the truth (``DelayModel``; may differ from the filter's).
+        true_delays: optional ``(delay_s, valid) [n_pings, n_paths]``, the true arrivals computed
+            elsewhere (the ray-reuse scan, :func:`acoustix.navigation.rayreuse.received_delays_reuse`);
+            ``model`` is then unused.
     """
     k_bias, k_scale, k_dvl, k_rw, k_start, k_clk0, k_sign, k_resync, k_noise, k_loss, k_spur = jax.random.split(key, 11)
     dt = m.ping_interval_s / m.n_sub
@@ -314,7 +317,10 @@ def simulate(model, m: Mission, sensors: SensorModel, pings: PingModel, key) -> 
 
         _, offset = jax.lax.scan(clock, b_init, (surfaced, resync))
 
-    delay, valid = jax.vmap(lambda t: received_delays(model, m, t, pings.fixed_point_iterations))(t_ping)
+    if true_delays is None:
+        delay, valid = jax.vmap(lambda t: received_delays(model, m, t, pings.fixed_point_iterations))(t_ping)
+    else:
+        delay, valid = true_delays
     heard = ~surfaced & ~jax.random.bernoulli(k_loss, pings.ping_loss, (m.n_pings,))
     obs = delay + offset[:, None] + drift * delay + pings.delay_sigma_s * jax.random.normal(k_noise, delay.shape)
     obs_mask = valid & heard[:, None]

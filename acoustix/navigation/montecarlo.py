@@ -11,23 +11,38 @@ from acoustix.navigation.metrics import nees
 from acoustix.navigation.mission import Mission, PingModel, SensorModel, simulate
 
 
-def run_mission(truth_model, model, m: Mission, sensors: SensorModel, pings: PingModel, st: FilterSettings, key) -> dict:
+def run_mission(truth_model, model, m: Mission, sensors: SensorModel, pings: PingModel, st: FilterSettings, key, reuse=None) -> dict:
     """Simulate one run with ``truth_model`` and filter it with ``model``.
 
     Returns a dict of arrays over the pings ``[n_pings, ...]``: ``truth_m``, ``filter_m``,
     ``dead_reckoning_m`` [.., 3]; ``covariance_m2`` [.., 3, 3]; ``nees`` (3-D position); ``n_used``,
     ``nis``; ``observed_s``, ``observed_mask`` (the pings, for independent fixes); ``clock_offset_s``
     and the filter's ``clock_offset_est_s``.
+
+    ``reuse``: a :class:`~acoustix.navigation.rayreuse.ReuseSettings` for eigenray delay models (both
+    models are then ``EigenrayDelayModel``): truth and filter carry their eigenrays from ping to ping
+    (the result gains ``fresh_truth``, ``fresh_filter``: pings with a fresh fan search). Run such
+    missions unbatched (:func:`run_single`).
     """
-    truth, meas = simulate(truth_model, m, sensors, pings, key)
-    x0, P0 = initial_state(meas.dr_start_m, sensors)
-    track = run_ekf(model, st, meas, x0, P0)
+    extra = {}
+    if reuse is None:
+        truth, meas = simulate(truth_model, m, sensors, pings, key)
+        x0, P0 = initial_state(meas.dr_start_m, sensors)
+        track = run_ekf(model, st, meas, x0, P0)
+    else:
+        from acoustix.navigation.rayreuse import received_delays_reuse, run_ekf_reuse
+
+        d, v, fresh_truth = received_delays_reuse(truth_model, m, reuse)
+        truth, meas = simulate(truth_model, m, sensors, pings, key, true_delays=(d, v))
+        x0, P0 = initial_state(meas.dr_start_m, sensors)
+        track, fresh_filter = run_ekf_reuse(model, st, meas, x0, P0, reuse)
+        extra = {"fresh_truth": fresh_truth, "fresh_filter": fresh_filter}
     err = track.position_m - truth.position_m
     return {
         "truth_m": truth.position_m, "filter_m": track.position_m, "dead_reckoning_m": meas.dead_reckoning_m(),
         "covariance_m2": track.position_covariance_m2, "nees": nees(err, track.position_covariance_m2),
         "n_used": track.n_used, "nis": track.nis, "observed_s": meas.delay_s, "observed_mask": meas.mask,
-        "clock_offset_s": truth.clock_offset_s, "clock_offset_est_s": track.state[:, 8] * 1e-6,
+        "clock_offset_s": truth.clock_offset_s, "clock_offset_est_s": track.state[:, 8] * 1e-6, **extra,
     }
 
 
@@ -35,6 +50,13 @@ def run_mission(truth_model, model, m: Mission, sensors: SensorModel, pings: Pin
 def run_batch(truth_model, model, m: Mission, sensors: SensorModel, pings: PingModel, st: FilterSettings, keys) -> dict:
     """:func:`run_mission` vmapped over ``keys [n_runs, 2]``: every array gains a leading run axis."""
     return jax.vmap(lambda k: run_mission(truth_model, model, m, sensors, pings, st, k))(keys)
+
+
+@jax.jit
+def run_single(truth_model, model, m: Mission, sensors: SensorModel, pings: PingModel, st: FilterSettings, key, reuse=None) -> dict:
+    """:func:`run_mission` of one key, jitted (the ray-reuse missions: their fresh searches are a
+    ``lax.cond`` that a ``vmap`` would turn into a search at every ping)."""
+    return run_mission(truth_model, model, m, sensors, pings, st, key, reuse)
 
 
 def run_keys(seed: int, runs) -> jnp.ndarray:

@@ -20,6 +20,7 @@ search whenever a path was lost, and every ``refresh_every`` pings in any case.
 from __future__ import annotations
 
 import dataclasses
+import math
 from dataclasses import dataclass
 
 import jax
@@ -39,12 +40,17 @@ class WarmEigenrayModel:
         launch_rad [n_keep]: starting launch angles (from the horizontal, positive down).
         valid [n_keep] bool: which entries are paths.
         newton_iters: static; Newton iterations per evaluation.
+        n_steps: static; the tracer's step budget for these rays (0: ``base.n_steps``). The kept
+            paths have few reflections, so they need far fewer steps than the fan's steepest rays
+            (:func:`reuse_step_budget`); a ray that does not reach the receiver within it is invalid,
+            which :func:`reuse_step` answers with a fresh search.
     """
 
     base: object
     launch_rad: jnp.ndarray
     valid: jnp.ndarray
     newton_iters: int = dataclasses.field(default=2, metadata=_static)
+    n_steps: int = dataclasses.field(default=0, metadata=_static)
 
     @property
     def n_paths(self) -> int:
@@ -57,7 +63,7 @@ class WarmEigenrayModel:
 
         b = jax.tree_util.tree_map(jax.lax.stop_gradient, self.base)
         e = refine_eigenrays(b.env, b.source_depth_m, range_m - b.source_range_m, depth_m, jax.lax.stop_gradient(self.launch_rad),
-                             self.valid, ds_m=b.ds_m, n_steps=b.n_steps, newton_iters=self.newton_iters)
+                             self.valid, ds_m=b.ds_m, n_steps=self.n_steps or b.n_steps, newton_iters=self.newton_iters)
         keep = e.valid & (e.n_surface + e.n_bottom <= b.max_bounces)
         return dataclasses.replace(e, valid=keep)
 
@@ -93,21 +99,125 @@ def fresh_launch_angles(base, range_m, depth_m, n_keep: int):
     return e.launch_angle_rad[order], keep[order]
 
 
-def reuse_step(base, launch_rad, valid, range_m, depth_m, count, *, refresh_every: int, newton_iters: int = 3):
-    """The launch angles at a new position: Newton from ``launch_rad`` (the previous ping's), or a fresh
-    search if a path was lost or ``count % refresh_every == 0``. Unbatched, the fresh search runs only
-    when needed (``lax.cond``); under ``vmap`` both branches run.
+@jax.tree_util.register_dataclass
+@dataclass(frozen=True)
+class ReuseSettings:
+    """How eigenrays are carried from ping to ping (all static).
+
+    Attributes:
+        n_keep: eigenray slots carried (the earliest paths with at most ``max_bounces`` reflections).
+        refresh_every: a fresh fan search every this many pings (paths that appear), besides the
+            searches forced by a lost path.
+        newton_iters: Newton iterations from the previous ping's angles (the carried set; 2 leave
+            errors up to ~80 ns on a 3 m move, 3 agree with a fresh search to 1e-12 s).
+        eval_newton_iters: Newton iterations per filter evaluation (from the carried set at the
+            predicted position; the filter's iterates are centimetres to metres away from it).
+        n_steps: tracer step budget of the carried rays (:func:`reuse_step_budget`; 0: the fan's).
+    """
+
+    n_keep: int = dataclasses.field(default=8, metadata=_static)
+    refresh_every: int = dataclasses.field(default=15, metadata=_static)
+    newton_iters: int = dataclasses.field(default=3, metadata=_static)
+    eval_newton_iters: int = dataclasses.field(default=1, metadata=_static)
+    n_steps: int = dataclasses.field(default=0, metadata=_static)
+
+
+def reuse_step_budget(max_range_m: float, water_depth_m: float, ds_m: float, max_bounces: int, c_ratio: float = 1.0,
+                      n_ssp_nodes: int = 0, margin: float = 1.1) -> int:
+    """A static step budget for eigenrays with at most ``max_bounces`` reflections out to
+    ``max_range_m``: such a path is no longer than ``sqrt(R^2 + ((B + 1) D)^2)`` in isovelocity water
+    (unfolded by its images), times ``c_ratio`` (c_max / c_min) and ``margin`` for refraction; one step
+    per reflection and two per crossing of each interior sound-speed node per leg."""
+    path = math.hypot(max_range_m, (max_bounces + 1) * water_depth_m) * c_ratio * margin
+    return int(math.ceil(path / ds_m + (max_bounces + 1) * (1 + 2 * n_ssp_nodes) + 2))
+
+
+def reuse_step(base, launch_rad, valid, range_m, depth_m, count, rs: ReuseSettings):
+    """The eigenrays at a new position: Newton from ``launch_rad`` (the previous ping's), or a fresh
+    search (then Newton from it) if a path was lost or ``count % rs.refresh_every == 0``. Unbatched,
+    the fresh search runs only when needed (``lax.cond``); under ``vmap`` both branches run.
 
     Returns:
-        launch_rad [n_keep], valid [n_keep], fresh [] bool (a fresh search was made).
+        :class:`~acoustix.rays.eigenrays.Eigenrays` [n_keep] (sorted by delay), fresh [] bool.
     """
-    warm = WarmEigenrayModel(base, launch_rad, valid, newton_iters).eigenrays(range_m, depth_m)
+    warm = WarmEigenrayModel(base, launch_rad, valid, rs.newton_iters, rs.n_steps).eigenrays(range_m, depth_m)
     lost = jnp.sum(warm.valid) < jnp.sum(valid)
-    fresh = lost | (count % refresh_every == 0)
-    n_keep = launch_rad.shape[0]
-    th, ok = jax.lax.cond(fresh, lambda: fresh_launch_angles(base, range_m, depth_m, n_keep),
-                          lambda: (warm.launch_angle_rad, warm.valid))
-    return th, ok, fresh
+    fresh = lost | (count % rs.refresh_every == 0)
+
+    def search():
+        th, ok = fresh_launch_angles(base, range_m, depth_m, rs.n_keep)
+        return WarmEigenrayModel(base, th, ok, rs.newton_iters, rs.n_steps).eigenrays(range_m, depth_m)
+
+    return jax.lax.cond(fresh, search, lambda: warm), fresh
 
 
-__all__ = ["WarmEigenrayModel", "fresh_launch_angles", "reuse_step"]
+def slowness_delays(base, e, velocity_m_s, p):
+    """Received delays [n_keep] of eigenrays ``e`` at ``p [3]`` with the first-order motion correction
+    ``tau / (1 - grad tau . v)`` (grad from the slowness), and their validity."""
+    from acoustix.environment.ssp import sound_speed
+    from acoustix.navigation.mission import horizontal_range_m
+
+    r = horizontal_range_m(p)
+    th = jnp.where(e.valid, e.arrival_angle_rad, 0.0)
+    c = sound_speed(base.env.ssp, p[2])
+    g = jnp.stack([jnp.cos(th) * p[0] / r, jnp.cos(th) * p[1] / r, jnp.sin(th)], axis=-1) / c
+    d = jnp.where(e.valid, e.delay_s, 0.0)
+    return jnp.where(e.valid, d / (1.0 - g @ velocity_m_s), 0.0), e.valid
+
+
+def received_delays_reuse(base, m, rs: ReuseSettings):
+    """The true delays of every ping (first-order motion during flight, as
+    :func:`~acoustix.navigation.mission.received_delays` with ``n_iter = 0``) along the true track,
+    each ping's eigenrays Newton-started from the last ping's (one ``lax.scan``).
+
+    Returns:
+        delay_s [n_pings, n_keep], valid [n_pings, n_keep], fresh [n_pings] bool.
+    """
+    from acoustix.navigation.mission import horizontal_range_m, ping_times_s, position_at, velocity_at
+
+    t = ping_times_s(m)
+    p0 = position_at(m, t[0])
+    th0, ok0 = fresh_launch_angles(base, horizontal_range_m(p0), p0[2], rs.n_keep)
+
+    def step(carry, inp):
+        th, ok = carry
+        k, tk = inp
+        p = position_at(m, tk)
+        e, fresh = reuse_step(base, th, ok, horizontal_range_m(p), p[2], k, rs)
+        d, v = slowness_delays(base, e, velocity_at(m, tk), p)
+        return (e.launch_angle_rad, e.valid), (d, v, fresh)
+
+    _, (d, v, fresh) = jax.lax.scan(step, (th0, ok0), (jnp.arange(m.n_pings) + 1, t))
+    return d, v, fresh
+
+
+def run_ekf_reuse(base, st, meas, x0, P0, rs: ReuseSettings):
+    """:func:`~acoustix.navigation.ekf.run_ekf` through the ray tracer with ray reuse: at each ping the
+    carried eigenrays are moved to the predicted position (:func:`reuse_step`), and every evaluation of
+    the update is Newton from them (:class:`WarmEigenrayModel`). Run it unbatched (a loop over
+    Monte-Carlo runs), so the fresh searches happen only when needed.
+
+    Returns:
+        (:class:`~acoustix.navigation.ekf.FilterTrack`, fresh [n_pings] bool).
+    """
+    from acoustix.navigation.ekf import POS, FilterTrack, ekf_step, predict
+    from acoustix.navigation.mission import horizontal_range_m
+
+    th0, ok0 = fresh_launch_angles(base, horizontal_range_m(x0[POS]), x0[2], rs.n_keep)
+
+    def step(carry, inp):
+        x, P, th, ok, k = carry
+        inc, vel, obs, mask, surf = inp
+        x_pred, _ = predict(x, P, inc, st)
+        e, fresh = reuse_step(base, th, ok, horizontal_range_m(x_pred[POS]), x_pred[2], k, rs)
+        th, ok = e.launch_angle_rad, e.valid
+        model = WarmEigenrayModel(base, th, ok, rs.eval_newton_iters, rs.n_steps)
+        x, P, n_used, nis = ekf_step(model, st, x, P, inc, vel, obs, mask, surf)
+        return (x, P, th, ok, k + 1), (x, P, n_used, nis, fresh)
+
+    inputs = (meas.dr_increment_m, meas.dvl_after_m_s, meas.delay_s, meas.mask, meas.surfaced)
+    _, (xs, Ps, n_used, nis, fresh) = jax.lax.scan(step, (x0, P0, th0, ok0, jnp.asarray(1)), inputs)
+    return FilterTrack(state=xs, covariance=Ps, n_used=n_used, nis=nis), fresh
+
+
+__all__ = ["ReuseSettings", "WarmEigenrayModel", "fresh_launch_angles", "received_delays_reuse", "reuse_step", "reuse_step_budget", "run_ekf_reuse", "slowness_delays"]

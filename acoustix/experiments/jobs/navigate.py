@@ -57,13 +57,14 @@ def _use_image(cfg) -> bool:
 
 
 def _build(cfg):
-    """Config -> (delay model, mission, sensors, pings, filter settings)."""
+    """Config -> (delay model, mission, sensors, pings, filter settings, ray-reuse settings or None)."""
     from acoustix.experiments import build
     from acoustix.navigation import FilterSettings, PingModel, SensorModel, make_mission
 
     _check(cfg)
     nav = cfg.navigation
     mission = make_mission(nav.waypoints_m, nav.speed_m_s, nav.ping_interval_s, dvl_rate_hz=nav.dvl_rate_hz, duration_s=nav.duration_s)
+    reuse = None
     if _use_image(cfg):
         model = build.image_delay_model(cfg)
         n_starts, n_iter = 15, 3
@@ -72,6 +73,15 @@ def _build(cfg):
         model = build.eigenray_delay_model(build.environment(cfg), cfg.source.depth_m, reach, cfg.rays.ds_m,
                                            max_bounces=cfg.arrivals.max_bounces, source_range_m=cfg.source.range_m)
         n_starts, n_iter = 3, 2
+        if nav.ray_reuse:
+            from acoustix.navigation.rayreuse import ReuseSettings, reuse_step_budget
+
+            from acoustix.environment.environment import sound_speed_extremes
+
+            c_min, c_max = sound_speed_extremes(model.env)
+            nodes = max(0, len(cfg.environment.ssp.depths_m) - 2)
+            budget = reuse_step_budget(reach, cfg.environment.water_depth_m, cfg.rays.ds_m, cfg.arrivals.max_bounces, c_max / c_min, nodes)
+            reuse = ReuseSettings(refresh_every=nav.ray_refresh_pings, n_steps=min(budget, model.n_steps))
     sensors = SensorModel(
         dvl_noise_m_s=nav.dvl_noise_m_s, heading_bias_rad=np.radians(nav.heading_bias_deg), scale_factor=nav.scale_factor_error,
         random_walk_m_s_per_sqrt_s=nav.dvl_random_walk_m_s_per_sqrt_s, initial_position_sigma_m=nav.initial_position_sigma_m,
@@ -86,7 +96,7 @@ def _build(cfg):
         random_walk_m_s_per_sqrt_s=f(nav.dvl_random_walk_m_s_per_sqrt_s), gate_sigmas=f(nav.gate_sigmas),
         resync_sigma_s=f(sensors.resync_sigma_s), n_iterations=n_iter, n_starts=n_starts, synchronised=nav.synchronised,
     )
-    return model, mission, sensors, pings, st
+    return model, mission, sensors, pings, st, reuse
 
 
 def _n_items(cfg) -> int:
@@ -113,12 +123,20 @@ def _fixes(cfg, model, observed_s, observed_mask, truth_m):
 def _compute(cfg, idx: np.ndarray) -> dict[str, np.ndarray]:
     from acoustix.navigation.montecarlo import run_batch, run_keys
 
-    model, mission, sensors, pings, st = _build(cfg)
+    model, mission, sensors, pings, st, reuse = _build(cfg)
     keys = run_keys(cfg.navigation.seed, idx)
     t0 = time.perf_counter()
-    compiled = run_batch.lower(model, model, mission, sensors, pings, st, keys).compile()
-    t1 = time.perf_counter()
-    out = jax.block_until_ready(compiled(model, model, mission, sensors, pings, st, keys))
+    if reuse is None:
+        compiled = run_batch.lower(model, model, mission, sensors, pings, st, keys).compile()
+        t1 = time.perf_counter()
+        out = jax.block_until_ready(compiled(model, model, mission, sensors, pings, st, keys))
+    else:  # one run at a time: a vmap would make every ping's (conditional) fresh eigenray search
+        from acoustix.navigation.montecarlo import run_single
+
+        compiled = run_single.lower(model, model, mission, sensors, pings, st, keys[0], reuse).compile()
+        t1 = time.perf_counter()
+        runs = [jax.block_until_ready(compiled(model, model, mission, sensors, pings, st, k, reuse)) for k in keys]
+        out = jax.tree_util.tree_map(lambda *a: np.stack([np.asarray(v) for v in a]), *runs)
     t2 = time.perf_counter()
     out = {k: np.asarray(v) for k, v in out.items()}
     n = len(idx)
@@ -129,6 +147,8 @@ def _compute(cfg, idx: np.ndarray) -> dict[str, np.ndarray]:
             fix_r[j], fix_z[j] = _fixes(cfg, model, out["observed_s"][j], out["observed_mask"][j], out["truth_m"][j])
     keep = ("truth_m", "filter_m", "dead_reckoning_m", "covariance_m2", "nees", "n_used", "nis", "clock_offset_s", "clock_offset_est_s")
     res = {k: out[k] for k in keep}
+    if reuse is not None:
+        res.update(fresh_search_fraction=np.mean(out["fresh_filter"], axis=1))
     res.update(fix_range_error_m=fix_r, fix_depth_error_m=fix_z,
                exec_s=np.full(n, (t2 - t1) / n), compile_s=np.full(n, t1 - t0),
                time_s=np.broadcast_to(np.asarray((np.arange(mission.n_pings) + 1.0) * cfg.navigation.ping_interval_s), (n, mission.n_pings)).copy())
@@ -172,6 +192,7 @@ def navigation_stats(cfg, arrays: dict[str, np.ndarray]) -> dict:
             "runs": int(min(cfg.navigation.fix_runs, n_runs)),
         },
         "realtime_factor": float(n_runs * mission_s / np.sum(arrays["exec_s"])),
+        "ray_reuse": {"fresh_search_fraction": float(np.mean(arrays["fresh_search_fraction"]))} if "fresh_search_fraction" in arrays else None,
         "compile_s": float(np.max(arrays["compile_s"])),
         "monte_carlo": int(n_runs),
         "mission_s": mission_s,
