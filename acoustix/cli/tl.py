@@ -39,14 +39,16 @@ def compute_field(env, source_depth_m: float, fan_rad, depths_m, ranges_m, ds_m:
     import numpy as np
 
     from acoustix.rays.trace import steps_for
-    from acoustix.tl import FieldSettings, pressure_field
+    from acoustix.tl import FieldSettings, pressure_field, trial_steps_for
 
     ranges_m = np.asarray(ranges_m, float)
     depths_m = np.asarray(depths_m, float)
     pos = ranges_m[ranges_m > 0]
     r_max = float(pos.max()) if pos.size else 1.0
     fan = np.asarray(fan_rad, float)
-    n_steps = min(steps_for(env, source_depth_m, r_max, ds_m, float(np.max(np.abs(fan)))), MAX_TL_STEPS)
+    max_angle = float(np.max(np.abs(fan)))
+    n_steps = min(steps_for(env, source_depth_m, r_max, ds_m, max_angle), MAX_TL_STEPS)
+    trial = trial_steps_for(env, source_depth_m, r_max, ds_m, max_angle, n_steps)
     level = None
     if source_pattern is not None:
         ang, db = source_pattern
@@ -54,7 +56,8 @@ def compute_field(env, source_depth_m: float, fan_rad, depths_m, ranges_m, ds_m:
     # the core wants increasing depths and ranges: sort, then put the field back in the file's order
     oz, orr = np.argsort(depths_m, kind="stable"), np.argsort(ranges_m, kind="stable")
     f = pressure_field(env, source_depth_m, jnp.asarray(fan), jnp.asarray(depths_m[oz]), jnp.asarray(ranges_m[orr]), ds_m,
-                       n_steps=n_steps, settings=FieldSettings(beam=beam, coherence=coherence), source_level_db=level)
+                       n_steps=n_steps, trial_steps=trial, settings=FieldSettings(beam=beam, coherence=coherence),
+                       source_level_db=level)
     if not (np.all(oz == np.arange(oz.size)) and np.all(orr == np.arange(orr.size))):
         p = f.pressure[np.argsort(oz)][:, np.argsort(orr)]
         f = type(f)(p, jnp.asarray(depths_m), jnp.asarray(ranges_m), f.source_depth_m, f.frequency_hz)

@@ -3,8 +3,9 @@
 * :func:`pressure_field` (:mod:`~acoustix.tl.field`): coherent, incoherent or semi-coherent field of a
   point source on a receiver grid, from the tracer's dynamic-ray ``q, p``.
 * :class:`FieldSettings`: beam type and coherence (static); :class:`PressureField`: the result.
+* :func:`trial_steps_for`: the first (trial) step budget of a fan (host-side).
 """
 
-from acoustix.tl.field import BEAMS, COHERENCE, FieldSettings, PressureField, pressure_field
+from acoustix.tl.field import BEAMS, COHERENCE, FieldSettings, PressureField, pressure_field, trial_steps_for
 
-__all__ = ["BEAMS", "COHERENCE", "FieldSettings", "PressureField", "pressure_field"]
+__all__ = ["BEAMS", "COHERENCE", "FieldSettings", "PressureField", "pressure_field", "trial_steps_for"]

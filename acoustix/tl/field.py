@@ -54,22 +54,31 @@ class FieldSettings:
     beam: 'hat' (Bellhop 'G', geometric hat beams in Cartesian coordinates) or 'gaussian' ('B').
     coherence: 'coherent' ('C'), 'incoherent' ('I') or 'semicoherent' ('S').
     min_boundary_amplitude: rays stop once their product of |R| drops below this (Bellhop: 0.005).
-    ray_chunk: rays traced per loop and summed per block (bounds memory: one block holds
-        ``ray_chunk x n_ranges x n_depths`` contributions).
+    ray_chunk: rays traced per loop (each chunk's loop ends when its rays are done; knot memory
+        ``n_steps x ray_chunk`` states). None (default): the largest power of two up to 512 that keeps
+        the knots of one chunk within about 2 M states.
     order: 4 (RK4) or 2 (midpoint) ray integration.
+    sum_dtype: 'float32' (default) or 'float64': the precision of the beam sums. The per-sample terms
+        (ray positions, delays, phases reduced modulo 2 pi) are computed in the input precision; only
+        the beam weights and their sum over the receivers use ``sum_dtype``. float32 changes TL by
+        about 1e-5 dB (relative rounding ~1e-7 per term) and halves the cost of the sums on a CPU;
+        use 'float64' for finite-difference checks of derivatives.
     """
 
     beam: str = "hat"
     coherence: str = "coherent"
     min_boundary_amplitude: float = 0.005
-    ray_chunk: int = 128
+    ray_chunk: int | None = None
     order: int = 4
+    sum_dtype: str = "float32"
 
     def __post_init__(self):
         if self.beam not in BEAMS:
             raise ValueError(f"beam must be one of {BEAMS}, got {self.beam!r}")
         if self.coherence not in COHERENCE:
             raise ValueError(f"coherence must be one of {COHERENCE}, got {self.coherence!r}")
+        if self.sum_dtype not in ("float32", "float64"):
+            raise ValueError(f"sum_dtype must be 'float32' or 'float64', got {self.sum_dtype!r}")
 
 
 @jax.tree_util.register_dataclass
@@ -104,7 +113,9 @@ def _sample_terms(env: Environment, settings: FieldSettings, source_depth_m, lau
     """Flatten samples [n_rays, n_r] into the per-sample terms of the beam sums (dict of [n])."""
     omega = 2.0 * jnp.pi * env.frequency_hz
     c_s = _ssp.sound_speed(env.ssp, source_depth_m)
-    c = _ssp.sound_speed(env.ssp, s.depth_m)  # [n_rays, n_r]
+    # c at each sample from the ray's own slowness (eikonal |(xi, zeta)| = 1/c): the tangent (c xi, c zeta)
+    # is then exactly unit, and a million samples need no sound-speed table lookup
+    c = jax.lax.rsqrt(s.xi * s.xi + s.zeta * s.zeta)  # [n_rays, n_r]
     amp = jnp.exp(s.log_amp) * 10.0 ** (-env.absorption_db_per_km * s.length_m / 20000.0)
     amp = amp * jnp.sqrt(jnp.abs(jnp.cos(launch))[:, None] * c / (c_s * ranges_m[None, :]))
     if settings.coherence == "semicoherent":
@@ -134,10 +145,27 @@ def _reach_m(env: Environment, settings: FieldSettings, d_alpha, t):
     return jnp.where(t["amp"] > 0, reach * (1.0 + 1e-6) + 1e-9, -1.0)
 
 
+def _cos_sin(x):
+    """``(cos x, sin x)`` elementwise. In float32, by range reduction to [-pi, pi] and Taylor series of
+    the half angle to degree 12/13 (truncation < 6e-8, about float32's rounding), then the double-angle
+    formulas: plain multiply-adds that vectorise, where XLA's CPU sin/cos cost ~20 ns a value (beam sums
+    evaluate millions). In float64, jnp.cos/jnp.sin."""
+    if x.dtype != jnp.float32:
+        return jnp.cos(x), jnp.sin(x)
+    two_pi = np.float32(2.0 * np.pi)
+    h = 0.5 * (x - two_pi * jnp.round(x * np.float32(1.0 / (2.0 * np.pi))))  # [-pi/2, pi/2]
+    h2 = h * h
+    s = h * (1.0 + h2 * (-1.0 / 6 + h2 * (1.0 / 120 + h2 * (-1.0 / 5040 + h2 * (1.0 / 362880 + h2 * (-1.0 / 39916800 + h2 / 6227020800.0))))))
+    c = 1.0 + h2 * (-0.5 + h2 * (1.0 / 24 + h2 * (-1.0 / 720 + h2 * (1.0 / 40320 + h2 * (-1.0 / 3628800 + h2 / 479001600.0)))))
+    return c * c - s * s, 2.0 * s * c
+
+
 def _contributions(env: Environment, settings: FieldSettings, d_alpha, t, zr, use):
     """Beam contributions of samples ``t`` ([n] terms) at receiver depths ``zr`` [n, K] where ``use``:
-    complex [n, K] (coherent) or power [n, K]."""
-    omega = 2.0 * jnp.pi * env.frequency_hz
+    complex [n, K] (coherent) or power [n, K], in the precision of ``t``."""
+    sdt = t["depth"].dtype
+    freq = jnp.asarray(env.frequency_hz).astype(sdt)
+    omega = 2.0 * jnp.pi * freq
     col = lambda k: t[k][:, None]  # noqa: E731
     dz = zr - col("depth")
     n = jnp.abs(dz * col("t_r"))
@@ -149,8 +177,8 @@ def _contributions(env: Environment, settings: FieldSettings, d_alpha, t, zr, us
         w = jnp.where(width > 0, jnp.maximum(1.0 - n / jnp.where(width > 0, width, 1.0), 0.0), 0.0)
         norm = 1.0
     else:
-        lam = col("c") / env.frequency_hz
-        floor = jnp.minimum(0.2 * env.frequency_hz * col("tau"), jnp.pi * lam)
+        lam = col("c") / freq
+        floor = jnp.minimum(0.2 * freq * col("tau"), jnp.pi * lam)
         sigma = jnp.maximum(width, floor)
         sigma = jnp.where(sigma > 0, sigma, 1.0)
         w = jnp.where(n < BEAM_WINDOW * sigma, jnp.exp(-0.5 * (n / sigma) ** 2) * width / sigma, 0.0)
@@ -160,7 +188,8 @@ def _contributions(env: Environment, settings: FieldSettings, d_alpha, t, zr, us
         # a caustic between the sample and the foot of the normal
         crossed = (col("q") * qf < 0).astype(amp.dtype) * jnp.sign(ds)
         ph = col("phase") + 0.5 * jnp.pi * crossed - omega * ds / col("c")
-        return amp * jax.lax.complex(jnp.cos(ph), jnp.sin(ph))
+        cos, sin = _cos_sin(ph)
+        return jax.lax.complex(amp * cos, amp * sin)
     # incoherent: the beam's intensity |A|^2 weighted by W (not W^2), so the weights of neighbouring beams,
     # which sum to one, share the intensity (Bellhop's ApplyContribution)
     base = jnp.where(use & (aq > 0), col("amp") * norm / jnp.sqrt(jnp.where(aq > 0, aq, 1.0)), 0.0)
@@ -201,82 +230,138 @@ def _prepare(env, settings, source_depth_m, launch, s, depths_m, source_level_db
     return t, lo, jnp.maximum(hi - lo, 0), d_alpha
 
 
-def _accumulate(env, settings, t, lo, count, d_alpha, depths_m, n_r, window: int, n_wide: int, block: int):
+def _accumulate(env, settings, t, lo, count, d_alpha, depths_m, n_r, plan, block_elems: int, uniform: bool = False):
     """Sum every sample's beam over the receiver depths it reaches: [n_r, n_z].
 
-    Samples whose beam covers at most ``window`` receiver depths are summed over that window (a
-    scatter-add of [n, window] terms, in blocks of ``block`` samples); the ``n_wide`` widest others (steep
-    rays, whose beam projected on the vertical spans the column) over every depth.
+    ``plan`` (static) is a tuple of ``(window, size)`` buckets with increasing windows: bucket ``b``
+    takes the (at most ``size``) samples whose beam covers more receiver depths than the previous
+    bucket's window and at most its own, and sums each over ``window`` depths from its first one (a
+    scatter-add of [size, window] terms, ``block_elems`` terms per loop iteration). Inactive samples
+    (``count == 0``) are in no bucket, so a bucket holds only the samples that contribute. The terms
+    are evaluated in ``settings.sum_dtype``. ``uniform`` (static): the depths are evenly spaced, so a
+    window's depths are computed, not gathered.
     """
     n_z = depths_m.shape[0]
-    dt = depths_m.dtype
+    sdt = jnp.dtype(settings.sum_dtype) if depths_m.dtype == jnp.float64 else depths_m.dtype
     coherent = settings.coherence == "coherent"
-    acc = jnp.zeros((n_r, n_z + 1), jnp.result_type(dt, 1j) if coherent else dt)  # last column: discarded
-    narrow = count <= window
+    acc = jnp.zeros((n_r * (n_z + 1),), jnp.result_type(sdt, 1j) if coherent else sdt)  # last column: discarded
+    zs = depths_m.astype(sdt)
+    step = (zs[-1] - zs[0]) / max(n_z - 1, 1)
+    d_alpha = jnp.asarray(d_alpha).astype(sdt)
     n = lo.shape[0]
-    n_blocks = -(-n // block)
-    pad = n_blocks * block - n
+    prev = 0
+    for window, size in plan:
+        sel = (count > prev) & (count <= window)
+        prev = window
+        (pick,) = jnp.nonzero(sel, size=size, fill_value=n)
+        g = jnp.minimum(pick, n - 1)
+        tb = {kk: (v[g].astype(sdt) if kk != "range_idx" else v[g]) for kk, v in t.items()}
+        lo_b, cnt_b = lo[g], jnp.where(pick < n, count[g], 0)
+        rows = max(1, min(size, block_elems // window))
+        n_it = -(-size // rows)
+        pad = n_it * rows - size
 
-    def split(a):
-        a = jnp.concatenate([a, jnp.zeros((pad,), a.dtype)]) if pad else a
-        return a.reshape(n_blocks, block)
+        def split(a, pad=pad, n_it=n_it, rows=rows):
+            a = jnp.concatenate([a, jnp.zeros((pad,), a.dtype)]) if pad else a
+            return a.reshape(n_it, rows)
 
-    tb = {k: split(v) for k, v in t.items()}
-    k = jnp.arange(window, dtype=jnp.int32)
+        k = jnp.arange(window, dtype=jnp.int32)
 
-    def body(acc, blk):
-        tk, lo_b, cnt_b, nar_b = blk
-        idx = lo_b[:, None] + k[None, :]
-        use = nar_b[:, None] & (k[None, :] < cnt_b[:, None])
-        idx = jnp.where(use, idx, n_z)
-        zr = depths_m[jnp.minimum(idx, n_z - 1)]
-        v = _contributions(env, settings, d_alpha, tk, zr, use)
-        return acc.at[tk["range_idx"][:, None], idx].add(v, mode="drop"), None
+        def body(acc, blk, k=k):
+            tk, lo_k, cnt_k = blk
+            idx = lo_k[:, None] + k[None, :]
+            use = k[None, :] < cnt_k[:, None]
+            idx = jnp.where(use, idx, n_z)
+            if uniform:
+                zr = zs[0] + (lo_k[:, None] + k[None, :]).astype(sdt) * step
+            else:
+                zr = zs[jnp.minimum(idx, n_z - 1)]
+            v = _contributions(env, settings, d_alpha, tk, zr, use)
+            # one flat index (a 1-D scatter costs half of a 2-D one on a CPU)
+            flat = tk["range_idx"][:, None] * (n_z + 1) + idx
+            return acc.at[flat.reshape(-1)].add(v.astype(acc.dtype).reshape(-1), mode="drop"), None
 
-    acc, _ = jax.lax.scan(body, acc, (tb, split(lo), split(count), split(narrow & (count > 0))))
-    if n_wide:
-        (wide,) = jnp.nonzero(~narrow, size=n_wide, fill_value=n)
-        valid = wide < n
-        tw = {kk: v[jnp.minimum(wide, n - 1)] for kk, v in t.items()}
-        zr = jnp.broadcast_to(depths_m[None, :], (n_wide, n_z))
-        v = _contributions(env, settings, d_alpha, tw, zr, jnp.broadcast_to(valid[:, None], (n_wide, n_z)))
-        acc = acc.at[tw["range_idx"], :n_z].add(v)
-    return acc[:, :n_z]
+        acc, _ = jax.lax.scan(body, acc, ({kk: split(v) for kk, v in tb.items()}, split(lo_b), split(cnt_b)))
+    return acc.reshape(n_r, n_z + 1)[:, :n_z]
 
 
 _traced = jax.jit(_trace_samples, static_argnames=("n_steps", "min_boundary_amplitude", "ray_chunk", "order"))
 _prepared = jax.jit(_prepare, static_argnames=("settings",))
 
 
-@partial(jax.jit, static_argnames=("settings", "window", "n_wide", "block"))
-def _summed(env, t, lo, count, d_alpha, depths_m, ranges_m, source_depth_m, *, settings, window, n_wide, block):
-    acc = _accumulate(env, settings, t, lo, count, d_alpha, depths_m, ranges_m.shape[0], window, n_wide, block)
+@partial(jax.jit, static_argnames=("settings", "plan", "block_elems", "uniform"))
+def _summed(env, t, lo, count, d_alpha, depths_m, ranges_m, source_depth_m, *, settings, plan, block_elems, uniform=False):
+    acc = _accumulate(env, settings, t, lo, count, d_alpha, depths_m, ranges_m.shape[0], plan, block_elems, uniform)
     coherent = settings.coherence == "coherent"
-    p = -acc if coherent else -jnp.sqrt(acc).astype(jnp.result_type(depths_m.dtype, 1j))
+    cdt = jnp.result_type(depths_m.dtype, 1j)
+    p = -acc.astype(cdt) if coherent else -jnp.sqrt(acc.astype(depths_m.dtype)).astype(cdt)
     p = jnp.where((ranges_m > 0)[:, None], p, 0.0).T
     return PressureField(p, depths_m, ranges_m, jnp.asarray(source_depth_m, depths_m.dtype), env.frequency_hz)
 
 
-def _plan(count: np.ndarray, n_z: int) -> tuple[int, int]:
-    """(window, n_wide) minimising the work ``n window + n_wide n_z``, both rounded to few shapes."""
-    best = None
+def _round_size(n: int) -> int:
+    """``n`` rounded up to one of few sizes (eighths of a power of two, at least 256): bounded padding
+    (< 12.5 %) and few compiled shapes."""
+    if n <= 256:
+        return 256
+    step = 1 << max((n - 1).bit_length() - 3, 0)
+    return -(-n // step) * step
+
+
+def _plan(count: np.ndarray, n_z: int) -> tuple[tuple[int, int], ...]:
+    """Buckets ``((window, size), ...)`` for :func:`_accumulate`: windows are powers of two and 1.5
+    times powers of two (the last one ``n_z``), each sample goes to the smallest window that covers its beam, and a bucket that would
+    hold few samples is merged into the next one (a bucket costs a loop of its own)."""
+    windows = []
     w = 4
-    while True:
-        w = min(w, n_z)
-        n_wide = int(np.sum(count > w))
-        n_wide_b = 0 if n_wide == 0 else max(64, 1 << (n_wide - 1).bit_length())
-        cost = count.size * w + n_wide_b * n_z
-        if best is None or cost < best[0]:
-            best = (cost, w, n_wide_b)
-        if w >= n_z:
-            break
+    while w < n_z:
+        windows += [w, w + w // 2] if w + w // 2 < n_z else [w]
         w *= 2
-    return best[1], best[2]
+    windows.append(n_z)
+    counts = [int(np.sum((count > (windows[i - 1] if i else 0)) & (count <= w))) for i, w in enumerate(windows)]
+    plan, carry = [], 0
+    for i, (w, c) in enumerate(zip(windows, counts)):
+        c += carry
+        if c == 0:
+            carry = 0
+            continue
+        last = i == len(windows) - 1
+        # a bucket of its own costs a selection pass over every sample: keep one only if it holds at
+        # least an eighth as many terms as there are samples, else merge it into the next window
+        if not last and c * w < max(4096, count.size // 8):
+            carry = c
+            continue
+        plan.append((w, _round_size(c)))
+        carry = 0
+    return tuple(plan)
+
+
+def trial_steps_for(env: Environment, source_depth_m: float, max_range_m: float, ds_m: float, max_angle_rad: float,
+                    n_steps: int) -> int:
+    """The first trial budget (``trial_steps``) of :func:`pressure_field` for a fan whose full budget
+    is ``n_steps`` (host-side): twice the budget of a ray at ``min(max_angle_rad, 30 deg)``
+    (:func:`acoustix.rays.trace.steps_for`) rounded up to a power of two, at least 256, at most
+    ``n_steps``. That is what rays usually use (steep rays die after a few lossy bottom bounces);
+    rays that outlive it are retraced with more steps."""
+    import math
+
+    from acoustix.rays.trace import steps_for
+
+    moderate = steps_for(env, source_depth_m, max_range_m, ds_m, min(max_angle_rad, math.radians(30.0)))
+    return min(max(256, 1 << (2 * moderate - 1).bit_length()), int(n_steps))
+
+
+def _chunk_for(n_steps: int, n_rays: int) -> int:
+    """Rays per tracing chunk: a power of two up to 512, knots of one chunk within ~2 M states."""
+    c = 512
+    while c > 16 and c * (n_steps + 1) > (1 << 21):
+        c //= 2
+    return min(c, n_rays)
 
 
 def pressure_field(env: Environment, source_depth_m, launch_angles_rad, depths_m, ranges_m, ds_m, *, n_steps: int,
                    settings: FieldSettings = FieldSettings(), source_level_db=None, window: int | None = None,
-                   n_wide: int | None = None, block: int = 16384) -> PressureField:
+                   n_wide: int | None = None, trial_steps: int | None = None, block_elems: int = 1 << 19) -> PressureField:
     """The field of a point source at range 0 on the grid ``depths_m x ranges_m``.
 
     Args:
@@ -288,15 +373,20 @@ def pressure_field(env: Environment, source_depth_m, launch_angles_rad, depths_m
             ranges <= 0 get zero pressure (as in Bellhop).
         ds_m: arc-length step of the tracer (m). n_steps: static step budget
             (:func:`~acoustix.rays.trace.steps_for`); rays still travelling when it runs out stop there.
-        settings: static :class:`FieldSettings` (beam type, coherence, ray stopping, memory).
+        settings: static :class:`FieldSettings` (beam type, coherence, ray stopping, precision, memory).
         source_level_db: optional [n_rays] source beam pattern in dB at the launch angles (Bellhop's
             ``.sbp``), added to every beam's level.
         window, n_wide: static work plan: each beam sample is summed over ``window`` receiver depths,
             and the ``n_wide`` samples whose beam spans more depths (steep rays) over all depths. None
-            (default): chosen from this call's beams (one small device-to-host read between two compiled
+            (default): chosen from this call's beams (a few small device-to-host reads between compiled
             programs). Give both to compile the whole field as one program (e.g. inside ``jax.jacfwd``);
             beams wider than ``window`` beyond the ``n_wide`` widest are then left out.
-        block: samples summed per loop iteration (bounds memory at ``block x window`` terms).
+        trial_steps: with the plan chosen here (``window``/``n_wide`` None), trace first with this
+            smaller budget and again with four times as many steps (up to ``n_steps``) only while some ray
+            is still travelling at its end. A ray's loop ends when it is done, so a budget larger than
+            the rays need costs only knot memory; the trial keeps that memory small (a budget for the
+            steepest launch angle is often 50 times what rays that die at the bottom use).
+        block_elems: beam terms evaluated per loop iteration (bounds memory).
 
     Returns:
         :class:`PressureField` with ``pressure`` [n_z, n_r]. Forward-mode differentiable (``jax.jvp``)
@@ -307,22 +397,37 @@ def pressure_field(env: Environment, source_depth_m, launch_angles_rad, depths_m
     depths_m = jnp.asarray(depths_m, dt)
     ranges_m = jnp.asarray(ranges_m, dt)
     ds_m = jnp.asarray(ds_m, dt)
+    n_rays = int(launch.shape[0])
     if window is None or n_wide is None:
-        smp, _ = _traced(env, source_depth_m, launch, ranges_m, ds_m, n_steps=n_steps,
-                         min_boundary_amplitude=settings.min_boundary_amplitude, ray_chunk=settings.ray_chunk, order=settings.order)
+        budget = n_steps if trial_steps is None else max(1, min(int(trial_steps), n_steps))
+        while True:
+            chunk = settings.ray_chunk or _chunk_for(budget, n_rays)
+            smp, unfinished = _traced(env, source_depth_m, launch, ranges_m, ds_m, n_steps=budget,
+                                      min_boundary_amplitude=settings.min_boundary_amplitude, ray_chunk=chunk,
+                                      order=settings.order)
+            if budget >= n_steps or int(unfinished) == 0:
+                break
+            budget = min(4 * budget, n_steps)
         t, lo, count, d_alpha = _prepared(env, settings, source_depth_m, launch, smp, depths_m, source_level_db)
-        window, n_wide = _plan(np.asarray(count), int(depths_m.shape[0]))
-        return _summed(env, t, lo, count, d_alpha, depths_m, ranges_m, source_depth_m, settings=settings, window=window,
-                       n_wide=n_wide, block=block)
+        plan = _plan(np.asarray(count), int(depths_m.shape[0]))
+        z = np.asarray(depths_m, float)
+        gaps = np.diff(z)
+        uniform = z.size > 1 and bool(np.all(np.abs(gaps - gaps.mean()) <= 1e-6 * max(abs(gaps.mean()), 1e-300)))
+        return _summed(env, t, lo, count, d_alpha, depths_m, ranges_m, source_depth_m, settings=settings, plan=plan,
+                       block_elems=block_elems, uniform=uniform)
     return _field_one_program(env, source_depth_m, launch, depths_m, ranges_m, ds_m, source_level_db, n_steps=n_steps,
-                              settings=settings, window=window, n_wide=n_wide, block=block)
+                              settings=settings, window=window, n_wide=n_wide, block_elems=block_elems)
 
 
-@partial(jax.jit, static_argnames=("n_steps", "settings", "window", "n_wide", "block"))
+@partial(jax.jit, static_argnames=("n_steps", "settings", "window", "n_wide", "block_elems"))
 def _field_one_program(env, source_depth_m, launch, depths_m, ranges_m, ds_m, source_level_db, *, n_steps, settings, window,
-                       n_wide, block):
+                       n_wide, block_elems):
     smp, _ = _trace_samples(env, source_depth_m, launch, ranges_m, ds_m, n_steps, settings.min_boundary_amplitude,
-                            settings.ray_chunk, settings.order)
+                            settings.ray_chunk or _chunk_for(n_steps, launch.shape[0]), settings.order)
     t, lo, count, d_alpha = _prepare(env, settings, source_depth_m, launch, smp, depths_m, source_level_db)
-    return _summed(env, t, lo, count, d_alpha, depths_m, ranges_m, source_depth_m, settings=settings, window=window,
-                   n_wide=n_wide, block=block)
+    n_z = int(depths_m.shape[0])
+    window = max(1, min(int(window), n_z))
+    # static plan: every sample whose beam fits the window, then the n_wide first wider ones over every depth
+    plan = ((window, int(count.shape[0])),) + (((n_z, int(n_wide)),) if n_wide and window < n_z else ())
+    return _summed(env, t, lo, count, d_alpha, depths_m, ranges_m, source_depth_m, settings=settings, plan=plan,
+                   block_elems=block_elems)

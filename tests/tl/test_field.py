@@ -116,7 +116,8 @@ def test_matches_bellhop_shallow_downward_refracting(name, coherence, beam):
 
 
 def test_forward_mode_gradient_matches_finite_differences():
-    st = FieldSettings(coherence="coherent")
+    # float64 beam sums: a central difference with h = 1e-3 resolves nothing finer than float32 rounding
+    st = FieldSettings(coherence="coherent", sum_dtype="float64")
 
     n_steps = steps_for(_lloyd_env(), ZS, float(np.max(RANGES)), 100.0, float(np.radians(60.0)))
 

@@ -23,7 +23,7 @@ def _grid_field(cfg):
 
     from acoustix.experiments import build
     from acoustix.rays.trace import steps_for
-    from acoustix.tl import FieldSettings, pressure_field
+    from acoustix.tl import FieldSettings, pressure_field, trial_steps_for
 
     ranges, depths = cfg.receivers.positions()
     r = ranges - cfg.source.range_m
@@ -33,8 +33,13 @@ def _grid_field(cfg):
     env = build.environment(cfg)
     fan = build.launch_angles_rad(cfg)
     ds = cfg.rays.ds_m
-    n_steps = cfg.rays.max_steps or min(steps_for(env, cfg.source.depth_m, float(max(ur.max(), 1.0)), ds, float(np.max(np.abs(fan)))), 16000)
-    f = pressure_field(env, cfg.source.depth_m, jnp.asarray(fan), jnp.asarray(uz), jnp.asarray(ur), ds, n_steps=n_steps,
+    r_max, max_angle = float(max(ur.max(), 1.0)), float(np.max(np.abs(fan)))
+    if cfg.rays.max_steps:
+        n_steps, trial = cfg.rays.max_steps, None
+    else:
+        n_steps = min(steps_for(env, cfg.source.depth_m, r_max, ds, max_angle), 16000)
+        trial = trial_steps_for(env, cfg.source.depth_m, r_max, ds, max_angle, n_steps)
+    f = pressure_field(env, cfg.source.depth_m, jnp.asarray(fan), jnp.asarray(uz), jnp.asarray(ur), ds, n_steps=n_steps, trial_steps=trial,
                        settings=FieldSettings(min_boundary_amplitude=cfg.rays.min_boundary_amplitude))
     return np.asarray(f.pressure), uz, ur
 
