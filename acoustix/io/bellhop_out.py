@@ -20,8 +20,10 @@ source: the largest arrival count, then per receiver (depth-major) its count and
 Binary ``.arr`` (run type a): the same items as Fortran unformatted sequential records (each framed by
 its int32 byte count): ``'2D'`` (4 chars), frequency (float32), ``NSz`` + depths (int32, float32),
 ``NRz`` + depths, ``NRr`` + ranges (int32, float64 m), per source the largest count (int32), per
-receiver its count (int32) and per arrival one record ``|A|, phase_deg`` (float32), delay (complex64),
-``src_angle, rcv_angle`` (float32), ``n_top, n_bot`` (int32).
+receiver its count (int32) and per arrival one record of eight float32: ``|A|, phase_deg``, delay
+(complex64: re, im), ``src_angle, rcv_angle`` (deg), ``n_top, n_bot`` (the bounce counts as reals, as the
+toolbox's ``WriteArrivalsBinary`` writes them "for fast reading in Matlab"; ``read_arrivals_bin.m``
+reads the same fields).
 """
 
 from __future__ import annotations
@@ -98,8 +100,8 @@ def write_arr_binary(path, frequency_hz: float, source_depths_m, depths_m, range
             for a in rec["arrivals"]:
                 out.append(_record(np.array([a["amplitude"], np.degrees(a["phase_rad"])], np.float32).tobytes()
                                    + np.array([a["delay_s"], 0.0], np.float32).tobytes()
-                                   + np.array([a["launch_angle_deg"], a["arrival_angle_deg"]], np.float32).tobytes()
-                                   + np.array([a["n_surface"], a["n_bottom"]], np.int32).tobytes()))
+                                   + np.array([a["launch_angle_deg"], a["arrival_angle_deg"], a["n_surface"], a["n_bottom"]],
+                                              np.float32).tobytes()))
     Path(path).write_bytes(b"".join(out))
 
 
@@ -164,10 +166,12 @@ def _read_arr_binary(path, b: bytes) -> dict:
                 arr = []
                 for _ in range(n):
                     body = rec()
-                    f = np.frombuffer(body[:24], np.float32)
-                    nt, nb = np.frombuffer(body[24:32], np.int32)
+                    if len(body) != 32:
+                        raise AcoustixError(f"{path}: arrival record of {len(body)} bytes, expected 32 (eight float32)")
+                    f = np.frombuffer(body, np.float32)
                     arr.append(dict(amplitude=float(f[0]), phase_rad=float(np.radians(f[1])), delay_s=float(f[2]),
-                                    launch_angle_deg=float(f[4]), arrival_angle_deg=float(f[5]), n_surface=int(nt), n_bottom=int(nb)))
+                                    launch_angle_deg=float(f[4]), arrival_angle_deg=float(f[5]), n_surface=int(round(float(f[6]))),
+                                    n_bottom=int(round(float(f[7])))))
                 recs.append(dict(depth_m=z, range_m=r, arrivals=arr))
         sources.append(recs)
     return dict(frequency_hz=freq, source_depths_m=sd, receiver_depths_m=rd, receiver_ranges_m=rr, sources=sources)

@@ -163,6 +163,65 @@ def test_bellhop_arrivals_equal_acoustix_arrivals_for_every_source(tmp_path, cap
     del env
 
 
+def _toolbox_read_arr_binary(path):
+    """An independent reader of a binary 2-D .arr, from the toolbox's documented layout (the fields of
+    ``WriteArrivalsBinary`` / ``read_arrivals_bin.m``): it skips the 4-byte record markers at fixed
+    offsets instead of following record lengths. Returns (freq, sz, rz, rr, [[(n, [8 floats])...]])."""
+    b = Path(path).read_bytes()
+    pos = 4
+    assert b[pos:pos + 4] == b"'2D'"
+    pos += 4 + 8
+    freq = np.frombuffer(b, np.float32, 1, pos)[0]
+    pos += 4 + 8
+
+    def vec(dt):
+        nonlocal pos
+        n = int(np.frombuffer(b, np.int32, 1, pos)[0])
+        v = np.frombuffer(b, dt, n, pos + 4)
+        pos += 4 + n * np.dtype(dt).itemsize + 8
+        return v
+
+    sz, rz, rr = vec(np.float32), vec(np.float32), vec(np.float64)
+    sources = []
+    for _ in sz:
+        pos += 4 + 8  # the largest arrival count of this source
+        recs = []
+        for _ in range(rz.size * rr.size):
+            n = int(np.frombuffer(b, np.int32, 1, pos)[0])
+            pos += 4 + 8
+            arr = []
+            for _ in range(n):
+                arr.append(np.frombuffer(b, np.float32, 8, pos))
+                pos += 32 + 8
+            recs.append(arr)
+        sources.append(recs)
+    assert pos - 4 == len(b)  # nothing left over (the last record has no next marker)
+    return float(freq), sz, rz, rr, sources
+
+
+def test_binary_arr_reads_with_an_independent_reader_as_the_ascii_one(tmp_path):
+    _write(tmp_path, "asc", SMALL_ENV.format(nsd=2, sd="30.0 65.0", run="A"))
+    _write(tmp_path, "bin", SMALL_ENV.format(nsd=2, sd="30.0 65.0", run="a"))
+    assert cli(["bellhop", str(tmp_path / "asc")]) == 0 and cli(["bellhop", str(tmp_path / "bin")]) == 0
+    ref = read_arr_any(tmp_path / "asc.arr")
+    freq, sz, rz, rr, sources = _toolbox_read_arr_binary(tmp_path / "bin.arr")
+    assert freq == 25000.0 and list(sz) == [30.0, 65.0] and list(rz) == [20.0, 50.0, 80.0]
+    np.testing.assert_allclose(rr, ref["receiver_ranges_m"], rtol=1e-12)  # float64 ranges
+    for src_ref, src in zip(ref["sources"], sources):
+        for rec, arr in zip(src_ref, src):
+            assert len(arr) == len(rec["arrivals"]) > 0
+            for a, v in zip(rec["arrivals"], arr):
+                amp, phase_deg, d_re, d_im, src_deg, rcv_deg, n_top, n_bot = (float(x) for x in v)
+                assert amp == pytest.approx(a["amplitude"], rel=1e-6) and d_im == 0.0
+                assert d_re == pytest.approx(a["delay_s"], rel=1e-6)
+                assert phase_deg == pytest.approx(np.degrees(a["phase_rad"]), abs=1e-4)
+                assert (src_deg, rcv_deg) == pytest.approx((a["launch_angle_deg"], a["arrival_angle_deg"]), abs=1e-4)
+                assert (n_top, n_bot) == (a["n_surface"], a["n_bottom"])  # bounce counts as reals
+    # and the module's own reader agrees
+    own = read_arr_any(tmp_path / "bin.arr")
+    assert [len(r["arrivals"]) for s in own["sources"] for r in s] == [len(r["arrivals"]) for s in ref["sources"] for r in s]
+
+
 def test_bellhop_errors_go_to_the_prt(tmp_path):
     _write(tmp_path, "bad", SMALL_ENV.format(nsd=1, sd="30.0", run="A").replace("'CVW'", "'CVWB'"))
     assert cli(["bellhop", str(tmp_path / "bad")]) == 2
