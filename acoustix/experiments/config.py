@@ -149,6 +149,13 @@ class ArrivalsConfig:
 
 
 @dataclass(frozen=True)
+class TLConfig:
+    coherence: Literal["coherent", "incoherent", "semicoherent"] = setting(
+        "coherent", doc="Field of job tl: 'coherent' (Bellhop run type C), 'incoherent' (I) or 'semicoherent' (S, Lloyd-mirror source pattern)")
+    beam: Literal["hat", "gaussian"] = setting("hat", doc="Beams of job tl: 'hat' (geometric hat beams, Bellhop 'G') or 'gaussian' (Bellhop 'B')")
+
+
+@dataclass(frozen=True)
 class CodeConfig:
     """A spreading code (acoustix.signals.codes); taps are polynomial exponents, x^5+x^2+1 -> [5, 2]."""
 
@@ -331,6 +338,7 @@ class Config:
     receivers: ReceiversConfig = setting(default_factory=ReceiversConfig, doc="Receivers", sweepable=False)
     arrivals: ArrivalsConfig = setting(default_factory=ArrivalsConfig, doc="Eigenray/arrival model")
     rays: RaysConfig = setting(default_factory=RaysConfig, doc="Ray tracer")
+    tl: TLConfig = setting(default_factory=TLConfig, doc="Transmission loss (job tl; the fan is [rays])")
     signal: SignalConfig = setting(default_factory=SignalConfig, doc="Transmitted signal and receiver processing")
     signal_study: SignalStudyConfig = setting(default_factory=SignalStudyConfig, doc="Signal study (job signal_study)")
     localise: LocaliseConfig = setting(default_factory=LocaliseConfig, doc="Localisation (jobs localise_*)")

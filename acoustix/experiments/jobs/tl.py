@@ -1,10 +1,12 @@
-"""Job ``tl``: transmission loss (coherent field of geometric hat beams) at every receiver.
+"""Job ``tl``: transmission loss at every receiver.
 
 The fan of ``[rays]`` (``ray_amount`` beams over ``angle_min_deg..angle_max_deg``, step ``ds_m``) is
-traced once per sweep point and summed as Bellhop's 'G' beams on the receivers' distinct depths x
-ranges (:func:`acoustix.tl.pressure_field`); each chunk of receivers then reads its entries. Columns:
-``tl_db``, ``pressure_re``, ``pressure_im`` per receiver; a TL image per point for grids.
-Sweepable like every job (frequency, source depth, sound speed, ...).
+traced once per sweep point and summed as beams on the receivers' distinct depths x ranges
+(:func:`acoustix.tl.pressure_field`); each chunk of receivers then reads its entries. ``[tl]`` chooses
+the field (``coherence``: coherent / incoherent / semicoherent, Bellhop's run types C / I / S) and the
+beams (``beam``: hat = Bellhop 'G', gaussian = 'B'). Columns: ``tl_db``, ``pressure_re``,
+``pressure_im`` per receiver; a TL image per point for grids. Sweepable like every job (frequency,
+source depth, sound speed, ``tl.coherence``, ...).
 """
 
 from __future__ import annotations
@@ -40,7 +42,8 @@ def _grid_field(cfg):
         n_steps = min(steps_for(env, cfg.source.depth_m, r_max, ds, max_angle), 16000)
         trial = trial_steps_for(env, cfg.source.depth_m, r_max, ds, max_angle, n_steps)
     f = pressure_field(env, cfg.source.depth_m, jnp.asarray(fan), jnp.asarray(uz), jnp.asarray(ur), ds, n_steps=n_steps, trial_steps=trial,
-                       settings=FieldSettings(min_boundary_amplitude=cfg.rays.min_boundary_amplitude))
+                       settings=FieldSettings(beam=cfg.tl.beam, coherence=cfg.tl.coherence,
+                                              min_boundary_amplitude=cfg.rays.min_boundary_amplitude))
     return np.asarray(f.pressure), uz, ur
 
 
@@ -72,7 +75,7 @@ def _summarise(cfg, points: list[PointResult]) -> dict:
         out.append({"parameters": p.values, "n_receivers": int(tl.size),
                     "tl_db": {"min": float(fin.min()) if fin.size else None, "median": float(np.median(fin)) if fin.size else None,
                               "max": float(fin.max()) if fin.size else None}})
-    return {"beam": "hat", "coherence": "coherent", "points": out}
+    return {"beam": cfg.tl.beam, "coherence": cfg.tl.coherence, "points": out}
 
 
 def _figures(cfg, points: list[PointResult], run_dir: Path) -> list[str]:
@@ -89,7 +92,7 @@ def _figures(cfg, points: list[PointResult], run_dir: Path) -> list[str]:
         nz, nr = len(c.receivers.depths_m), len(c.receivers.ranges_m)
         field = SimpleNamespace(tl_db=p.arrays["tl_db"].reshape(nz, nr), depths_m=c.receivers.depths_m.to_numpy(),
                                 ranges_m=c.receivers.ranges_m.to_numpy())
-        plot_tl(field, env=build.environment(c), path=path, title=f"TL: {title}")
+        plot_tl(field, env=build.environment(c), path=path, title=f"TL ({c.tl.coherence}, {c.tl.beam} beams): {title}")
         written.append(str(path))
     return written
 
@@ -104,5 +107,5 @@ def _report(summary: dict) -> str:
     return "\n".join(lines)
 
 
-JOB = register(Job("tl", "transmission loss (coherent geometric-hat beam sum) at every receiver",
+JOB = register(Job("tl", "transmission loss (coherent / incoherent / semi-coherent sum of hat or Gaussian beams, [tl]) at every receiver",
                    _n_items, _compute, _table, _summarise, _figures, _report))
