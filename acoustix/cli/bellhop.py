@@ -79,8 +79,17 @@ def _arrivals(case, zs: float):
     from acoustix.io.bellhop import arrivals_to_records
 
     one = dataclasses.replace(case, source_depths_m=np.array([zs]))
+    tracer = build.bellhop_tracer_settings(one)
+    if case.receiver_grid == "irregular":
+        # Bellhop's irregular grid: receiver i at (depth i, range i), written in that order
+        from acoustix.experiments.buckets import bucketed_arrivals_kwargs
+        from acoustix.rays.arrivals import receiver_arrivals
+
+        d, r = np.asarray(case.receiver_depths_m, float), np.asarray(case.receiver_ranges_m, float)
+        eig, n_found = receiver_arrivals(case.environment, zs, r, d, **bucketed_arrivals_kwargs(tracer.arrivals_kwargs(), r))
+        return arrivals_to_records(eig, r, d), int(np.max(np.asarray(n_found)))
     c = dict(env=case.environment, source_depth_m=zs, ranges_m=case.receiver_ranges_m, depths_m=case.receiver_depths_m,
-             tracer=build.bellhop_tracer_settings(one))
+             tracer=tracer)
     eig, n_found = compute(c)
     d, r = np.meshgrid(case.receiver_depths_m, case.receiver_ranges_m, indexing="ij")
     return arrivals_to_records(eig, r.ravel(), d.ravel()), int(np.max(np.asarray(n_found)))
@@ -134,10 +143,6 @@ def run(root: Path, prt: list[str]) -> list[Path]:
     if rt in ("A", "a"):
         from acoustix.io.bellhop_out import write_arr_ascii, write_arr_binary
 
-        if irregular:
-            from acoustix.errors import AcoustixError
-
-            raise AcoustixError(f"{root.with_suffix('.env')}: arrivals on an irregular grid are not supported (use a rectilinear grid 'R')")
         per_source = []
         for zs in sources:
             recs, n_found = _arrivals(case, zs)
@@ -146,7 +151,7 @@ def run(root: Path, prt: list[str]) -> list[Path]:
             if n_found > 64:
                 prt.append(f"Warning: some receivers have more than 64 eigenrays; the latest were dropped")
         path = root.with_suffix(".arr")
-        (write_arr_ascii if rt == "A" else write_arr_binary)(path, float(env.frequency_hz), sources, rd, rr, per_source)
+        (write_arr_ascii if rt == "A" else write_arr_binary)(path, float(env.frequency_hz), sources, rd, rr, per_source, irregular=irregular)
         written.append(path)
     elif rt in ("R", "E"):
         from acoustix.io.bellhop_out import write_ray
@@ -157,10 +162,6 @@ def run(root: Path, prt: list[str]) -> list[Path]:
                 fan = _fan(case)
                 rays += _trace_rays(case, zs, fan, case.rbox_m)
             else:
-                if irregular:
-                    from acoustix.errors import AcoustixError
-
-                    raise AcoustixError(f"{root.with_suffix('.env')}: eigenrays on an irregular grid are not supported")
                 recs, _ = _arrivals(case, zs)
                 ang = [np.radians(a["launch_angle_deg"]) for rec in recs for a in rec["arrivals"]]
                 stop = [rec["range_m"] for rec in recs for _ in rec["arrivals"]]

@@ -15,7 +15,9 @@ multi-source ASCII ``.arr``; with readers of our own for tests and users.
 
 ASCII ``.arr`` (run type A): ``'2D'``, frequency, ``NSz sz...``, ``NRz rz...``, ``NRr rr...`` (m), then per
 source: the largest arrival count, then per receiver (depth-major) its count and one line per arrival:
-``|A| phase_deg delay_re delay_im src_angle_deg rcv_angle_deg n_top n_bot``.
+``|A| phase_deg delay_re delay_im src_angle_deg rcv_angle_deg n_top n_bot``. On an irregular grid
+(RunType position 5 'I': receiver i at depth i and range i, as many depths as ranges) the header is the
+same and each source has one receiver block per pair, in order (Bellhop's ``NRz_per_range = 1``).
 
 Binary ``.arr`` (run type a): the same items as Fortran unformatted sequential records (each framed by
 its int32 byte count): ``'2D'`` (4 chars), frequency (float32), ``NSz`` + depths (int32, float32),
@@ -63,15 +65,24 @@ def read_ray(path) -> list[dict]:
     return rays
 
 
-def write_arr_ascii(path, frequency_hz: float, source_depths_m, depths_m, ranges_m, per_source: list[list[dict]]) -> None:
+def _n_receivers(path, rd, rr, irregular: bool) -> int:
+    if irregular and rd.size != rr.size:
+        raise AcoustixError(f"{path}: an irregular grid needs as many depths as ranges, got {rd.size} and {rr.size}")
+    return rd.size if irregular else rd.size * rr.size
+
+
+def write_arr_ascii(path, frequency_hz: float, source_depths_m, depths_m, ranges_m, per_source: list[list[dict]], *,
+                    irregular: bool = False) -> None:
     """Multi-source ASCII ``.arr``; ``per_source[i]`` is depth-major receiver records (as from
-    :func:`acoustix.io.bellhop.arrivals_to_records`)."""
+    :func:`acoustix.io.bellhop.arrivals_to_records`), or with ``irregular`` one record per
+    (depth i, range i) pair."""
     sd, rd, rr = (np.atleast_1d(np.asarray(v, float)) for v in (source_depths_m, depths_m, ranges_m))
+    n_rec = _n_receivers(path, rd, rr, irregular)
     lines = ["'2D'", f"{frequency_hz:.6f}", f"{sd.size} " + " ".join(f"{v:.6f}" for v in sd),
              f"{rd.size} " + " ".join(f"{v:.6f}" for v in rd), f"{rr.size} " + " ".join(f"{v:.6f}" for v in rr)]
     for recs in per_source:
-        if len(recs) != rd.size * rr.size:
-            raise AcoustixError(f"{path}: {len(recs)} receivers, expected {rd.size} x {rr.size}")
+        if len(recs) != n_rec:
+            raise AcoustixError(f"{path}: {len(recs)} receivers, expected {n_rec}")
         lines.append(str(max((len(r["arrivals"]) for r in recs), default=0)))
         for rec in recs:
             lines.append(str(len(rec["arrivals"])))
@@ -86,14 +97,19 @@ def _record(payload: bytes) -> bytes:
     return n + payload + n
 
 
-def write_arr_binary(path, frequency_hz: float, source_depths_m, depths_m, ranges_m, per_source: list[list[dict]]) -> None:
-    """Binary ``.arr`` (run type 'a'; layout in the module docstring)."""
+def write_arr_binary(path, frequency_hz: float, source_depths_m, depths_m, ranges_m, per_source: list[list[dict]], *,
+                     irregular: bool = False) -> None:
+    """Binary ``.arr`` (run type 'a'; layout in the module docstring; ``irregular`` as for
+    :func:`write_arr_ascii`)."""
     sd, rd, rr = (np.atleast_1d(np.asarray(v, float)) for v in (source_depths_m, depths_m, ranges_m))
+    n_rec = _n_receivers(path, rd, rr, irregular)
     out = [_record(b"'2D'"), _record(np.float32(frequency_hz).tobytes()),
            _record(np.int32(sd.size).tobytes() + sd.astype(np.float32).tobytes()),
            _record(np.int32(rd.size).tobytes() + rd.astype(np.float32).tobytes()),
            _record(np.int32(rr.size).tobytes() + rr.astype(np.float64).tobytes())]
     for recs in per_source:
+        if len(recs) != n_rec:
+            raise AcoustixError(f"{path}: {len(recs)} receivers, expected {n_rec}")
         out.append(_record(np.int32(max((len(r["arrivals"]) for r in recs), default=0)).tobytes()))
         for rec in recs:
             out.append(_record(np.int32(len(rec["arrivals"])).tobytes()))
@@ -105,12 +121,33 @@ def write_arr_binary(path, frequency_hz: float, source_depths_m, depths_m, range
     Path(path).write_bytes(b"".join(out))
 
 
-def read_arr_any(path) -> dict:
+def _positions(rd, rr, irregular: bool) -> list[tuple[float, float]]:
+    """(depth, range) of each receiver block in file order."""
+    return list(zip(rd, rr)) if irregular else [(z, r) for z in rd for r in rr]
+
+
+def read_arr_any(path, irregular: bool | None = None) -> dict:
     """Read an ASCII or binary 2-D ``.arr`` (every source): {frequency_hz, source_depths_m,
-    receiver_depths_m, receiver_ranges_m, sources: [[{depth_m, range_m, arrivals: [...]}]]}."""
+    receiver_depths_m, receiver_ranges_m, irregular, sources: [[{depth_m, range_m, arrivals: [...]}]]}.
+
+    ``irregular``: the receiver grid (True: receiver i at depth i and range i, Bellhop's 'I'); None
+    (default): rectilinear, or irregular where the file holds exactly one block per (depth, range)
+    pair and not a block per depth x range (the header does not say which)."""
+    if irregular is None:
+        try:
+            return read_arr_any(path, False)
+        except AcoustixError:
+            try:
+                return read_arr_any(path, True)
+            except AcoustixError:
+                pass
+            raise
     b = Path(path).read_bytes()
     if b[:4] == struct.pack("<i", 4) and b[4:8] == b"'2D'":
-        return _read_arr_binary(path, b)
+        try:
+            return _read_arr_binary(path, b, irregular)
+        except (struct.error, IndexError, ValueError) as e:
+            raise AcoustixError(f"{path}: truncated or malformed binary .arr ({e})") from None
     toks = b.decode("ascii", "replace").split()
     if not toks or toks[0].strip("'") != "2D":
         raise AcoustixError(f"{path}: expected a 2-D arrivals file starting with '2D'")
@@ -120,25 +157,34 @@ def read_arr_any(path) -> dict:
     for _ in range(3):
         n = int(toks[i]); vec.append([float(t) for t in toks[i + 1:i + 1 + n]]); i += 1 + n
     sd, rd, rr = vec
+    if irregular and len(rd) != len(rr):
+        raise AcoustixError(f"{path}: an irregular grid needs as many depths as ranges, got {len(rd)} and {len(rr)}")
     sources = []
-    for _ in sd:
-        i += 1
-        recs = []
-        for z in rd:
-            for r in rr:
+    try:
+        for _ in sd:
+            i += 1
+            recs = []
+            for z, r in _positions(rd, rr, irregular):
                 n = int(float(toks[i])); i += 1
                 arr = []
                 for _ in range(n):
                     v = toks[i:i + 8]; i += 8
+                    if len(v) < 8:
+                        raise IndexError("arrival line cut short")
                     arr.append(dict(amplitude=float(v[0]), phase_rad=float(np.radians(float(v[1]))), delay_s=float(v[2]),
                                     launch_angle_deg=float(v[4]), arrival_angle_deg=float(v[5]), n_surface=int(float(v[6])),
                                     n_bottom=int(float(v[7]))))
                 recs.append(dict(depth_m=z, range_m=r, arrivals=arr))
-        sources.append(recs)
-    return dict(frequency_hz=freq, source_depths_m=sd, receiver_depths_m=rd, receiver_ranges_m=rr, sources=sources)
+            sources.append(recs)
+    except (IndexError, ValueError) as e:
+        raise AcoustixError(f"{path}: truncated or malformed .arr for a {'irregular' if irregular else 'rectilinear'} grid ({e})") from None
+    if i != len(toks):
+        raise AcoustixError(f"{path}: {len(toks) - i} values left after the last receiver of a "
+                            f"{'irregular' if irregular else 'rectilinear'} grid")
+    return dict(frequency_hz=freq, source_depths_m=sd, receiver_depths_m=rd, receiver_ranges_m=rr, irregular=irregular, sources=sources)
 
 
-def _read_arr_binary(path, b: bytes) -> dict:
+def _read_arr_binary(path, b: bytes, irregular: bool) -> dict:
     pos = 0
 
     def rec() -> bytes:
@@ -156,22 +202,25 @@ def _read_arr_binary(path, b: bytes) -> dict:
         n = int(np.frombuffer(r[:4], np.int32)[0])
         vecs.append(np.frombuffer(r[4:], dt)[:n].astype(float).tolist())
     sd, rd, rr = vecs
+    if irregular and len(rd) != len(rr):
+        raise AcoustixError(f"{path}: an irregular grid needs as many depths as ranges, got {len(rd)} and {len(rr)}")
     sources = []
     for _ in sd:
         rec()
         recs = []
-        for z in rd:
-            for r in rr:
-                n = int(np.frombuffer(rec(), np.int32)[0])
-                arr = []
-                for _ in range(n):
-                    body = rec()
-                    if len(body) != 32:
-                        raise AcoustixError(f"{path}: arrival record of {len(body)} bytes, expected 32 (eight float32)")
-                    f = np.frombuffer(body, np.float32)
-                    arr.append(dict(amplitude=float(f[0]), phase_rad=float(np.radians(f[1])), delay_s=float(f[2]),
-                                    launch_angle_deg=float(f[4]), arrival_angle_deg=float(f[5]), n_surface=int(round(float(f[6]))),
-                                    n_bottom=int(round(float(f[7])))))
-                recs.append(dict(depth_m=z, range_m=r, arrivals=arr))
+        for z, r in _positions(rd, rr, irregular):
+            n = int(np.frombuffer(rec(), np.int32)[0])
+            arr = []
+            for _ in range(n):
+                body = rec()
+                if len(body) != 32:
+                    raise AcoustixError(f"{path}: arrival record of {len(body)} bytes, expected 32 (eight float32)")
+                f = np.frombuffer(body, np.float32)
+                arr.append(dict(amplitude=float(f[0]), phase_rad=float(np.radians(f[1])), delay_s=float(f[2]),
+                                launch_angle_deg=float(f[4]), arrival_angle_deg=float(f[5]), n_surface=int(round(float(f[6]))),
+                                n_bottom=int(round(float(f[7])))))
+            recs.append(dict(depth_m=z, range_m=r, arrivals=arr))
         sources.append(recs)
-    return dict(frequency_hz=freq, source_depths_m=sd, receiver_depths_m=rd, receiver_ranges_m=rr, sources=sources)
+    if pos != len(b):
+        raise AcoustixError(f"{path}: {len(b) - pos} bytes left after the last receiver of a {'irregular' if irregular else 'rectilinear'} grid")
+    return dict(frequency_hz=freq, source_depths_m=sd, receiver_depths_m=rd, receiver_ranges_m=rr, irregular=irregular, sources=sources)

@@ -222,6 +222,31 @@ def test_binary_arr_reads_with_an_independent_reader_as_the_ascii_one(tmp_path):
     assert [len(r["arrivals"]) for s in own["sources"] for r in s] == [len(r["arrivals"]) for s in ref["sources"] for r in s]
 
 
+def test_irregular_grid_arrivals_are_the_rectilinear_ones_at_each_pair(tmp_path):
+    """RunType 'A   I' / 'a   I': receiver i at (depth i, range i); the .arr holds one block per pair."""
+    three = SMALL_ENV.replace("4\n0.05 0.2 /", "3\n0.05 0.2 /")  # ranges 50, 125, 200 m
+    _write(tmp_path, "rect", three.format(nsd=1, sd="65.0", run="A"))
+    _write(tmp_path, "irr", three.format(nsd=1, sd="65.0", run="AG RI"))
+    _write(tmp_path, "irrb", three.format(nsd=1, sd="65.0", run="aG RI"))
+    for name in ("rect", "irr", "irrb"):
+        assert cli(["bellhop", str(tmp_path / name)]) == 0, (tmp_path / f"{name}.prt").read_text()
+    rect = read_arr_any(tmp_path / "rect.arr")
+    assert rect["irregular"] is False and len(rect["sources"][0]) == 9
+    for name in ("irr", "irrb"):
+        irr = read_arr_any(tmp_path / f"{name}.arr")  # the grid kind is found from the file's length
+        assert irr["irregular"] is True and len(irr["sources"][0]) == 3
+        for i, rec in enumerate(irr["sources"][0]):
+            ref = rect["sources"][0][4 * i]  # depth i x range i of the 3 x 3 grid
+            assert (rec["depth_m"], rec["range_m"]) == pytest.approx((ref["depth_m"], ref["range_m"]))
+            assert len(rec["arrivals"]) == len(ref["arrivals"]) > 0
+            for x, y in zip(rec["arrivals"], ref["arrivals"]):
+                assert abs(x["delay_s"] - y["delay_s"]) < (1e-9 if name == "irr" else 1e-7)
+                assert (x["n_surface"], x["n_bottom"]) == (y["n_surface"], y["n_bottom"])
+    # asked for the wrong grid kind, the reader says so instead of misreading the blocks
+    with pytest.raises(AcoustixError, match="irregular|rectilinear"):
+        read_arr_any(tmp_path / "irr.arr", irregular=False)
+
+
 def test_bellhop_errors_go_to_the_prt(tmp_path):
     _write(tmp_path, "bad", SMALL_ENV.format(nsd=1, sd="30.0", run="A").replace("'CVW'", "'CVWB'"))
     assert cli(["bellhop", str(tmp_path / "bad")]) == 2
