@@ -87,6 +87,12 @@ def _main(args) -> int:
     check_output_file(args.arr, "--arr")
     with stage(f"reading {args.input}"):
         case = load_case(args.input)
+    bc = case.get("bellhop")
+    if bc is not None and bc.receiver_grid == "irregular":
+        from acoustix.errors import AcoustixError
+
+        raise AcoustixError(f"{args.input}: an irregular receiver grid (RunType position 5 'I'): `acoustix arrivals` writes "
+                            "depth x range grids; `acoustix bellhop` computes the (depth i, range i) pairs")
     if args.max_memory is not None:
         from acoustix.validation import check_finite_number
 
