@@ -47,14 +47,25 @@ def _setup(name):
 
 
 def run(state):
+    import time
+
     import jax
 
     from acoustix.cli.tl import compute_field
 
     c = state["case"]
+    t0 = time.process_time()
     f, _ = compute_field(c.environment, float(c.source_depths_m[0]), state["fan"], c.receiver_depths_m, c.receiver_ranges_m,
                          state["ds"], beam=c.beam, coherence=c.coherence, source_pattern=c.source_pattern)
-    return jax.block_until_ready(f)
+    f = jax.block_until_ready(f)
+    state.setdefault("cpu_s", []).append(time.process_time() - t0)
+    return f
+
+
+def _cpu(state, out):
+    """CPU seconds of each call (all threads): on a shared machine a steadier figure than wall time."""
+    cpu = state.get("cpu_s", [])
+    return {"cpu_s": cpu, "warm_cpu_s_median": float(np.median(cpu[1:])) if len(cpu) > 1 else None}
 
 
 def accuracy(state, out):
@@ -113,7 +124,8 @@ def _cli_accuracy(state, out):
 
 CASES = [
     bench.Case(name, f"TL of {name}.env (whole grid, one source), in one process: warm = later calls", _setup(name), run,
-               accuracy=accuracy, bellhop=_BELLHOP.get(name, ()), params={"case": name, "precision": "float64"}, n_warm=3)
+               accuracy=accuracy, bellhop=_BELLHOP.get(name, ()), params={"case": name, "precision": "float64"}, n_warm=3,
+               extra=_cpu)
     for name in NAMES
 ] + [
     bench.Case(f"cli_bellhop_{name}", f"`acoustix bellhop {name}` whole process (read .env, trace, sum, write .shd/.prt); "

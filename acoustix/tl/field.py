@@ -380,7 +380,7 @@ def pressure_field(env: Environment, source_depth_m, launch_angles_rad, depths_m
             and the ``n_wide`` samples whose beam spans more depths (steep rays) over all depths. None
             (default): chosen from this call's beams (a few small device-to-host reads between compiled
             programs). Give both to compile the whole field as one program (e.g. inside ``jax.jacfwd``);
-            beams wider than ``window`` beyond the ``n_wide`` widest are then left out.
+            samples whose beam spans more than ``window`` depths beyond the first ``n_wide`` are then left out.
         trial_steps: with the plan chosen here (``window``/``n_wide`` None), trace first with this
             smaller budget and again with four times as many steps (up to ``n_steps``) only while some ray
             is still travelling at its end. A ray's loop ends when it is done, so a budget larger than
