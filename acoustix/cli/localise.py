@@ -8,8 +8,8 @@ search box is a config's localise.search_ranges_m x search_depths_m, or for a Be
 water column out to its RBOX; --search-ranges/--search-depths replace either.
 
 ``--estimate sound_speed,water_depth`` (any of sound_speed, water_depth, source_depth) estimates
-those with the position: the config's environment is then the nominal ocean (and the centre of a weak
-prior, --prior-std), and OUT.json gains ``environment`` ({sound_speed_m_s, std_sound_speed_m_s,
+those with the position: the config's (or the isovelocity, flat-bottomed .env's) environment is then
+the nominal ocean (and the centre of a weak prior, --prior-std), and OUT.json gains ``environment`` ({sound_speed_m_s, std_sound_speed_m_s,
 water_depth_m, std_water_depth_m, ...}) beside ``solutions``. DELAYS.json may also hold several pings
 that share the ocean, ``{"pings": [{"delays_s": [...]}, ...]}``: OUT.json then holds ``pings``, one
 ``{solutions, converged}`` per ping in order, beside the shared ``environment`` (without --estimate,
@@ -45,7 +45,7 @@ def add_parser(sub) -> None:
                    help="search depths in m (default: localise.search_depths_m of a config, else the whole water column)")
     p.add_argument("--estimate", metavar="NAMES",
                    help="estimate these environment parameters with the position: comma-separated sound_speed, water_depth, source_depth "
-                        "(the config's values are the nominal ocean)")
+                        "(the config's or the .env's values are the nominal ocean; a .env must be isovelocity with a flat bottom)")
     p.add_argument("--prior-std", metavar="S1,S2,...",
                    help="with --estimate: prior std of each estimated parameter around its nominal value, in its unit (m/s, m), "
                         "'none' for no prior (default 25 m/s, 5 m, 1 m)")
@@ -207,7 +207,10 @@ def _joint_or_each(args, cfg, case, pings, delays=None, where=None) -> dict:
     from acoustix.experiments.fix_joint import localise_joint_delays, parse_estimate
 
     if case is not None:
-        raise AcoustixError("--estimate: needs an experiment config (.toml) whose environment is the nominal ocean, not a Bellhop .env")
+        # the .env's ocean is the nominal one (and the centre of the prior); its region is searched
+        from acoustix.experiments.fix_joint import bellhop_nominal_config
+
+        cfg = bellhop_nominal_config(cfg, case, where=str(args.env))
     if args.method != "gradient":
         raise AcoustixError("--estimate: the joint estimate uses the gradient localiser; drop --method exhaustive")
     names = parse_estimate(args.estimate)

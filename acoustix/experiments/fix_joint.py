@@ -25,7 +25,7 @@ import numpy as np
 from acoustix.errors import AcoustixError
 from acoustix.experiments import build
 
-__all__ = ["DEFAULT_PRIOR_STD", "ESTIMABLE", "joint_parametrisation", "localise_joint_delays", "parse_estimate"]
+__all__ = ["DEFAULT_PRIOR_STD", "ESTIMABLE", "bellhop_nominal_config", "joint_parametrisation", "localise_joint_delays", "parse_estimate"]
 
 ESTIMABLE = ("sound_speed", "water_depth", "source_depth")
 # Weak priors (m/s, m, m): wide against any plausible error of a nominal ocean, narrow against the
@@ -62,6 +62,42 @@ def joint_parametrisation(cfg, names, prior_std: dict | None = None):
     stds = [math.inf if prior.get(n) is None else float(prior[n]) for n in names]
     bounces = cfg.arrivals.max_bounces if cfg.localise.model_max_bounces is None else cfg.localise.model_max_bounces
     return image_parametrisation(build.image_delay_model(cfg, bounces), names, stds)
+
+
+def bellhop_nominal_config(cfg, case, where: str = "ENV_OR_CONFIG"):
+    """``cfg`` with a Bellhop case's ocean as the nominal one: its sound speed, flat water depth, first
+    source depth (at range 0), and its search region (1 m to RBOX, the water column) unless ``cfg``'s
+    localise settings are given explicitly by the caller afterwards.
+
+    The joint estimate of sound speed / water depth / source depth uses the image model, which is
+    exact only for isovelocity water between flat boundaries; a case whose profile varies with depth
+    or whose bottom is not flat is refused (naming what varies) rather than silently approximated.
+    """
+    import jax.numpy as jnp
+
+    from acoustix.environment import ssp as _ssp
+
+    env = case.environment
+    zb = np.asarray(env.bathymetry.depth_m, dtype=float)
+    if zb.size == 0 or np.ptp(zb) > 1e-9 * max(1.0, float(np.max(zb))):
+        raise AcoustixError(f"{where}: --estimate with a Bellhop .env needs a flat bottom (the image model); this case's bathymetry "
+                            f"spans {float(np.min(zb)):g}..{float(np.max(zb)):g} m")
+    depth = float(zb[0])
+    if env.ssp.kind == "munk":
+        raise AcoustixError(f"{where}: --estimate with a Bellhop .env needs isovelocity water (the image model); this case has a Munk profile")
+    z = np.linspace(0.0, depth, 64)
+    c = np.asarray(_ssp.evaluate(env.ssp, jnp.asarray(z))[0], dtype=float)
+    if np.ptp(c) > 1e-6 * float(np.mean(c)):
+        raise AcoustixError(f"{where}: --estimate with a Bellhop .env needs isovelocity water (the image model); this case's sound speed "
+                            f"varies from {float(np.min(c)):.2f} to {float(np.max(c)):.2f} m/s over the water column")
+    zs = float(np.asarray(case.source_depths_m, dtype=float).reshape(-1)[0])
+    e = dataclasses.replace(cfg.environment, sound_speed_m_s=float(c[0]), water_depth_m=depth,
+                            ssp=dataclasses.replace(cfg.environment.ssp, kind="isovelocity"),
+                            bathymetry=dataclasses.replace(cfg.environment.bathymetry, ranges_m=(), depths_m=()),
+                            frequency_hz=float(env.frequency_hz))
+    src = dataclasses.replace(cfg.source, depth_m=zs, range_m=0.0)
+    loc = dataclasses.replace(cfg.localise, search_ranges_m=(1.0, float(case.rbox_m)), search_depths_m=(0.0, depth))
+    return dataclasses.replace(cfg, environment=e, source=src, localise=loc)
 
 
 def _pad(rows: list[np.ndarray]):
