@@ -289,6 +289,14 @@ class SelfCalibrationConfig:
     track_step_m: float = setting(3.0, unit="m", gt=0, doc="Range step between consecutive pings of a track (the vehicle runs along range at its depth)")
     track_stride: int = setting(16, ge=1, doc="Every track_stride-th receiver starts a track (tracks cost n_pings fixes each)")
     seed: int = setting(0, ge=0, doc="Random seed of the noise (per receiver and per track)")
+    profile_terms: tuple[Literal["ssp_offset", "ssp_gradient", "ssp_curvature"], ...] = setting(
+        default_factory=lambda: ("ssp_offset", "ssp_gradient"), sweepable=False,
+        doc="Refracting variant (job self_calibration_refracting): sound-speed-profile terms estimated through the ray tracer "
+            "(offset m/s, linear gradient 1/s about the table's mid-depth, zero-mean curvature m/s); water_depth too when in estimate")
+    true_profile_coefficients: tuple[float, ...] = setting(
+        default_factory=lambda: (4.0, 0.05), doc="Refracting variant: true coefficient of each profile term (the delays' ocean is the nominal "
+                                                 "profile plus these)")
+    fit_receivers: int = setting(4, ge=1, doc="Refracting variant: consecutive receivers (pings) that share one joint fit of the ocean")
 
 
 @dataclass(frozen=True)

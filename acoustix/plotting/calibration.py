@@ -1,5 +1,5 @@
-"""Figures of self-calibrating localisation (job ``self_calibration``): bias maps, error vs number
-of pings, Cramer-Rao bound vs achieved error."""
+"""Figures of self-calibrating localisation (jobs ``self_calibration``, ``self_calibration_refracting``):
+bias maps, error vs number of pings, Cramer-Rao bound vs achieved error, estimated profiles."""
 
 from __future__ import annotations
 
@@ -119,6 +119,52 @@ def plot_crlb_vs_error(arrays: dict, path: Path, n_bins: int = 12):
     ax.tick_params(labelsize=7)
     ax.legend(fontsize=6)
     fig.subplots_adjust(left=0.16, right=0.97, bottom=0.14, top=0.95)
+    fig.savefig(path, dpi=_DPI)
+    plt.close(fig)
+    return path
+
+
+def plot_profile_estimates(depths_m, nominal_m_s, basis, true_coefficients, estimates, stds, path: Path, names=None, n_depths: int = 101):
+    """The refracting variant (job ``self_calibration_refracting``): left, the nominal, true and
+    estimated sound-speed profiles (one thin line per joint fit; the profile terms are linear in the
+    nodes, so the profile is interpolated linearly between ``depths_m``); right, each coefficient's
+    estimate - truth per fit with its 1-sigma bar.
+
+    Args:
+        depths_m [n_nodes], nominal_m_s [n_nodes], basis [K, n_nodes], true_coefficients [K],
+        estimates [n_fits, K], stds [n_fits, K]; names [K] (legend).
+    """
+    plt = _pyplot()
+    z = np.asarray(depths_m, float)
+    zz = np.linspace(z[0], z[-1], n_depths)
+    prof = lambda coef: np.interp(zz, z, np.asarray(nominal_m_s) + np.asarray(coef) @ np.asarray(basis))  # noqa: E731
+    est = np.asarray(estimates, float)
+    fig, (a0, a1) = plt.subplots(1, 2, figsize=(8.0, 3.6))
+    for row in est:
+        if np.all(np.isfinite(row)):
+            a0.plot(prof(row), zz, color="tab:blue", lw=0.5, alpha=0.5)
+    a0.plot(prof(np.zeros(len(true_coefficients))), zz, "k--", lw=1.0, label="nominal")
+    a0.plot(prof(true_coefficients), zz, "r-", lw=1.2, label="truth")
+    a0.plot([], [], color="tab:blue", lw=0.8, label="joint estimates")
+    a0.invert_yaxis()
+    a0.set_xlabel("sound speed (m/s)", fontsize=8)
+    a0.set_ylabel("depth (m)", fontsize=8)
+    a0.legend(fontsize=6)
+    K = est.shape[1]
+    for k in range(K):
+        ok = np.isfinite(est[:, k])
+        x = np.arange(int(ok.sum())) + 0.15 * k
+        a1.errorbar(x, (est[ok, k] - true_coefficients[k]) / np.where(np.isfinite(stds[ok, k]), stds[ok, k], np.nan), fmt="o", ms=3,
+                    label=names[k] if names else f"term {k}")
+    a1.axhline(0.0, color="k", lw=0.6)
+    for s in (-3, 3):
+        a1.axhline(s, color="0.5", lw=0.5, ls=":")
+    a1.set_xlabel("joint fit", fontsize=8)
+    a1.set_ylabel("(estimate - truth) / std", fontsize=8)
+    a1.legend(fontsize=6)
+    for ax in (a0, a1):
+        ax.tick_params(labelsize=7)
+    fig.subplots_adjust(left=0.09, right=0.98, bottom=0.14, top=0.95, wspace=0.3)
     fig.savefig(path, dpi=_DPI)
     plt.close(fig)
     return path

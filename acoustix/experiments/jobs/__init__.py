@@ -19,7 +19,8 @@ from typing import Any, Callable
 import numpy as np
 
 _JOB_MODULES = ("acoustix.experiments.jobs.arrivals", "acoustix.experiments.jobs.signal_study", "acoustix.experiments.jobs.localise",
-                "acoustix.experiments.jobs.tl", "acoustix.experiments.jobs.self_calibration", "acoustix.experiments.jobs.navigate")
+                "acoustix.experiments.jobs.tl", "acoustix.experiments.jobs.self_calibration",
+                "acoustix.experiments.jobs.self_calibration_refracting", "acoustix.experiments.jobs.navigate")
 _REGISTRY: dict[str, "Job"] = {}
 
 __all__ = ["Job", "PointResult", "figure_points", "get_job", "job_names", "per_config_cache", "point_label", "register"]
