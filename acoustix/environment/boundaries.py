@@ -83,8 +83,14 @@ def rayleigh_log_amp_phase(grazing_rad, water_sound_speed_m_s, water_density_g_c
     a = (1.0 - delta**2) / cp**2 - (jnp.cos(th) / c1) ** 2
     b = 2.0 * delta / cp**2
     w = jnp.sqrt(a**2 + b**2)
-    re = jnp.sqrt(jnp.maximum(0.5 * (w + a), 0.0))
-    im = jnp.sqrt(jnp.maximum(0.5 * (w - a), 0.0))
+    # the principal root of a + ib in the cancellation-free form (the larger part from
+    # sqrt((w + |a|) / 2), the other as b / (2 * larger)): a lossless bottom (b = 0) below the
+    # critical angle then has re = 0 exactly, with a finite derivative, where sqrt((w + a) / 2) is
+    # the square root of a rounding error with an unbounded derivative (NaN or garbage gradients)
+    big = jnp.sqrt(0.5 * (w + jnp.abs(a)))
+    small = jnp.where(big > 0, 0.5 * b / jnp.where(big > 0, big, 1.0), 0.0)
+    re = jnp.where(a >= 0, big, small)
+    im = jnp.where(a >= 0, small, big)
     rho1 = jnp.asarray(water_density_g_cm3)
     rho2 = jnp.asarray(bottom_density_g_cm3)
     k1 = rho2 * jnp.sin(th) / c1

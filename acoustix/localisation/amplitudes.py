@@ -22,7 +22,8 @@ emission time), the log-gain; shared, the parameters of an :class:`AmplitudePara
 (``sound_speed``, ``water_depth``, ``source_depth``, ``bottom_sound_speed``, ``bottom_density``) -- by
 damped Gauss-Newton (Levenberg-Marquardt) on the stacked normalised residuals ``[delay / sigma_t,
 log-amplitude / sigma_a]``, each observation associated with its nearest predicted delay at every
-iteration (:func:`acoustix.localisation.association.associate`). The problem is small and dense (a
+iteration (:func:`acoustix.localisation.association.associate`) and Cauchy-weighted with a scale
+annealed down to the inlier gate (as :mod:`acoustix.localisation.gradient`). The problem is small and dense (a
 few pings, a few parameters), so the Jacobian is ``jax.jacfwd`` of the whole residual vector and the
 step a dense solve; it starts from a delay-only fix (:mod:`acoustix.localisation.joint`), which sets
 the basin. Observations outside the gate after the fit are dropped from the information.
@@ -189,6 +190,13 @@ class AmplitudeJointFix:
     null_direction: jnp.ndarray
 
 
+def _seen(F, magnitude, rtol):
+    """[n] bool: unknowns whose information per relative change, ``F_kk * magnitude_k^2``, is above
+    ``rtol`` times the largest (the rest are unseen by the data, up to rounding)."""
+    info = jnp.diag(F) * magnitude**2
+    return info > rtol * jnp.max(info)
+
+
 def _unpack(theta, P: int, n_pos: int, K: int):
     per = theta[:P * (n_pos + 1)].reshape(P, n_pos + 1)
     return per, theta[P * (n_pos + 1):P * (n_pos + 1) + K]
@@ -226,7 +234,7 @@ def amplitude_fisher(param, theta, observed_s, observed_log_amp, weight, path, s
 
 def joint_fit_with_amplitudes(param, observed_s, observed_log_amp, observed_mask, pos0, p0, sigma_s, sigma_a, *,
                               unsynchronised: bool = False, n_iterations: int = 20, gate_sigmas: float = 5.0,
-                              max_condition: float = 1e10, rank_rtol: float = 1e-10) -> AmplitudeJointFix:
+                              anneal_start_s: float = 2e-3, max_condition: float = 1e10, rank_rtol: float = 1e-10) -> AmplitudeJointFix:
     """Joint fit of ``P`` pings' positions, emission times and log-gains with the environment from
     delays and log-amplitudes (traceable; ``unsynchronised`` and ``n_iterations`` are static under jit).
 
@@ -236,6 +244,9 @@ def joint_fit_with_amplitudes(param, observed_s, observed_log_amp, observed_mask
             amplitudes (any common gain per ping), which entries are real.
         pos0 [P, 3]: starting (range, depth, emission) -- e.g. a delay-only joint fix; p0 [K].
         sigma_s, sigma_a: delay std (s) and log-amplitude std (nepers).
+        gate_sigmas: an observation whose delay lies within ``gate_sigmas * sigma_s`` of its path at
+            the fit is an inlier (its delay and amplitude count in the information; the rest do not).
+        anneal_start_s: the Cauchy weights' first scale (annealed down to the gate).
     Returns:
         :class:`AmplitudeJointFix`.
     """
@@ -260,6 +271,10 @@ def joint_fit_with_amplitudes(param, observed_s, observed_log_amp, observed_mask
     theta0 = jnp.concatenate([per0.reshape(-1), jnp.asarray(p0, observed_s.dtype)])
     p_nom = param.nominal()
     prior = jnp.where(jnp.isfinite(param.prior_std), 1.0 / param.prior_std, 0.0)
+    # natural magnitudes of the unknowns (m, m, [1 ms,] 1 Np per ping; |p0|): see _seen
+    per_mag = jnp.concatenate([jnp.maximum(jnp.abs(pos0[:, :2]), 1.0), jnp.full((P, n_pos - 2), 1e-3, pos0.dtype),
+                               jnp.ones((P, 1), pos0.dtype)], axis=1)
+    mag = jnp.concatenate([per_mag.reshape(-1), jnp.maximum(jnp.abs(jnp.asarray(p0, pos0.dtype)), 1e-12)])
 
     def assoc(theta):
         per, p = _unpack(theta, P, n_pos, K)
@@ -273,7 +288,8 @@ def joint_fit_with_amplitudes(param, observed_s, observed_log_amp, observed_mask
         return path, res
 
     def weights(res, scale_s):
-        return jnp.where(mask & (jnp.abs(res) <= scale_s), 1.0, 0.0)
+        # Cauchy (IRLS) weights of the delay residual; the amplitude row of an observation shares them
+        return jnp.where(mask, 1.0 / (1.0 + (res / scale_s) ** 2), 0.0)
 
     def full_res(theta, path, w):
         r = _residuals(param, theta, observed_s, observed_log_amp, w, path, sigma_s, sigma_a, unsynchronised).reshape(-1)
@@ -281,9 +297,9 @@ def joint_fit_with_amplitudes(param, observed_s, observed_log_amp, observed_mask
         return jnp.concatenate([r, prior * (p - p_nom)])
 
     gate = gate_sigmas * sigma_s
-    # the delay-only start may be metres off: the gate opens wide and closes to gate_sigmas * sigma
+    # the start may be metres and m/s off: the Cauchy scale anneals from anneal_start_s down to the gate
     n_anneal = max(1, (2 * n_iterations) // 3)
-    scales = jnp.maximum(1e-3 * (gate / 1e-3) ** jnp.minimum(jnp.arange(n_iterations) / n_anneal, 1.0), gate)
+    scales = jnp.maximum(anneal_start_s * (gate / anneal_start_s) ** jnp.minimum(jnp.arange(n_iterations) / n_anneal, 1.0), gate)
 
     def step(carry, scale):
         theta, lam = carry
@@ -293,9 +309,12 @@ def joint_fit_with_amplitudes(param, observed_s, observed_log_amp, observed_mask
         Jm = jax.jacfwd(full_res)(theta, path, w)
         H = Jm.T @ Jm
         g = Jm.T @ r
-        d = jnp.sqrt(jnp.maximum(jnp.diag(H), 1e-300))
-        Hs = H / d[:, None] / d[None, :] + lam * jnp.eye(H.shape[0], dtype=H.dtype)
-        delta = -jnp.linalg.solve(Hs, g / d) / d
+        # a direction the data do not see (a column that is zero up to rounding) is not stepped along
+        active = _seen(H, mag, rank_rtol)
+        d = jnp.where(active, jnp.sqrt(jnp.maximum(jnp.diag(H), 1e-300)), 1.0)
+        both = active[:, None] & active[None, :]
+        Hs = jnp.where(both, H / d[:, None] / d[None, :], 0.0) + jnp.diag(jnp.where(active, lam, 1.0))
+        delta = jnp.where(active, -jnp.linalg.solve(Hs, jnp.where(active, g / d, 0.0)) / d, 0.0)
         t_new = theta + jnp.where(jnp.isfinite(delta), delta, 0.0)
         # judged with this iteration's associations and gate (re-associated at the next one)
         r_new = full_res(t_new, path, w)
@@ -306,11 +325,19 @@ def joint_fit_with_amplitudes(param, observed_s, observed_log_amp, observed_mask
 
     (theta, _), _ = jax.lax.scan(step, (theta0, jnp.asarray(1e-3, observed_s.dtype)), scales)
     path, res = assoc(theta)
-    w = weights(res, gate)
+    w = jnp.where(mask & (jnp.abs(res) <= gate), 1.0, 0.0)  # inliers count, the rest is dropped
     F = amplitude_fisher(param, theta, observed_s, observed_log_amp, w, path, sigma_s, sigma_a, unsynchronised)
     ident = scaled_identifiability(F, rank_rtol)
     n = F.shape[0]
-    identifiable = (ident.rank == n) & (ident.condition_number < max_condition)
+    # Jacobi scaling would blow a column that is zero up to rounding (e.g. d ln|R| / d c_b of a
+    # lossless bottom below its critical angle, ~1e-19) up to unit size: such columns are judged on
+    # the information per relative change of their unknown instead, and count as unresolved
+    seen = _seen(F, mag, rank_rtol)
+    weakest = jnp.argmin(jnp.where(seen, jnp.inf, jnp.diag(F) * mag**2))
+    ident = ident._replace(rank=jnp.where(jnp.all(seen), ident.rank, jnp.minimum(ident.rank, jnp.sum(seen).astype(ident.rank.dtype))),
+                           condition_number=jnp.where(jnp.all(seen), ident.condition_number, jnp.inf),
+                           null_direction=jnp.where(jnp.all(seen), ident.null_direction, jax.nn.one_hot(weakest, n, dtype=F.dtype)))
+    identifiable = jnp.all(seen) & (ident.rank == n) & (ident.condition_number < max_condition)
     d = jnp.sqrt(jnp.maximum(jnp.diag(F), 1e-300))
     cov = jnp.linalg.inv(F / d[:, None] / d[None, :]) / d[:, None] / d[None, :]
     nan = jnp.asarray(jnp.nan, F.dtype)

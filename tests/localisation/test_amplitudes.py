@@ -41,10 +41,11 @@ def closed_form(r, z, c, D, cb, alpha_db=0.2, zs=ZS):
     return L / c, np.log(np.abs(amp)), np.angle(amp)
 
 
-def _param(alpha_db=0.2):
+def _param(alpha_db=0.2, prior_std=None):
     model = ImageDelayModel(jnp.asarray(ZS), jnp.asarray(100.0), jnp.asarray(1500.0), max_bounces=2)
     bottom = B.boundary("fluid", 1600.0, RHO_B, alpha_db)
-    return A.amplitude_parametrisation(model, B.boundary("vacuum"), bottom, F_HZ, ("sound_speed", "water_depth", "bottom_sound_speed"))
+    return A.amplitude_parametrisation(model, B.boundary("vacuum"), bottom, F_HZ, ("sound_speed", "water_depth", "bottom_sound_speed"),
+                                       prior_std)
 
 
 _fit = jax.jit(A.joint_fit_with_amplitudes, static_argnames=("unsynchronised", "n_iterations"))
@@ -104,7 +105,8 @@ def test_bottom_speed_from_amplitudes_recovered_within_crlb_and_unresolvable_cas
     assert 0 < std_fd[5] < TRUE["cb"] - 1600.0
 
     # a lossless bottom seen only below its critical angle (|R| = 1): the amplitudes cannot see c_b
-    lossless = _param(alpha_db=0.0)
+    # (priors on c and D so that the three remaining delays leave c_b the only unresolved direction)
+    lossless = _param(alpha_db=0.0, prior_std=[1.0, 0.1, np.inf])
     rf, zf = 200.0, 90.0  # B path grazing 12.7 deg < acos(1500/1600) = 20.4 deg; SB and BS masked off
     df, laf, _ = closed_form(rf, zf, TRUE["c"], TRUE["D"], TRUE["cb"], alpha_db=0.0)
     mask = np.array([[True, True, True, False, False]])
