@@ -176,10 +176,12 @@ def _compute(cfg, idx: np.ndarray) -> dict[str, np.ndarray]:
                  batch_size=min(cfg.localise.batch_size, n), grid_pred=grid)
     ok = nom.converged
     out.update(nominal_converged=ok, nominal_range_m=np.where(ok, nom.range_m[:, 0], np.nan), nominal_depth_m=np.where(ok, nom.depth_m[:, 0], np.nan))
-    # (b) joint fit of each group, from the nominal fixes (where one failed: the box centre at that depth)
-    r0 = np.where(ok, nom.range_m[:, 0], 0.5 * (float(box.range_min_m) + float(box.range_max_m)))
-    z0 = np.where(ok, nom.depth_m[:, 0], 0.5 * (float(box.depth_min_m) + float(box.depth_max_m)))
-    e0 = np.where(ok, nom.emission_s[:, 0], 0.0)
+    # (b) joint fit of each group, from the nominal localiser's best candidates (converged or not: a
+    # nominal fix that fails the gate is still near; where there is none, the box centre)
+    has = np.isfinite(nom.range_m[:, 0]) & np.isfinite(nom.depth_m[:, 0])
+    r0 = np.where(has, nom.range_m[:, 0], 0.5 * (float(box.range_min_m) + float(box.range_max_m)))
+    z0 = np.where(has, nom.depth_m[:, 0], 0.5 * (float(box.depth_min_m) + float(box.depth_max_m)))
+    e0 = np.where(has, np.nan_to_num(nom.emission_s[:, 0]), 0.0)
     pos0 = np.stack([r0, z0, e0], axis=1).reshape(G, P, 3)
     fx = _timed("joint_fit", _fit_groups, param, box, st, js, jnp.asarray(obs.reshape(G, P, -1)), jnp.asarray(valid.reshape(G, P, -1)),
                 jnp.asarray(pos0), param.nominal())
@@ -258,7 +260,10 @@ def point_summary(cfg, a: dict) -> dict:
          "crlb_known_environment_m": _stats(a["crlb_known_m"]),
          "mean_error_over_mean_crlb": float(np.nanmean(e) / np.mean(crlb)),
          "rmse_over_rms_crlb": float(np.sqrt(np.nanmean(e**2)) / np.sqrt(np.mean(crlb**2))), "environment": {}}
-    okg = ok[first]
+    # a group's ocean counts where its fit is identifiable (a ping that did not converge leaves the
+    # shared estimate standing: its delays are down-weighted, not fitted)
+    okg = a["joint_identifiable"][first].astype(bool)
+    j["groups_all_pings_converged_pct"] = 100.0 * float(np.mean([np.all(ok[a["group"] == g]) for g in a["group"][first]]))
     for k, n in enumerate(names):
         est = a["joint_environment"][first, k]
         std = a["joint_std_environment"][first, k]
@@ -266,7 +271,8 @@ def point_summary(cfg, a: dict) -> dict:
         j["environment"][n] = {"truth": tv[n], "mean": float(np.nanmean(est)), "bias": float(np.nanmean(est) - tv[n]),
                                "rmse": float(np.sqrt(np.nanmean((est - tv[n]) ** 2))), "mean_std": float(np.nanmean(std)),
                                "crlb_std": _stats(a["crlb_environment"][first, k]),
-                               "within_3_sigma_pct": 100.0 * float(np.mean(np.where(okg, np.abs(zsc) <= 3.0, False)))}
+                               "within_3_sigma_pct": 100.0 * float(np.mean(np.where(okg, np.abs(zsc) <= 3.0, False))),
+                               "z_scores": [float(v) for v in zsc]}
     out["joint"] = j
     return out
 
@@ -305,11 +311,12 @@ def _report(summary: dict) -> str:
         f = lambda d, k="mean": "-" if d is None else f"{d[k]:.3g}"  # noqa: E731
         lines.append(f"  {p['n_receivers']} receivers in {p['n_groups']} fits of {p['receivers_per_fit']}, truth {p['truth']}")
         lines.append(f"    nominal model : converged {n['converged_pct']:.1f} %, mean |e| {f(n['error_m'])} m, max {f(n['error_m'], 'max')} m")
-        lines.append(f"    joint         : converged {j['converged_pct']:.1f} %, identifiable {j['identifiable_groups_pct']:.0f} % of fits, "
+        lines.append(f"    joint         : converged {j['converged_pct']:.1f} % of pings ({j['groups_all_pings_converged_pct']:.0f} % of fits "
+                     f"entirely), identifiable {j['identifiable_groups_pct']:.0f} % of fits, "
                      f"mean |e| {f(j['error_m'])} m vs mean joint CRLB {f(j['crlb_joint_m'])} m (known ocean {f(j['crlb_known_environment_m'])} m)")
         for name, e in j["environment"].items():
             lines.append(f"      {name:<13}: mean {e['mean']:.4g} (truth {e['truth']:g}), rmse {e['rmse']:.3g}, mean std {e['mean_std']:.3g}, "
-                         f"CRLB {f(e['crlb_std'])}, within 3 sigma {e['within_3_sigma_pct']:.0f} %")
+                         f"CRLB {f(e['crlb_std'])}, within 3 sigma {e['within_3_sigma_pct']:.0f} % of fits")
         lines.append("    timings (s): " + ", ".join(f"{k} {v:.1f}" for k, v in p["timings_s"].items()))
     return "\n".join(lines)
 
