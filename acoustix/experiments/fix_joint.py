@@ -9,7 +9,9 @@ ping) or beside ``pings`` (one ``{solutions, converged, ...}`` per ping, in orde
 ``environment``: ``sound_speed_m_s``, ``std_sound_speed_m_s``, ``water_depth_m``,
 ``std_water_depth_m``, ``source_depth_m``, ``std_source_depth_m`` (a parameter not estimated keeps
 its nominal value with std 0), ``estimated`` (names), ``nominal``, ``prior_std`` (null: none),
-``identifiable``, ``condition_number`` and, when the delays cannot separate the unknowns,
+``identifiable``, ``condition_number``, ``prior_chi2`` and ``prior_chi2_p`` (how far the estimate lies
+from the prior: its chi-square and tail probability; with no prior, absent) and, when the delays
+cannot separate the unknowns,
 ``inseparable`` (the weakest combination, name -> component) and a ``message``; the stds are then
 null rather than numbers that mean nothing.
 """
@@ -129,6 +131,15 @@ def _environment(param, fix, names, prior_std: dict, ping: int | None = None) ->
     out.update(estimated=list(names), nominal={_KEYS[n][0]: nominal[n] for n in ESTIMABLE},
                prior_std={_KEYS[n][0]: prior_std.get(n) for n in names}, identifiable=ident,
                condition_number=float(fix.condition_number) if math.isfinite(float(fix.condition_number)) else None)
+    # how far the data pulled the ocean from the prior: its chi-square and tail probability (K dof).
+    # A single ping's exact rival oceans sit far out (tens of m/s, metres); a small p says "check
+    # this ocean" -- it is reported, not thresholded into the fix
+    finite = [n for n in names if prior_std.get(n) is not None]
+    if finite:
+        from scipy.stats import chi2
+
+        x = float(sum(((p[names.index(n)] - nominal[n]) / prior_std[n]) ** 2 for n in finite))
+        out["prior_chi2"], out["prior_chi2_p"] = x, float(chi2.sf(x, len(finite)))
     if not ident:
         P = np.asarray(fix.range_m).shape[0]
         per = ["range_m", "depth_m"] + (["emission_s"] if np.asarray(fix.null_direction).shape[0] > 2 * P + len(names) else [])

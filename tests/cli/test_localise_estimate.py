@@ -34,6 +34,9 @@ def test_estimate_sound_speed_and_depth_from_one_ping(tmp_path, cli, config):
     assert env["identifiable"] is True
     assert abs(env["sound_speed_m_s"] - 1510.0) < 4 * env["std_sound_speed_m_s"] and env["std_sound_speed_m_s"] < 0.2
     assert abs(env["water_depth_m"] - 101.0) < 4 * env["std_water_depth_m"] and env["std_water_depth_m"] < 0.02
+    # the ocean's distance from the default prior (25 m/s, 5 m): ((c - 1500)/25)^2 + ((D - 100)/5)^2, 2 dof
+    chi2 = ((env["sound_speed_m_s"] - 1500.0) / 25.0) ** 2 + ((env["water_depth_m"] - 100.0) / 5.0) ** 2
+    assert abs(env["prior_chi2"] - chi2) < 1e-9 and abs(env["prior_chi2_p"] - np.exp(-chi2 / 2)) < 1e-9
     best = out["solutions"][0]
     assert abs(best["range_m"] - 120.0) < 0.02 and abs(best["depth_m"] - 40.0) < 0.02
     assert best["std_range_m"] >= best["std_range_known_environment_m"] > 0
