@@ -6,7 +6,8 @@ A job is data plus pure-ish functions (see :class:`Job`); a module registers one
 The runner splits a job's items (receivers, Monte-Carlo trials, ...) into fixed-size chunks, pads the
 last one to the same size (so each sweep point reuses one compiled shape), calls ``compute`` per chunk,
 and saves each chunk atomically; ``table``, ``summarise``, ``figures`` and ``report`` then turn the
-assembled arrays into the run folder's CSV, summary, PNGs and the lines printed on the terminal.
+assembled arrays (memory-mapped, so assembling costs one chunk of memory) into the run folder's CSV,
+summary, PNGs and the lines printed on the terminal.
 """
 
 from __future__ import annotations
@@ -23,7 +24,8 @@ _JOB_MODULES = ("acoustix.experiments.jobs.arrivals", "acoustix.experiments.jobs
                 "acoustix.experiments.jobs.self_calibration_refracting", "acoustix.experiments.jobs.navigate")
 _REGISTRY: dict[str, "Job"] = {}
 
-__all__ = ["Job", "PointResult", "figure_points", "get_job", "job_names", "per_config_cache", "point_label", "register"]
+__all__ = ["Job", "PointResult", "figure_points", "get_job", "job_names", "per_config_cache", "point_label", "point_report",
+           "receiver_items", "register"]
 
 
 @dataclass(frozen=True)
@@ -47,6 +49,9 @@ class Job:
             leading dimension chunk_size. Indices past the real items repeat the last one (padding);
             the runner drops those rows.
         table: (config, arrays of one point [n_items, ...]) -> dict of equal-length 1-D columns.
+            With ``table_by_items``, the table is row-wise in the items and is called as
+            ``table(config, arrays of items[k] only, items=indices)`` on blocks of items, so a run's
+            ``results.csv`` is written in bounded memory whatever its item count.
         summarise: (config, [PointResult]) -> JSON-able dict for summary.json.
         figures: (config, [PointResult], run folder) -> list of written PNG paths, or None.
         report: summary dict -> text printed at the end of the run.
@@ -60,6 +65,7 @@ class Job:
     summarise: Callable[[Any, list[PointResult]], dict]
     figures: Callable[[Any, list[PointResult], Path], list[str]] | None = None
     report: Callable[[dict], str] | None = None
+    table_by_items: bool = False
 
 
 def per_config_cache(max_entries: int):
@@ -86,6 +92,23 @@ def per_config_cache(max_entries: int):
 def point_label(values: dict, default: str = "(single point)") -> str:
     """A sweep point's parameters as ``k=v, ...`` (``default`` for a run without a sweep)."""
     return ", ".join(f"{k}={v}" for k, v in values.items()) or default
+
+
+def point_report(summary: dict, line: Callable[[dict, str], str]) -> str:
+    """The text printed at the end of a run: ``line(point, label)`` for every point of ``summary``
+    (``label`` from :func:`point_label`), one point per line."""
+    return "\n".join(line(p, point_label(p["parameters"])) for p in summary["points"])
+
+
+def receiver_items(check: Callable[[Any], None] | None = None) -> Callable[[Any], int]:
+    """The ``n_items`` of a job whose items are the config's receivers; ``check(cfg)`` runs first."""
+
+    def n_items(cfg) -> int:
+        if check is not None:
+            check(cfg)
+        return cfg.receivers.count()
+
+    return n_items
 
 
 def figure_points(points: list, run_dir, stem: str, max_points: int = 6):

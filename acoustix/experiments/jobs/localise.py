@@ -23,7 +23,7 @@ import numpy as np
 
 from acoustix.errors import ConfigError
 from acoustix.experiments import build
-from acoustix.experiments.jobs import Job, PointResult, per_config_cache, register
+from acoustix.experiments.jobs import Job, PointResult, per_config_cache, receiver_items, register
 
 # Thesis Table 7.1 (ds m, ray_amount) -> its row: fail %, max (r, z) solved, mean e_r, mean e_z,
 # max e_r, max e_z (m), mean time per fix (s).
@@ -146,11 +146,6 @@ def _exhaustive_parts(cfg):
     return build.exhaustive_fan(cfg, max_delay_s(cfg))
 
 
-def _n_items(cfg) -> int:
-    _check(cfg)
-    return cfg.receivers.count()
-
-
 def _compute(cfg, idx: np.ndarray) -> dict[str, np.ndarray]:
     _check(cfg)
     loc = cfg.localise
@@ -235,9 +230,10 @@ def _exhaustive_fixes(cfg, obs, mask, n: int) -> dict[str, np.ndarray]:
     )
 
 
-def _table(cfg, arrays: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
+def _table(cfg, arrays: dict[str, np.ndarray], items: np.ndarray | None = None) -> dict[str, np.ndarray]:
+    """One row per receiver of ``items`` (default all; ``arrays`` hold those)."""
     n = len(arrays["true_range_m"])
-    return {"receiver": np.arange(n), **{k: v for k, v in arrays.items()}}
+    return {"receiver": np.arange(n) if items is None else np.asarray(items), **{k: v for k, v in arrays.items()}}
 
 
 def localiser_stats(arrays: dict[str, np.ndarray], name: str) -> dict | None:
@@ -352,4 +348,4 @@ def _report(summary: dict) -> str:
 
 
 JOB = register(Job("localise", "gradient-refined and exhaustive (thesis 7.1) localisers on every receiver, with noise/dropped/spurious/unsynchronised scenarios",
-                   _n_items, _compute, _table, _summarise, _figures, _report))
+                   receiver_items(_check), _compute, _table, _summarise, _figures, _report, table_by_items=True))

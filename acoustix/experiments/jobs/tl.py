@@ -13,7 +13,7 @@ from pathlib import Path
 
 import numpy as np
 
-from acoustix.experiments.jobs import Job, PointResult, figure_points, per_config_cache, point_label, register
+from acoustix.experiments.jobs import Job, PointResult, figure_points, per_config_cache, point_report, receiver_items, register
 
 
 @per_config_cache(max_entries=4)
@@ -39,10 +39,6 @@ def _grid_field(cfg):
     return np.asarray(f.pressure), uz, ur
 
 
-def _n_items(cfg) -> int:
-    return cfg.receivers.count()
-
-
 def _compute(cfg, idx: np.ndarray) -> dict[str, np.ndarray]:
     p, uz, ur = _grid_field(cfg)
     ranges, depths = cfg.receivers.positions()
@@ -54,9 +50,11 @@ def _compute(cfg, idx: np.ndarray) -> dict[str, np.ndarray]:
     return {"tl_db": tl, "pressure_re": v.real, "pressure_im": v.imag}
 
 
-def _table(cfg, arrays: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
+def _table(cfg, arrays: dict[str, np.ndarray], items: np.ndarray | None = None) -> dict[str, np.ndarray]:
+    """One row per receiver of ``items`` (default all; ``arrays`` hold those)."""
     ranges, depths = cfg.receivers.positions()
-    return {"receiver": np.arange(len(ranges)), "range_m": ranges, "depth_m": depths, **{k: arrays[k] for k in ("tl_db", "pressure_re", "pressure_im")}}
+    items = np.arange(len(ranges)) if items is None else np.asarray(items)
+    return {"receiver": items, "range_m": ranges[items], "depth_m": depths[items], **{k: arrays[k] for k in ("tl_db", "pressure_re", "pressure_im")}}
 
 
 def _summarise(cfg, points: list[PointResult]) -> dict:
@@ -89,15 +87,12 @@ def _figures(cfg, points: list[PointResult], run_dir: Path) -> list[str]:
     return written
 
 
-def _report(summary: dict) -> str:
-    lines = []
-    for p in summary["points"]:
-        params = point_label(p["parameters"])
-        t = p["tl_db"]
-        span = f"TL {t['min']:.1f}..{t['max']:.1f} dB (median {t['median']:.1f})" if t["min"] is not None else "no field"
-        lines.append(f"  {params}: {p['n_receivers']} receivers, {span}")
-    return "\n".join(lines)
+def _report_point(p: dict, params: str) -> str:
+    t = p["tl_db"]
+    span = f"TL {t['min']:.1f}..{t['max']:.1f} dB (median {t['median']:.1f})" if t["min"] is not None else "no field"
+    return f"  {params}: {p['n_receivers']} receivers, {span}"
 
 
 JOB = register(Job("tl", "transmission loss (coherent geometric-hat beam sum) at every receiver",
-                   _n_items, _compute, _table, _summarise, _figures, _report))
+                   receiver_items(), _compute, _table, _summarise, _figures, lambda s: point_report(s, _report_point),
+                   table_by_items=True))
