@@ -10,8 +10,11 @@
   with the ocean (sound speed, water depth, source depth, profile coefficients);
   :mod:`~acoustix.localisation.identifiability`: their Fisher information, CRLB with the ocean
   unknown vs known, and rank / condition checks.
+* :mod:`~acoustix.localisation.amplitudes`: the bottom sound speed from arrival amplitudes (image
+  paths, Rayleigh bottom), jointly with position, ocean and a per-ping gain.
 """
 
+from acoustix.localisation.amplitudes import AmplitudeJointFix, AmplitudeParametrisation, ImageAmplitudeModel, joint_fit_with_amplitudes
 from acoustix.localisation.exhaustive import ExhaustiveFix, ExhaustiveSettings, FanTable, fan_table, launch_fan
 from acoustix.localisation.gradient import (
     GradientFix, GradientSettings, SearchBox, candidate_cost, localise, localise_batch, localise_one, search_box,
@@ -23,7 +26,7 @@ from acoustix.localisation.models import DelayModel, EigenrayDelayModel, ImageDe
 from acoustix.localisation.uncertainty import crlb, delay_jacobian, position_covariance
 
 __all__ = [
-    "DelayModel", "EigenrayDelayModel", "ExhaustiveFix", "ExhaustiveSettings", "FanTable", "GradientFix", "GradientSettings",
+    "AmplitudeJointFix", "AmplitudeParametrisation", "ImageAmplitudeModel", "joint_fit_with_amplitudes", "DelayModel", "EigenrayDelayModel", "ExhaustiveFix", "ExhaustiveSettings", "FanTable", "GradientFix", "GradientSettings",
     "ImageDelayModel", "ImageParametrisation", "JointFix", "JointSettings", "ProfileParametrisation", "SearchBox", "candidate_cost",
     "crlb", "delay_jacobian", "fan_table", "image_parametrisation", "joint_localise_one", "joint_localise_pings", "launch_fan",
     "localise", "localise_batch", "localise_one", "position_covariance", "search_box",

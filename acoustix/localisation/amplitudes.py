@@ -334,7 +334,7 @@ def joint_fit_with_amplitudes(param, observed_s, observed_log_amp, observed_mask
     # the information per relative change of their unknown instead, and count as unresolved
     seen = _seen(F, mag, rank_rtol)
     weakest = jnp.argmin(jnp.where(seen, jnp.inf, jnp.diag(F) * mag**2))
-    ident = ident._replace(rank=jnp.where(jnp.all(seen), ident.rank, jnp.minimum(ident.rank, jnp.sum(seen).astype(ident.rank.dtype))),
+    ident = dataclasses.replace(ident, rank=jnp.where(jnp.all(seen), ident.rank, jnp.minimum(ident.rank, jnp.sum(seen).astype(ident.rank.dtype))),
                            condition_number=jnp.where(jnp.all(seen), ident.condition_number, jnp.inf),
                            null_direction=jnp.where(jnp.all(seen), ident.null_direction, jax.nn.one_hot(weakest, n, dtype=F.dtype)))
     identifiable = jnp.all(seen) & (ident.rank == n) & (ident.condition_number < max_condition)
