@@ -21,7 +21,8 @@ from acoustix.experiments import bench
 N_SIGNALS, N_SAMPLES, FS_HZ = 3116, 10_000, 1e6
 
 
-def _data(dtype):
+def _blocks(dtype, step=64):
+    """The batch in blocks of ``step`` signals (start, [step, N_SAMPLES]) and the template [10000]."""
     import jax
 
     jax.config.update("jax_enable_x64", True)
@@ -30,24 +31,49 @@ def _data(dtype):
     template = modulation.modulate(codes.gold(n_chips=100), "bpsk", FS_HZ)  # 10000 samples
     rng = np.random.default_rng(0)
     delays = rng.uniform(0, 5e-3, (N_SIGNALS, 1))  # a copy at a random delay plus noise
+
+    def gen():
+        for i in range(0, N_SIGNALS, step):
+            clean = np.asarray(channel.synthesize(template, FS_HZ, delays[i:i + step], n_out=N_SAMPLES))
+            yield i, (clean + rng.standard_normal(clean.shape)).astype(dtype)
+
+    return gen(), np.asarray(template).astype(dtype)
+
+
+def _data(dtype):
+    """The batch as one numpy array [N_SIGNALS, N_SAMPLES] and the template."""
+    blocks, template = _blocks(dtype)
     received = np.empty((N_SIGNALS, N_SAMPLES), dtype)
-    for i in range(0, N_SIGNALS, 256):  # in blocks: the synthesis must not set the peak memory measured
-        clean = np.asarray(channel.synthesize(template, FS_HZ, delays[i:i + 256], n_out=N_SAMPLES))
-        received[i:i + 256] = clean + rng.standard_normal(clean.shape)
-    return received, np.asarray(template).astype(dtype)
+    for i, block in blocks:  # in blocks: the synthesis must not set the peak memory measured
+        received[i:i + len(block)] = block
+    return received, template
 
 
 def _jax_setup(dtype, what="correlate"):
     def setup():
+        from functools import partial
+
+        import jax
         import jax.numpy as jnp
 
         from acoustix.signals import correlation
 
-        y, x = _data(dtype)
+        @partial(jax.jit, donate_argnums=0)
+        def put(y, block, i):
+            return jax.lax.dynamic_update_slice_in_dim(y, block, i, axis=0)
+
+        # the batch is written block by block into one device array (donated: in place), so it is
+        # held once, never as a host copy beside the device copy; only what the accuracy check needs
+        # stays on the host
+        blocks, x = _blocks(dtype)
+        y = jnp.zeros((N_SIGNALS, N_SAMPLES), dtype)
+        head = []
+        for i, block in blocks:
+            y = put(y, jnp.asarray(block), i)
+            if i < 64:
+                head.append(block[:64 - i])
         fn = getattr(correlation, what)
-        yj = jnp.asarray(y)
-        # only what the accuracy check needs stays on the host: the batch is held once
-        return {"fn": fn, "y": yj, "x": jnp.asarray(x), "y_np": y[:64].copy(), "x_np": x}
+        return {"fn": fn, "y": y.block_until_ready(), "x": jnp.asarray(x), "y_np": np.concatenate(head)[:64], "x_np": x}
 
     return setup
 

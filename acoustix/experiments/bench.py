@@ -27,7 +27,8 @@ module's CSVs and plots there. ``python -m acoustix.experiments.bench collect DI
 ``DIR/bench_*.json`` into ``DIR/bench.json`` (and a Markdown table ``DIR/bench.md``) and prints it.
 
 A record holds: ``cold_s`` (first call, compile included), ``warm_s_median`` over ``n_warm`` further
-calls (and all of them), ``ray_steps_per_s`` where the case counts ray steps, ``peak_rss_mib`` (the
+calls (and all of them), ``warm_cpu_s_median`` (the process CPU seconds of those calls, all threads: the
+figure a shared machine's load does not inflate), ``ray_steps_per_s`` where the case counts ray steps, ``peak_rss_mib`` (the
 process's peak resident memory, ``getrusage``) beside ``setup_peak_rss_mib`` (the peak before the
 first timed call, i.e. interpreter + JAX + setup), ``accuracy``, ``extra`` (a case's further figures), ``bellhop`` (the figures of the named
 runs in ``timings.json``: whole-process wall seconds, median of 5 after a warm-up, on a 2-core
@@ -99,8 +100,20 @@ def peak_rss_mib() -> float:
     return peak / (1024 * 1024) if sys.platform == "darwin" else peak / 1024
 
 
-def time_cold_warm(fn: Callable[[], Any], n_warm: int = 5) -> tuple[float, list[float], Any]:
+def process_cpu_s() -> float:
+    """CPU seconds (user + system, all threads) this process has used so far."""
+    r = resource.getrusage(resource.RUSAGE_SELF)
+    return r.ru_utime + r.ru_stime
+
+
+def time_cold_warm(fn: Callable[[], Any], n_warm: int = 5,
+                   cpu_s: list[float] | None = None) -> tuple[float, list[float], Any]:
     """Wall time of the first call (compile included) and of ``n_warm`` further calls.
+
+    The previous call's output is dropped before each call, so a case's peak memory is one call's
+    (input, output and working memory), not two outputs at once. If ``cpu_s`` is a list, the process
+    CPU seconds of each warm call are appended to it (the figure a shared machine's load does not
+    inflate, beside the wall time it does).
 
     Returns: (cold_s, warm_s [n_warm], output of the last call).
     """
@@ -109,9 +122,12 @@ def time_cold_warm(fn: Callable[[], Any], n_warm: int = 5) -> tuple[float, list[
     cold = time.perf_counter() - t0
     warm = []
     for _ in range(n_warm):
-        t0 = time.perf_counter()
+        out = None
+        c0, t0 = process_cpu_s(), time.perf_counter()
         out = fn()
         warm.append(time.perf_counter() - t0)
+        if cpu_s is not None:
+            cpu_s.append(process_cpu_s() - c0)
     return cold, warm, out
 
 
@@ -169,7 +185,8 @@ def measure(case: Case, module: str) -> dict:
     state = case.setup()
     setup_s = time.perf_counter() - t0
     setup_peak = peak_rss_mib()
-    cold, warm, out = time_cold_warm(lambda: case.run(state), case.n_warm)
+    warm_cpu: list[float] = []
+    cold, warm, out = time_cold_warm(lambda: case.run(state), case.n_warm, cpu_s=warm_cpu)
     warm_median = statistics.median(warm) if warm else None
     steps = case.ray_steps(state, out) if case.ray_steps else None
     peak = peak_rss_mib()  # before accuracy/extra, which may load reference data
@@ -182,6 +199,8 @@ def measure(case: Case, module: str) -> dict:
         "cold_s": cold,
         "warm_s_median": warm_median,
         "warm_s": warm,
+        "warm_cpu_s_median": statistics.median(warm_cpu) if warm_cpu else None,
+        "warm_cpu_s": warm_cpu,
         "n_warm": case.n_warm,
         "ray_steps": steps,
         "ray_steps_per_s": (steps / warm_median) if (steps and warm_median) else None,
@@ -323,11 +342,11 @@ def _fmt(v, spec: str) -> str:
 
 def markdown_table(records: list[dict]) -> str:
     """One row per case: cold, warm, ray steps/s, peak memory, the headline accuracy, Bellhop."""
-    rows = ["| module | case | cold (s) | warm median (s) | ray steps/s | peak RSS (MiB) | accuracy | Bellhop (s) |",
-            "|---|---|---|---|---|---|---|---|"]
+    rows = ["| module | case | cold (s) | warm median (s) | warm CPU (s) | ray steps/s | peak RSS (MiB) | accuracy | Bellhop (s) |",
+            "|---|---|---|---|---|---|---|---|---|"]
     for r in records:
         if "error" in r:
-            rows.append(f"| {r.get('module', '')} | {r['case']} | error: {r['error']} | | | | | |")
+            rows.append(f"| {r.get('module', '')} | {r['case']} | error: {r['error']} | | | | | | |")
             continue
         acc = "; ".join(f"{k}={_short(v)}" for k, v in (r.get("accuracy") or {}).items())
         bh = []
@@ -337,7 +356,7 @@ def markdown_table(records: list[dict]) -> str:
             bh.append(f"{run}: " + ", ".join(x for x in parts if x))
         rows.append(
             f"| {r['module']} | {r['case']} | {_fmt(r['cold_s'], '.4g')} | {_fmt(r['warm_s_median'], '.4g')} | "
-            f"{_fmt(r.get('ray_steps_per_s'), '.3g')} | {_fmt(r['peak_rss_mib'], '.0f')} | {acc} | {'; '.join(bh)} |"
+            f"{_fmt(r.get('warm_cpu_s_median'), '.4g')} | {_fmt(r.get('ray_steps_per_s'), '.3g')} | {_fmt(r['peak_rss_mib'], '.0f')} | {acc} | {'; '.join(bh)} |"
         )
     return "\n".join(rows) + "\n"
 

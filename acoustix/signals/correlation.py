@@ -54,8 +54,10 @@ __all__ = ["LAGS", "Plan", "plan", "correlate", "analytic_correlate", "envelope"
 
 LAGS = ("causal", "full", "valid")
 
-#: default working-memory budget of one block of FFTs (bytes): small enough to stay in cache
-DEFAULT_BLOCK_BYTES = 4 << 20
+#: default working-memory budget of one block of FFTs (bytes): small enough to stay in the core's
+#: cache. Long FFTs then go one pair per loop step, which measured fastest (the loop's overhead is
+#: small beside an FFT of 2^14 points; a larger block spills to memory between the passes)
+DEFAULT_BLOCK_BYTES = 1 << 20
 
 
 class Plan(NamedTuple):

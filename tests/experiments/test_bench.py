@@ -54,9 +54,26 @@ def test_time_cold_warm_separates_the_first_call():
         time.sleep(0.2 if len(calls) == 1 else 0.01)  # the first call "compiles"
         return len(calls)
 
-    cold, warm, out = bench.time_cold_warm(fn, n_warm=4)
+    cpu = []
+    cold, warm, out = bench.time_cold_warm(fn, n_warm=4, cpu_s=cpu)
     assert out == 5 and len(warm) == 4
     assert cold >= 0.2 and all(0.01 <= w < 0.2 for w in warm)
+    assert len(cpu) == 4 and all(0 <= c < 0.01 for c in cpu)  # sleeping uses wall time, not CPU
+
+
+def test_time_cold_warm_drops_the_previous_output_first():
+    alive = []
+
+    class Out:
+        def __init__(self):
+            alive.append(1)
+            self.peak = len(alive)
+
+        def __del__(self):
+            alive.pop()
+
+    _, _, out = bench.time_cold_warm(Out, n_warm=3)
+    assert out.peak == 1  # no call ran while the previous output was still held
 
 
 def test_peak_rss_grows_with_a_large_allocation():
