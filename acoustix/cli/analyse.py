@@ -4,13 +4,13 @@ code's template (like fig. 8.2) and the detected arrivals as JSON, grouped per c
 
 The recording is processed block by block (read from the file in blocks, overlap-save correlation
 across them), so its length costs time but no memory; progress goes to stderr on long files. The
-detection threshold is set for a false-alarm probability over the whole recording (``--pfa``,
-default 1e-3: noise alone gives no arrival 999 times in 1000) from the noise floor (CFAR, see
+detection threshold is set for a false-alarm probability over the whole recording (``--pfa``, else
+the config's ``signal.pfa``, default 1e-3: noise alone gives no arrival 999 times in 1000) from the noise floor (CFAR, see
 ``acoustix.signals.stream``); ``--threshold-db`` sets a fixed threshold above the median floor instead.
 
 The template is the transmitted signal built by the same model as the simulator (``--waveform``
 ideal or hardware), at ``--sample-rate`` (default: the file's rate; a different rate resamples the
-recording, which is then read whole). Without synchronisation the emission time is unknown: delays
+recording block by block, band-limited: ``acoustix.io.wav.resampling_reader``). Without synchronisation the emission time is unknown: delays
 are times in the recording; arrivals closer than ``--group-gap-s`` (default: one code duration) to
 the previous one belong to the same repetition, and ``relative_delay_s`` is measured from its first
 arrival.
@@ -47,8 +47,9 @@ def add_parser(sub) -> None:
     p.add_argument("--sample-rate", type=float, help="rate of the template and the analysis (default: the file's)")
     p.add_argument("--channel", default="0", help="channel index, or 'mean' (default 0)")
     p.add_argument("--detector", choices=("correlation", "envelope"), help="default correlation")
-    p.add_argument("--pfa", type=float, default=1e-3, metavar="P",
-                   help="false-alarm probability over the whole recording for the CFAR threshold (default 1e-3)")
+    p.add_argument("--pfa", type=float, metavar="P",
+                   help="false-alarm probability over the whole recording for the CFAR threshold "
+                        "(default: the config's signal.pfa, else 1e-3)")
     p.add_argument("--threshold-db", type=float, help="fixed peak threshold above the median floor instead of --pfa")
     p.add_argument("--group-gap-s", type=float, metavar="S",
                    help="arrivals closer than this to the previous one form one code repetition (default: the code's duration)")
@@ -88,7 +89,7 @@ def _signal_settings(args):
         "modulation": args.modulation, "waveform": args.waveform, "symbol_s": args.symbol_s,
         "freq_one_hz": args.freq_one_hz, "freq_zero_hz": args.freq_zero_hz, "clock_hz": args.clock_hz,
         "detector": args.detector, "threshold_db": args.threshold_db, "min_separation_s": args.min_separation_s,
-        "max_peaks": args.max_peaks,
+        "max_peaks": args.max_peaks, "pfa": args.pfa,
     }.items() if v is not None}
     return replace(sig, code=code, **over)
 
@@ -111,7 +112,7 @@ def analyse_recording(path: Path, sig, *, sample_rate_hz: float | None = None, c
 
     from acoustix.errors import AcoustixError
     from acoustix.experiments.jobs.signal_study import chips_for, template_for
-    from acoustix.io.wav import open_wav, resample
+    from acoustix.io.wav import open_wav, resampling_reader
     from acoustix.signals import codes, stream
 
     if not 0.0 < p_fa < 1.0:
@@ -120,11 +121,11 @@ def analyse_recording(path: Path, sig, *, sample_rate_hz: float | None = None, c
     wav.read(0, 1, channel)  # a bad channel fails here, before any work
     fs = float(sample_rate_hz or wav.sample_rate_hz)
     if fs != wav.sample_rate_hz:
-        whole = resample(wav.read(0, wav.n_frames, channel), wav.sample_rate_hz, fs)
-        n = whole.size
+        # resampled block by block as the receiver reads (memory independent of the length)
+        read_res, n = resampling_reader(lambda a, b: wav.read(a, b, channel), wav.n_frames, wav.sample_rate_hz, fs)
 
         def read(a, b):
-            return whole[a:b]
+            return read_res(a, b).astype(np.float32)
     else:
         n = wav.n_frames
 
@@ -233,7 +234,7 @@ def _main(args) -> int:
     from acoustix.validation import check_analyse_args
 
     sig = check_analyse_args(args, _signal_settings(args))
-    res = analyse_recording(args.recording, sig, sample_rate_hz=args.sample_rate, channel=args.channel, p_fa=args.pfa,
+    res = analyse_recording(args.recording, sig, sample_rate_hz=args.sample_rate, channel=args.channel, p_fa=sig.pfa,
                             threshold_db=args.threshold_db, group_gap_s=args.group_gap_s, progress=not args.quiet,
                             figures=not args.no_figures)
     out = args.out or args.recording.with_name(args.recording.stem + "-analysis")

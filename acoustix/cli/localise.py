@@ -158,12 +158,13 @@ def _main(args) -> int:
     if args.wav is not None:
         from acoustix.cli.analyse import analyse_recording
 
-        rec = analyse_recording(args.wav, cfg.signal, progress=True)
+        rec = analyse_recording(args.wav, cfg.signal, p_fa=cfg.signal.pfa, progress=True)
         reps = rec["summary"]["repetitions"]
         if not reps:
             from acoustix.errors import AcoustixError
 
-            raise AcoustixError(f"{args.wav}: no arrival above the CFAR threshold (false-alarm probability 1e-3)")
+            raise AcoustixError(f"{args.wav}: no arrival above the CFAR threshold (false-alarm probability "
+                                f"{cfg.signal.pfa:g}, the config's signal.pfa)")
         # one fix from one ping: the repetition holding the strongest arrival
         rep = max(reps, key=lambda r: r["strongest_amplitude"])
         arrivals = [a for a in rep["arrivals"] if a["amplitude_db_re_strongest"] >= -args.relative_threshold_db]

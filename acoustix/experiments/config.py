@@ -178,6 +178,7 @@ class SignalConfig:
     snr_db: float | None = setting(None, unit="dB", doc="Per-sample SNR of the strongest arrival for jobs that simulate one reception (signal_study sweeps signal_study.snr_db instead); none = no noise")
     detector: Literal["correlation", "envelope"] = setting("correlation", doc="Peaks of |correlation| (carrier-resolved, as the thesis) or of its envelope")
     threshold_db: float = setting(12.0, unit="dB", doc="Peak threshold above the median noise floor of the detector output")
+    pfa: float = setting(1e-3, gt=0, lt=1, doc="Recordings (acoustix analyse, localise --wav): probability that noise alone gives an arrival anywhere in the recording, which sets the CFAR threshold (--pfa overrides it)")
     min_separation_s: float = setting(100e-6, unit="s", ge=0, doc="Minimum time between two reported peaks")
     max_peaks: int = setting(16, ge=1, le=1024, doc="Most peaks reported per signal")
 
@@ -364,6 +365,9 @@ class Config:
         data.pop("description", None)
         for limit in ("max_memory_gb", "max_hours"):  # guards, not part of the computation
             data.get("run", {}).pop(limit, None)
+        # read only by the recording commands (analyse, localise --wav), never by a job: leaving it out
+        # keeps the run folders made before the key existed resumable
+        data.get("signal", {}).pop("pfa", None)
         blob = json.dumps(data, sort_keys=True, default=str).encode()
         return hashlib.sha256(blob).hexdigest()[:16]
 

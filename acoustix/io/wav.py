@@ -1,8 +1,9 @@
 """WAV files: read recordings (thesis ch. 8, the SR-1 hydrophone at 101 562 Hz) and write simulated ones.
 
 Reading goes through ``scipy.io.wavfile`` (RIFF, RIFX and RF64; PCM integer 8/16/24/32/64-bit,
-IEEE float 32/64-bit, WAVE_FORMAT_EXTENSIBLE; mono or multichannel), memory-mapped where scipy can
-(every encoding but 24-bit), so opening a long recording costs no memory. Samples come back as
+IEEE float 32/64-bit, WAVE_FORMAT_EXTENSIBLE; mono or multichannel). Opening a file parses its header
+only (24-bit files, which scipy cannot memory-map, are located by walking their RIFF chunks), so
+opening a long recording costs no memory. Samples come back as
 float64 in [-1, 1) for integers (divided by 2^(bits-1); 8-bit is unsigned with offset 128) and as
 stored for floats. Every malformed input is an :class:`~acoustix.errors.AcoustixError` naming the
 file: empty, not RIFF/WAVE, no ``fmt``/``data`` chunk, truncated data, unsupported encoding, silent,
@@ -12,8 +13,9 @@ NaN/infinite samples.
 :meth:`WavReader.read` decodes one block of frames at a time from the file (plain reads at the data
 offset, so the memory in use is one block whatever the file's length).
 
-Resampling to the template's rate is band-limited Fourier interpolation onto the exact new grid
-(:func:`resample`).
+Resampling to the template's rate is band-limited: :func:`resample` (Fourier interpolation onto the
+exact new grid) for a signal in memory, :func:`resampling_reader` (Kaiser-windowed sinc interpolation)
+for a recording read block by block.
 """
 
 from __future__ import annotations
@@ -28,7 +30,7 @@ import numpy as np
 
 from acoustix.errors import AcoustixError
 
-__all__ = ["Wav", "WavReader", "open_wav", "read_wav", "write_wav", "select_channel", "resample"]
+__all__ = ["Wav", "WavReader", "open_wav", "read_wav", "write_wav", "select_channel", "resample", "resampling_reader"]
 
 _PCM = 1
 _FLOAT = 3
@@ -57,8 +59,9 @@ class Wav:
 class WavReader:
     """An opened WAV file, decoded block by block (see :func:`open_wav`).
 
-    ``dtype`` is the stored sample type (e.g. ``<i2``); ``offset`` the byte offset of the first frame
-    (``None`` when the samples are held in ``_data``: 24-bit files, which scipy cannot memory-map).
+    ``dtype`` is the decoded sample type (e.g. ``<i2``; 24-bit samples decode to ``int32`` shifted left
+    by 8, as scipy returns them); ``offset`` the byte offset of the first frame; ``big_endian`` for
+    RIFX files (only read for 24-bit samples: the others carry their byte order in ``dtype``).
     """
 
     path: Path
@@ -68,8 +71,8 @@ class WavReader:
     n_frames: int
     n_channels: int
     dtype: np.dtype
-    offset: int | None
-    _data: np.ndarray | None = None
+    offset: int
+    big_endian: bool = False
 
     @property
     def duration_s(self) -> float:
@@ -80,11 +83,13 @@ class WavReader:
         start, stop = max(0, start), min(self.n_frames, stop)
         if stop <= start:
             return np.zeros((0, self.n_channels), self.dtype)
-        if self._data is not None:
-            return self._data[start:stop]
         count = (stop - start) * self.n_channels
+        width = 3 if self.bits == 24 else self.dtype.itemsize
         with open(self.path, "rb") as f:
-            x = np.fromfile(f, dtype=self.dtype, count=count, offset=self.offset + start * self.n_channels * self.dtype.itemsize)
+            x = np.fromfile(f, dtype=np.uint8 if width == 3 else self.dtype, count=count * (3 if width == 3 else 1),
+                            offset=self.offset + start * self.n_channels * width)
+        if width == 3:
+            x = _decode_int24(x, self.big_endian)
         if x.size < count:
             raise AcoustixError(f"{self.path}: truncated file: frames {start}..{stop} are not all present")
         return x.reshape(-1, self.n_channels)
@@ -160,8 +165,9 @@ def open_wav(path: str | Path) -> WavReader:
             except ValueError as exc:
                 if "3-byte" not in str(exc):
                     raise
-                bits24 = True  # scipy cannot map 3-byte samples: decode them in memory
-                rate, data = wavfile.read(path, mmap=False)
+                # scipy cannot map 3-byte samples (and would decode the whole file in memory): it has
+                # parsed and accepted the header by now, so the data chunk is located here instead
+                bits24 = True
         except ValueError as exc:
             raise AcoustixError(_explain(name, str(exc))) from None
         except (struct.error, EOFError):
@@ -176,6 +182,8 @@ def open_wav(path: str | Path) -> WavReader:
     for w in caught:
         if "EOF" in str(w.message):
             raise AcoustixError(f"{name}: truncated file: {w.message}")
+    if bits24:
+        return _open_int24(path, size)
     if data.ndim == 1:
         data = data[:, None]
     n_frames, n_channels = data.shape
@@ -184,12 +192,57 @@ def open_wav(path: str | Path) -> WavReader:
     if rate < 1:
         raise AcoustixError(f"{name}: invalid header: {n_channels} channels at {rate} Hz")
     encoding = "float" if data.dtype.kind == "f" else "pcm"
-    bits = 24 if bits24 else 8 * data.dtype.itemsize
-    if isinstance(data, np.memmap):
-        reader = WavReader(path, float(rate), bits, encoding, n_frames, n_channels, data.dtype, int(data.offset))
-        del data  # unmap: blocks are read with plain file reads
-        return reader
-    return WavReader(path, float(rate), bits, encoding, n_frames, n_channels, data.dtype, None, data)
+    reader = WavReader(path, float(rate), 8 * data.dtype.itemsize, encoding, n_frames, n_channels, data.dtype,
+                       int(data.offset))
+    del data  # unmap: blocks are read with plain file reads
+    return reader
+
+
+def _open_int24(path: Path, size: int) -> WavReader:
+    """Header of a 24-bit PCM file (already accepted by scipy's parser): walk the RIFF chunks to the
+    ``fmt `` and ``data`` chunks (RIFF, RIFX and RF64, whose ``ds64`` chunk holds the 64-bit sizes)."""
+    name = str(path)
+    with open(path, "rb") as f:
+        head = f.read(12)
+        big = head[:4] == b"RIFX"
+        u32, u16 = (">I", ">H") if big else ("<I", "<H")
+        fmt = data_size64 = None
+        pos = 12
+        while pos + 8 <= size:
+            f.seek(pos)
+            cid, csize = f.read(4), struct.unpack(u32, f.read(4))[0]
+            if cid == b"ds64":
+                body = f.read(min(csize, 28))
+                data_size64 = struct.unpack("<Q", body[8:16])[0] if len(body) >= 16 else None
+            elif cid == b"fmt ":
+                body = f.read(16)
+                if len(body) < 16:
+                    break
+                fmt = (struct.unpack(u16, body[2:4])[0], struct.unpack(u32, body[4:8])[0], struct.unpack(u16, body[12:14])[0])
+            elif cid == b"data":
+                if fmt is None:
+                    break
+                n_channels, rate, block_align = fmt
+                declared = data_size64 if (csize == 0xFFFFFFFF and data_size64 is not None) else csize
+                offset = pos + 8
+                if n_channels < 1 or rate < 1 or block_align != 3 * n_channels:
+                    raise AcoustixError(f"{name}: invalid 24-bit header: {n_channels} channels at {rate} Hz, "
+                                        f"block align {block_align} (expected 3 x channels)")
+                if offset + declared > size:
+                    raise AcoustixError(f"{name}: truncated file: the data chunk declares more bytes than the file holds")
+                n_frames = declared // block_align
+                if n_frames == 0:
+                    raise AcoustixError(f"{name}: the data chunk holds no samples (empty recording)")
+                return WavReader(path, float(rate), 24, "pcm", n_frames, n_channels, np.dtype(np.int32), offset, big)
+            pos += 8 + csize + (csize & 1)
+    raise AcoustixError(f"{name}: no data chunk: truncated or not a WAV recording")
+
+
+def _decode_int24(b: np.ndarray, big_endian: bool) -> np.ndarray:
+    """3-byte PCM samples (uint8 [3 n]) -> int32 [n] shifted left by 8 (scipy's convention)."""
+    b = b[: b.size - b.size % 3].reshape(-1, 3).astype(np.uint32)
+    lo, mid, hi = (b[:, 2], b[:, 1], b[:, 0]) if big_endian else (b[:, 0], b[:, 1], b[:, 2])
+    return ((lo << 8) | (mid << 16) | (hi << 24)).view(np.int32)
 
 
 def _explain(name: str, msg: str) -> str:
@@ -296,3 +349,54 @@ def resample(x: np.ndarray, from_hz: float, to_hz: float) -> np.ndarray:
     n_pad = -(-(n + margin) // down) * down
     y = fourier_resample(np.pad(x, (0, n_pad - n)), n_pad * up // down)
     return y[: -(-n * up // down)]
+
+
+def resampling_reader(read, n_in: int, from_hz: float, to_hz: float, *, half_width: int = 32,
+                      n_phases: int = 2048, beta: float = 8.6, chunk: int = 1 << 13):
+    """A block reader of a long signal resampled to ``to_hz``, reading its input in blocks.
+
+    ``read(a, b)`` returns input samples ``a:b`` (clipped to ``0 .. n_in``). Output sample ``m`` lies at
+    input position ``m * from_hz / to_hz`` (the exact rational ratio, as :func:`resample`) and is the
+    Kaiser-windowed sinc interpolation (beta ``beta``, ``half_width`` samples of the lower rate either
+    side; Kaiser 1974) with cutoff 0.45 x the lower rate: alias-free, flat to about 1e-4 up to 0.4 x the
+    lower rate; zero outside the input. The kernel is tabulated at ``n_phases`` fractional offsets and
+    interpolated linearly between them (relative error about 1e-7). Blocks are independent: reading
+    ``a:b`` in pieces gives the same samples as at once, with memory set by the block, not the signal.
+
+    Returns: (read_out(a, b) -> float64 [b - a] (clipped to the output), n_out = ceil(n_in * to / from)).
+    """
+    ratio = Fraction(to_hz).limit_denominator(10**6) / Fraction(from_hz).limit_denominator(10**6)
+    up, down = ratio.numerator, ratio.denominator
+    n_out = -(-n_in * up // down)
+    if up == down:
+        return (lambda a, b: np.asarray(read(max(0, a), min(n_in, b)), np.float64)), n_in
+    stretch = max(1.0, down / up)  # downsampling widens the kernel (in input samples) by from / to
+    w_in = int(np.ceil(half_width * stretch))
+    fc = 0.45 / stretch  # cutoff, cycles per input sample
+    # table[p, j]: kernel at tau = (w_in - 1 - j) + p / n_phases input samples from the tap
+    tau = (w_in - 1 - np.arange(2 * w_in))[None, :] + np.arange(n_phases + 1)[:, None] / n_phases
+    window = np.where(np.abs(tau) < w_in, np.i0(beta * np.sqrt(np.clip(1 - (tau / w_in) ** 2, 0, None))) / np.i0(beta), 0.0)
+    table = 2 * fc * np.sinc(2 * fc * tau) * window
+
+    def read_out(a: int, b: int) -> np.ndarray:
+        a, b = max(0, a), min(n_out, b)
+        out = np.zeros(max(0, b - a))
+        for c0 in range(a, b, chunk):
+            m = np.arange(c0, min(b, c0 + chunk), dtype=np.int64)
+            pos = m * down
+            k0, rem = pos // up, pos % up
+            first = int(k0[0]) - w_in + 1
+            last = int(k0[-1]) + w_in + 1
+            x = np.zeros(last - first)
+            lo, hi = max(0, first), min(n_in, last)
+            if hi > lo:
+                x[lo - first:hi - first] = read(lo, hi)
+            frac = rem * (n_phases / up)
+            p = np.minimum(frac.astype(np.int64), n_phases - 1)
+            t = (frac - p)[:, None]
+            h = table[p] * (1 - t) + table[p + 1] * t
+            win = np.lib.stride_tricks.sliding_window_view(x, 2 * w_in)[k0 - k0[0]]
+            out[c0 - a:c0 - a + m.size] = np.einsum("ij,ij->i", win, h)
+        return out
+
+    return read_out, n_out

@@ -72,11 +72,14 @@ def test_analyse_simulated_101562_hz(tmp_path, cli):
 def test_analyse_stereo_24bit_resampled(tmp_path, cli):
     rec = tmp_path / "st.wav"
     truth = _simulate_recording(rec, 1e6, channels=2, bits=24, seed=1)
+    cfg = tmp_path / "rx.toml"
+    cfg.write_text("[signal]\npfa = 0.01\n")
     res = cli("analyse", str(rec), "--channel", "0", "--sample-rate", "500000", "--n-chips", "31",
-              "--out", str(tmp_path / "o"), "--no-figures")
+              "--config", str(cfg), "--out", str(tmp_path / "o"), "--no-figures")
     assert res.returncode == 0, res.stderr
     info = json.loads((tmp_path / "o" / "arrivals.json").read_text())
     assert info["channels"] == 2 and info["bits"] == 24 and info["analysis_sample_rate_hz"] == 500000
+    assert info["threshold_mode"] == "cfar" and info["false_alarm_probability"] == 0.01  # the config's signal.pfa
     found = np.array([a["delay_s"] for a in info["arrivals"]])
     amps = np.array([a["amplitude"] for a in info["arrivals"]])
     np.testing.assert_allclose(np.sort(found[np.argsort(-amps)[:3]]), truth, atol=2e-6)
@@ -96,3 +99,15 @@ def test_analyse_bad_files_one_line_errors(tmp_path, cli):
         assert res.returncode == 2, (path, res.stderr)
         lines = res.stderr.strip().splitlines()
         assert len(lines) == 1 and msg in lines[0] and lines[0].startswith("acoustix: error:"), res.stderr
+
+
+def test_analyse_pfa_flag_overrides_the_config(tmp_path):
+    from acoustix.cli.analyse import _signal_settings
+    from acoustix.cli.main import build_parser
+
+    cfg = tmp_path / "rx.toml"
+    cfg.write_text("[signal]\npfa = 0.01\n")
+    parse = build_parser().parse_args
+    assert _signal_settings(parse(["analyse", "r.wav", "--config", str(cfg)])).pfa == 0.01
+    assert _signal_settings(parse(["analyse", "r.wav", "--config", str(cfg), "--pfa", "0.2"])).pfa == 0.2
+    assert _signal_settings(parse(["analyse", "r.wav"])).pfa == 1e-3

@@ -110,3 +110,68 @@ def test_files_written_by_scipy(tmp_path, dtype, scale):
     np.testing.assert_array_equal(rd.read(650, 900, "mean"), r.samples[650:, :].mean(axis=1))
     with pytest.raises(AcoustixError, match="2 channel"):
         rd.read(0, 10, 5)
+
+
+def _riff24(samples: np.ndarray, rate: int, big_endian: bool = False, extra_chunk: bool = True) -> bytes:
+    """A 24-bit PCM file byte by byte (independent of the writer under test): int samples [n, ch]."""
+    n, ch = samples.shape
+    u = (samples.astype(np.int64) & 0xFFFFFF).astype(np.uint32).reshape(-1)
+    b = np.stack([u & 0xFF, (u >> 8) & 0xFF, (u >> 16) & 0xFF], axis=1).astype(np.uint8)
+    payload = (b[:, ::-1] if big_endian else b).tobytes()
+    e = ">" if big_endian else "<"
+    fmt = struct.pack(e + "HHIIHH", 1, ch, rate, rate * 3 * ch, 3 * ch, 24)
+    body = b"WAVE" + b"fmt " + struct.pack(e + "I", 16) + fmt
+    if extra_chunk:  # an odd-sized chunk before the data (padded to an even length)
+        body += b"LIST" + struct.pack(e + "I", 5) + b"abcde\x00"
+    body += b"data" + struct.pack(e + "I", len(payload)) + payload + (b"\x00" if len(payload) & 1 else b"")
+    return (b"RIFX" if big_endian else b"RIFF") + struct.pack(e + "I", len(body)) + body
+
+
+@pytest.mark.parametrize("big_endian", [False, True])
+def test_24bit_read_in_blocks(tmp_path, big_endian):
+    rng = np.random.default_rng(4)
+    ints = rng.integers(-(2**23), 2**23, (1001, 2))
+    ints[0] = [2**23 - 1, -(2**23)]
+    p = tmp_path / "b.wav"
+    p.write_bytes(_riff24(ints, 101562, big_endian))
+    rd = wav.open_wav(p)
+    assert (rd.bits, rd.n_frames, rd.n_channels, rd.sample_rate_hz) == (24, 1001, 2, 101562)
+    want = ints / 2.0**23
+    np.testing.assert_array_equal(wav.read_wav(p).samples, want)
+    got = np.concatenate([rd.read(a, a + 300, 1) for a in range(0, 1001, 300)])
+    np.testing.assert_array_equal(got, want[:, 1])
+    np.testing.assert_array_equal(rd.read(990, 2000, "mean"), want[990:].mean(axis=1))
+    if not big_endian:  # scipy decodes the same file whole: the same samples
+        from scipy.io import wavfile
+
+        np.testing.assert_array_equal(wavfile.read(p)[1] / 2.0**31, want)
+    cut = tmp_path / "cut.wav"
+    cut.write_bytes(p.read_bytes()[:-30])
+    with pytest.raises(AcoustixError, match="truncated"):
+        wav.open_wav(cut)
+
+
+@pytest.mark.parametrize("to_hz", [1_000_000.0, 96_000.0])
+def test_resampling_reader_against_sampled_sinusoids(to_hz):
+    # in-band sinusoids sampled at the new rate are the truth; reading in blocks changes nothing
+    fs = 101_562.0
+    n = 20_000
+    comps = [(5e3, 0.3), (21e3, 1.0), (33e3, 2.0)]  # below 0.4 x the lower rate
+    g = lambda t: sum(np.cos(2 * np.pi * f * t + ph) for f, ph in comps)  # noqa: E731
+    x = g(np.arange(n) / fs)
+    calls = []
+
+    def read(a, b):
+        calls.append(b - a)
+        return x[a:b]
+
+    rd, n_out = wav.resampling_reader(read, n, fs, to_hz)
+    assert n_out == -(-n * int(to_hz) // int(fs))
+    y = rd(0, n_out)
+    t = np.arange(n_out) / to_hz
+    inner = (t > 2e-3) & (t < n / fs - 2e-3)  # away from the zeros outside the recording
+    np.testing.assert_allclose(y[inner], g(t[inner]), atol=3e-4)
+    pieces = np.concatenate([rd(a, a + 5003) for a in range(0, n_out, 5003)])
+    np.testing.assert_array_equal(pieces, y)
+    assert max(calls) < n  # never the whole input at once
+    assert rd(n_out - 3, n_out + 10).size == 3
