@@ -359,8 +359,9 @@ def resampling_reader(read, n_in: int, from_hz: float, to_hz: float, *, half_wid
     input position ``m * from_hz / to_hz`` (the exact rational ratio, as :func:`resample`) and is the
     Kaiser-windowed sinc interpolation (beta ``beta``, ``half_width`` samples of the lower rate either
     side; Kaiser 1974) with cutoff 0.45 x the lower rate: alias-free, flat to about 1e-4 up to 0.4 x the
-    lower rate; zero outside the input. The kernel is tabulated at ``n_phases`` fractional offsets and
-    interpolated linearly between them (relative error about 1e-7). Blocks are independent: reading
+    lower rate; zero outside the input. The kernel is tabulated at each of the ratio's ``up`` phases
+    when there are at most ``n_phases`` of them, else at ``n_phases`` fractional offsets, interpolated
+    linearly between them (relative error about 1e-7). Blocks are independent: reading
     ``a:b`` in pieces gives the same samples as at once, with memory set by the block, not the signal.
 
     Returns: (read_out(a, b) -> float64 [b - a] (clipped to the output), n_out = ceil(n_in * to / from)).
@@ -373,8 +374,11 @@ def resampling_reader(read, n_in: int, from_hz: float, to_hz: float, *, half_wid
     stretch = max(1.0, down / up)  # downsampling widens the kernel (in input samples) by from / to
     w_in = int(np.ceil(half_width * stretch))
     fc = 0.45 / stretch  # cutoff, cycles per input sample
-    # table[p, j]: kernel at tau = (w_in - 1 - j) + p / n_phases input samples from the tap
-    tau = (w_in - 1 - np.arange(2 * w_in))[None, :] + np.arange(n_phases + 1)[:, None] / n_phases
+    # table[p, j]: kernel at tau = (w_in - 1 - j) + p / n_phases input samples from the tap; a ratio
+    # with few phases (up <= n_phases: e.g. 48 -> 96 kHz) tabulates each exact phase rem / up instead
+    exact = up <= n_phases
+    n_tab = up if exact else n_phases + 1
+    tau = (w_in - 1 - np.arange(2 * w_in))[None, :] + np.arange(n_tab)[:, None] / (up if exact else n_phases)
     window = np.where(np.abs(tau) < w_in, np.i0(beta * np.sqrt(np.clip(1 - (tau / w_in) ** 2, 0, None))) / np.i0(beta), 0.0)
     table = 2 * fc * np.sinc(2 * fc * tau) * window
 
@@ -391,10 +395,13 @@ def resampling_reader(read, n_in: int, from_hz: float, to_hz: float, *, half_wid
             lo, hi = max(0, first), min(n_in, last)
             if hi > lo:
                 x[lo - first:hi - first] = read(lo, hi)
-            frac = rem * (n_phases / up)
-            p = np.minimum(frac.astype(np.int64), n_phases - 1)
-            t = (frac - p)[:, None]
-            h = table[p] * (1 - t) + table[p + 1] * t
+            if exact:
+                h = table[rem]
+            else:
+                frac = rem * (n_phases / up)
+                p = np.minimum(frac.astype(np.int64), n_phases - 1)
+                t = (frac - p)[:, None]
+                h = table[p] * (1 - t) + table[p + 1] * t
             win = np.lib.stride_tricks.sliding_window_view(x, 2 * w_in)[k0 - k0[0]]
             out[c0 - a:c0 - a + m.size] = np.einsum("ij,ij->i", win, h)
         return out

@@ -151,10 +151,10 @@ def test_24bit_read_in_blocks(tmp_path, big_endian):
         wav.open_wav(cut)
 
 
-@pytest.mark.parametrize("to_hz", [1_000_000.0, 96_000.0])
-def test_resampling_reader_against_sampled_sinusoids(to_hz):
+@pytest.mark.parametrize("fs,to_hz", [(101_562.0, 1_000_000.0), (101_562.0, 96_000.0), (101_562.0, 203_124.0)])
+def test_resampling_reader_against_sampled_sinusoids(fs, to_hz):
     # in-band sinusoids sampled at the new rate are the truth; reading in blocks changes nothing
-    fs = 101_562.0
+    # (the ratios: 500000/50781 and 16000/16927 interpolate the kernel table, 2/1 uses its exact phases)
     n = 20_000
     comps = [(5e3, 0.3), (21e3, 1.0), (33e3, 2.0)]  # below 0.4 x the lower rate
     g = lambda t: sum(np.cos(2 * np.pi * f * t + ph) for f, ph in comps)  # noqa: E731
@@ -166,7 +166,7 @@ def test_resampling_reader_against_sampled_sinusoids(to_hz):
         return x[a:b]
 
     rd, n_out = wav.resampling_reader(read, n, fs, to_hz)
-    assert n_out == -(-n * int(to_hz) // int(fs))
+    assert n_out == int(np.ceil(n * to_hz / fs))
     y = rd(0, n_out)
     t = np.arange(n_out) / to_hz
     inner = (t > 2e-3) & (t < n / fs - 2e-3)  # away from the zeros outside the recording
