@@ -21,7 +21,12 @@ Processes*, 2012, ch. 8)::
 ``|X(f)|^2`` (:func:`noise_rms_bandwidth`); ``P(any crossing) <= E[crossings]``, so the bound holds.
 ``n_lags sqrt(2 pi) f_rms z`` is reported as the number of independent cells (``n_cells
 exp(-z^2/2) = p_fa``). The envelope's exceedance is Rayleigh, ``P(env > z sigma) = exp(-z^2/2)``;
-``|r|`` never exceeds the envelope, so the same ``T`` serves the ``"correlation"`` detector. The noise
+``|r|`` never exceeds the envelope, so the same ``T`` serves the ``"correlation"`` detector. The union
+bound over the ``n_lags`` output samples, ``n_lags P(one sample > z sigma) = p_fa``, holds as well
+(half-normal ``|r|``, Rayleigh envelope); the lower of the two levels is used (:func:`cfar_factor`):
+for ``|r|`` at a few samples per carrier cycle (101 562 Hz for a 25 kHz carrier) the union bound is
+the lower one (z = 7.08 instead of 7.39 for 2 h at ``p_fa`` 1e-3), so weak codes are found more often
+at the same stated false-alarm probability. The noise
 level ``sigma`` comes from the median of the detector output over each block (robust: a few arrivals
 do not move it): ``median |r| = 0.6745 sigma`` (half-normal), ``median env = sigma sqrt(2 ln 2)``
 (Rayleigh). The threshold is ``median * factor`` (:func:`cfar_factor`). Alternatively a fixed
@@ -49,6 +54,7 @@ import numpy as np
 from acoustix.signals import correlation
 
 __all__ = ["StreamSettings", "Arrival", "Repetition", "StreamResult", "cfar_factor", "noise_rms_bandwidth", "threshold_sigma",
+           "union_threshold_sigma",
            "median_over_sigma",
            "detect_stream", "group_repetitions"]
 
@@ -151,10 +157,33 @@ def median_over_sigma(detector: str) -> float:
     return math.sqrt(2 * math.log(2)) if detector == "envelope" else _HALF_NORMAL_MEDIAN
 
 
+def union_threshold_sigma(n_lags: int, p_fa: float, detector: str) -> float:
+    """``z`` with ``n_lags P(one output > z sigma) = p_fa``: the union bound over the output samples,
+    ``P(|r| > z sigma) = erfc(z / sqrt 2)`` (half-normal) or ``exp(-z^2 / 2)`` (Rayleigh envelope)."""
+    q = min(1.0, p_fa / max(n_lags, 1))
+    if detector == "envelope":
+        return math.sqrt(-2.0 * math.log(q))
+    lo, hi = 0.0, 40.0
+    for _ in range(200):  # erfc decreases
+        mid = 0.5 * (lo + hi)
+        lo, hi = (mid, hi) if math.erfc(mid / math.sqrt(2.0)) > q else (lo, mid)
+    return 0.5 * (lo + hi)
+
+
 def cfar_factor(detector: str, n_lags: int, rms_bandwidth: float, p_fa: float) -> tuple[float, float]:
-    """(threshold / median of the noise-only detector output, equivalent independent cells)."""
-    z = threshold_sigma(n_lags, rms_bandwidth, p_fa)
-    return z / median_over_sigma(detector), n_lags * math.sqrt(2 * math.pi) * rms_bandwidth * z
+    """(threshold / median of the noise-only detector output, equivalent independent cells).
+
+    ``z`` is the lower of two levels that each keep ``P(any noise detection) <= p_fa``: Rice's
+    upcrossing bound (:func:`threshold_sigma`, tight for a smooth output: the envelope, or ``|r|``
+    sampled finely) and the union bound over the output samples (:func:`union_threshold_sigma`,
+    tight when the samples are nearly independent: ``|r|`` at a few samples per carrier cycle, where
+    it is below the envelope between the carrier's peaks). The cells are those of the bound used.
+    """
+    z_rice = threshold_sigma(n_lags, rms_bandwidth, p_fa)
+    z_union = union_threshold_sigma(n_lags, p_fa, detector)
+    if z_union < z_rice:
+        return z_union / median_over_sigma(detector), float(n_lags)
+    return z_rice / median_over_sigma(detector), n_lags * math.sqrt(2 * math.pi) * rms_bandwidth * z_rice
 
 
 @partial(jax.jit, static_argnames=("detector", "max_candidates", "floor_stride"))

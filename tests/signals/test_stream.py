@@ -21,6 +21,18 @@ def test_noise_medians_and_rice_threshold():
     # z solves n sqrt(2 pi) f_rms z exp(-z^2/2) = p_fa
     z = stream.threshold_sigma(10**8, 0.01, 1e-3)
     assert abs(10**8 * math.sqrt(2 * math.pi) * 0.01 * z * math.exp(-z * z / 2) - 1e-3) < 1e-9
+    # union bound over samples: scipy's normal quantile (two-sided |r|) and the Rayleigh closed form
+    from scipy.stats import norm
+
+    n = 731_246_400  # 2 h at 101 562 Hz
+    assert abs(stream.union_threshold_sigma(n, 1e-3, "correlation") - norm.isf(1e-3 / n / 2)) < 1e-9
+    assert abs(stream.union_threshold_sigma(n, 1e-3, "envelope") - math.sqrt(2 * math.log(n / 1e-3))) < 1e-12
+    # the CFAR level is the lower of the two bounds (both keep P(false alarm) <= p_fa)
+    for det in ("correlation", "envelope"):
+        for f_rms in (0.005, 0.05, 0.2):
+            factor, _ = stream.cfar_factor(det, n, f_rms, 1e-3)
+            z = min(stream.threshold_sigma(n, f_rms, 1e-3), stream.union_threshold_sigma(n, 1e-3, det))
+            assert factor == pytest.approx(z / stream.median_over_sigma(det), rel=1e-12)
     # rms bandwidth of a Gaussian pulse's |X|^2 (closed form): |X(f)|^2 ~ exp(-(2 pi f s)^2), std 1/(2 sqrt 2 pi s)
     s = 12.0
     t = np.arange(400) - 200
