@@ -117,8 +117,12 @@ def _accuracy(state, summary):
     if len(starts) and len(strongest):
         err = _nearest(strongest, starts)
         every = np.sort(np.array([a["delay_s"] for a in summary["arrivals"]]) * FS_HZ)
+        # |r| peaks every half carrier cycle, so at low SNR noise can move a ping's peak to the next
+        # half cycle: a ping counts as detected with an arrival within one carrier period
+        cycle = FS_HZ / state["sig"].freq_one_hz
         out.update({"pings_detected_fraction": float(np.mean(_nearest(starts, np.sort(strongest)) <= 1.0)),
                     "pings_with_an_arrival_within_1_sample": float(np.mean(_nearest(starts, every) <= 1.0)),
+                    "pings_with_an_arrival_within_one_carrier_period": float(np.mean(_nearest(starts, every) <= cycle)),
                     "max_abs_error_samples_of_strongest": float(err.max()),
                     "repetitions_not_at_a_ping": int(np.sum(err > 1.0))})
     shutil.rmtree(state["folder"], ignore_errors=True)
