@@ -9,7 +9,9 @@ ping) or beside ``pings`` (one ``{solutions, converged, ...}`` per ping, in orde
 ``environment``: ``sound_speed_m_s``, ``std_sound_speed_m_s``, ``water_depth_m``,
 ``std_water_depth_m``, ``source_depth_m``, ``std_source_depth_m`` (a parameter not estimated keeps
 its nominal value with std 0), ``estimated`` (names), ``nominal``, ``prior_std`` (null: none),
-``identifiable``, ``condition_number`` and, when the delays cannot separate the unknowns,
+``identifiable``, ``condition_number``, ``prior_chi2`` and ``prior_chi2_p`` (how far the estimate lies
+from the prior: its chi-square and tail probability; with no prior, absent) and, when the delays
+cannot separate the unknowns,
 ``inseparable`` (the weakest combination, name -> component) and a ``message``; the stds are then
 null rather than numbers that mean nothing.
 """
@@ -25,7 +27,7 @@ import numpy as np
 from acoustix.errors import AcoustixError
 from acoustix.experiments import build
 
-__all__ = ["DEFAULT_PRIOR_STD", "ESTIMABLE", "joint_parametrisation", "localise_joint_delays", "parse_estimate"]
+__all__ = ["DEFAULT_PRIOR_STD", "ESTIMABLE", "bellhop_nominal_config", "joint_parametrisation", "localise_joint_delays", "parse_estimate"]
 
 ESTIMABLE = ("sound_speed", "water_depth", "source_depth")
 # Weak priors (m/s, m, m): wide against any plausible error of a nominal ocean, narrow against the
@@ -64,6 +66,42 @@ def joint_parametrisation(cfg, names, prior_std: dict | None = None):
     return image_parametrisation(build.image_delay_model(cfg, bounces), names, stds)
 
 
+def bellhop_nominal_config(cfg, case, where: str = "ENV_OR_CONFIG"):
+    """``cfg`` with a Bellhop case's ocean as the nominal one: its sound speed, flat water depth, first
+    source depth (at range 0), and its search region (1 m to RBOX, the water column) unless ``cfg``'s
+    localise settings are given explicitly by the caller afterwards.
+
+    The joint estimate of sound speed / water depth / source depth uses the image model, which is
+    exact only for isovelocity water between flat boundaries; a case whose profile varies with depth
+    or whose bottom is not flat is refused (naming what varies) rather than silently approximated.
+    """
+    import jax.numpy as jnp
+
+    from acoustix.environment import ssp as _ssp
+
+    env = case.environment
+    zb = np.asarray(env.bathymetry.depth_m, dtype=float)
+    if zb.size == 0 or np.ptp(zb) > 1e-9 * max(1.0, float(np.max(zb))):
+        raise AcoustixError(f"{where}: --estimate with a Bellhop .env needs a flat bottom (the image model); this case's bathymetry "
+                            f"spans {float(np.min(zb)):g}..{float(np.max(zb)):g} m")
+    depth = float(zb[0])
+    if env.ssp.kind == "munk":
+        raise AcoustixError(f"{where}: --estimate with a Bellhop .env needs isovelocity water (the image model); this case has a Munk profile")
+    z = np.linspace(0.0, depth, 64)
+    c = np.asarray(_ssp.evaluate(env.ssp, jnp.asarray(z))[0], dtype=float)
+    if np.ptp(c) > 1e-6 * float(np.mean(c)):
+        raise AcoustixError(f"{where}: --estimate with a Bellhop .env needs isovelocity water (the image model); this case's sound speed "
+                            f"varies from {float(np.min(c)):.2f} to {float(np.max(c)):.2f} m/s over the water column")
+    zs = float(np.asarray(case.source_depths_m, dtype=float).reshape(-1)[0])
+    e = dataclasses.replace(cfg.environment, sound_speed_m_s=float(c[0]), water_depth_m=depth,
+                            ssp=dataclasses.replace(cfg.environment.ssp, kind="isovelocity"),
+                            bathymetry=dataclasses.replace(cfg.environment.bathymetry, ranges_m=(), depths_m=()),
+                            frequency_hz=float(env.frequency_hz))
+    src = dataclasses.replace(cfg.source, depth_m=zs, range_m=0.0)
+    loc = dataclasses.replace(cfg.localise, search_ranges_m=(1.0, float(case.rbox_m)), search_depths_m=(0.0, depth))
+    return dataclasses.replace(cfg, environment=e, source=src, localise=loc)
+
+
 def _pad(rows: list[np.ndarray]):
     n = max(len(r) for r in rows)
     obs = np.zeros((len(rows), n))
@@ -93,6 +131,15 @@ def _environment(param, fix, names, prior_std: dict, ping: int | None = None) ->
     out.update(estimated=list(names), nominal={_KEYS[n][0]: nominal[n] for n in ESTIMABLE},
                prior_std={_KEYS[n][0]: prior_std.get(n) for n in names}, identifiable=ident,
                condition_number=float(fix.condition_number) if math.isfinite(float(fix.condition_number)) else None)
+    # how far the data pulled the ocean from the prior: its chi-square and tail probability (K dof).
+    # A single ping's exact rival oceans sit far out (tens of m/s, metres); a small p says "check
+    # this ocean" -- it is reported, not thresholded into the fix
+    finite = [n for n in names if prior_std.get(n) is not None]
+    if finite:
+        from scipy.stats import chi2
+
+        x = float(sum(((p[names.index(n)] - nominal[n]) / prior_std[n]) ** 2 for n in finite))
+        out["prior_chi2"], out["prior_chi2_p"] = x, float(chi2.sf(x, len(finite)))
     if not ident:
         P = np.asarray(fix.range_m).shape[0]
         per = ["range_m", "depth_m"] + (["emission_s"] if np.asarray(fix.null_direction).shape[0] > 2 * P + len(names) else [])
