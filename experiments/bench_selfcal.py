@@ -9,6 +9,12 @@ Cases (shared machines make timings noisy: each record carries the load average)
 2. ``warm_nominal_fix``: the same receivers with the nominal model and the plain gradient localiser
    (the cost the joint estimate adds).
 3. ``warm_joint_track16``: the multi-ping fit of 16 pings (given the single-ping fixes), warm.
+4. ``refracting_group_fit``: the refracting variant (``configs/self_calibration_refracting.toml``):
+   one joint fit of 4 receivers' positions with the profile offset, gradient and water depth through
+   the ray-traced eigenrays (forward-mode Jacobian through the tracer), started 1 m and the nominal
+   ocean away; cold = the compile (minutes), warm = median of 2.
+5. ``warm_amplitude_fit``: one ping's position, sound speed, water depth, log-gain and bottom sound
+   speed from delays and log-amplitudes (image paths, Rayleigh bottom; 10 us, 0.5 dB).
 
 Usage: ``python experiments/bench_selfcal.py [--out DIR] [--case NAME] [--list]``.
 """
@@ -57,13 +63,69 @@ def _setup(which):
     return setup
 
 
+def _setup_refracting():
+    import jax
+    import jax.numpy as jnp
+    import numpy as np
+
+    jax.config.update("jax_enable_x64", True)
+    from acoustix.experiments.config import load_config
+    from acoustix.experiments.jobs import self_calibration_refracting as job
+    from acoustix.localisation import joint as J
+
+    cfg = load_config(ROOT / "configs" / "self_calibration_refracting.toml")
+    param, p_true, _, box, st, _, js = job.parts(cfg)
+    r, z = np.array([110.0, 125.0, 140.0, 155.0]), np.full(4, 60.0)
+    d, valid, _ = job._truth(param, p_true, jnp.asarray(r), jnp.asarray(z))
+    rng = np.random.default_rng(0)
+    obs = np.where(np.asarray(valid), np.asarray(d) + rng.normal(0, cfg.self_calibration.noise_s, d.shape), 0.0)
+    pos0 = jnp.asarray(np.stack([r + 1.0, z - 1.0, np.zeros(4)], axis=1))
+    fit = jax.jit(J.joint_refine_pings)
+    return {"fn": fit, "args": (param, box, st, js), "inputs": [(jnp.asarray(obs), jnp.asarray(valid))], "i": 0, "outs": [],
+            "tail": (pos0, param.nominal())}
+
+
+def _setup_amplitude():
+    import jax
+    import jax.numpy as jnp
+    import numpy as np
+
+    jax.config.update("jax_enable_x64", True)
+    from acoustix.environment import boundaries as B
+    from acoustix.localisation import amplitudes as A
+    from acoustix.localisation.models import ImageDelayModel
+
+    model = ImageDelayModel(jnp.asarray(65.0), jnp.asarray(100.0), jnp.asarray(1500.0), max_bounces=2)
+    param = A.amplitude_parametrisation(model, B.boundary("vacuum"), B.boundary("fluid", 1600.0, 1.8, 0.2), 25000.0,
+                                        ("sound_speed", "water_depth", "bottom_sound_speed"))
+    truth = param.apply(jnp.asarray([1510.0, 101.0, 1650.0]))
+    rng = np.random.default_rng(0)
+    inputs = []
+    for k in range(8):
+        r, z = rng.uniform(60, 190), rng.uniform(15, 85)
+        d, la, _ = truth.arrivals(r, z)
+        inputs.append((jnp.asarray(d + rng.normal(0, 1e-5, 5))[None], jnp.asarray(la + 2.0 + rng.normal(0, 0.058, 5))[None],
+                       jnp.asarray([[r + 1.0, z - 1.0, 0.0]])))
+    fit = jax.jit(A.joint_fit_with_amplitudes, static_argnames=("unsynchronised", "n_iterations"))
+    return {"fit": fit, "param": param, "inputs": inputs, "i": 0, "outs": []}
+
+
+def _run_amplitude(state):
+    import jax
+    import jax.numpy as jnp
+
+    d, la, pos0 = state["inputs"][state["i"] % len(state["inputs"])]
+    state["i"] += 1
+    return jax.block_until_ready(state["fit"](state["param"], d, la, jnp.ones(d.shape, bool), pos0, state["param"].nominal(), 1e-5, 0.058))
+
+
 def _run(state):
     import jax
 
     d, m = state["inputs"][state["i"] % len(state["inputs"])]
     k = state["i"] % len(state["inputs"])
     state["i"] += 1
-    extra = (state["single"],) if "single" in state else ()
+    extra = (state["single"],) if "single" in state else state.get("tail", ())
     out = jax.block_until_ready(state["fn"](*state["args"], d, m, *extra))
     state["outs"].append((k, out))
     return out
@@ -91,6 +153,10 @@ CASES = [
                params={"localiser": "gradient"}, n_warm=30),
     bench.Case("warm_joint_track16", "multi-ping joint fit of 16 pings sharing the ocean (single-ping fixes given)", _setup("track"), _run,
                params={"n_pings": 16}, n_warm=5),
+    bench.Case("refracting_group_fit", "refracting variant: 4 receivers + profile offset, gradient, water depth through the eigenrays (jacfwd)",
+               _setup_refracting, _run, params={"receivers": 4, "estimate": ["ssp_offset", "ssp_gradient", "water_depth"]}, n_warm=2),
+    bench.Case("warm_amplitude_fit", "one ping: position, sound speed, water depth, gain, bottom sound speed from delays + amplitudes",
+               _setup_amplitude, _run_amplitude, params={"estimate": ["sound_speed", "water_depth", "bottom_sound_speed"]}, n_warm=8),
 ]
 
 if __name__ == "__main__":
