@@ -19,6 +19,7 @@ import math
 import jax
 import jax.numpy as jnp
 import numpy as np
+import pytest
 
 from acoustix.environment import make_environment
 from acoustix.environment import ssp as S
@@ -59,6 +60,7 @@ def _delays(param, p, r, z):
 _fit = jax.jit(J.joint_refine_pings)
 
 
+@pytest.mark.slow  # compiling the tracer's forward-mode Jacobian inside the fit: about a minute
 def test_profile_coefficients_recovered_within_crlb_through_the_ray_tracer():
     param = _param()
     # --- truth, and the Fisher information from central finite differences of the model's delays
