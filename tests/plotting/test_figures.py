@@ -58,3 +58,21 @@ def test_self_calibration_figures_label_every_scale(tmp_path, kept_figures):
     assert "(m/s)" in bars[3].get_ylabel() and "(m)" in bars[0].get_ylabel()
     assert [a.get_xlabel() for a in pings.axes] == ["pings N"] * 3
     assert all(a.get_ylabel().endswith("(m/s)") or a.get_ylabel().endswith("(m)") for a in pings.axes), [a.get_ylabel() for a in pings.axes]
+
+
+def test_refracting_profile_figure_labels_axes_and_terms(tmp_path, kept_figures):
+    from acoustix.plotting.calibration import plot_profile_estimates
+
+    z = np.array([0.0, 120.0])
+    basis = np.stack([np.ones(2), z - 60.0])
+    est = np.array([[4.1, 0.051], [3.9, 0.049], [np.nan, np.nan]])
+    plot_profile_estimates(z, np.array([1500.0, 1488.0]), basis, np.array([4.0, 0.05]), est, np.full((3, 2), 0.5), tmp_path / "p.png",
+                           names=["ssp_offset", "ssp_gradient"])
+    (fig,) = kept_figures()
+    prof, err = fig.axes
+    assert prof.get_xlabel() == "sound speed (m/s)" and prof.get_ylabel() == "depth (m)"
+    assert prof.get_ylim()[0] > prof.get_ylim()[1]  # depth grows downward
+    assert [t.get_text() for t in err.get_legend().get_texts()] == ["ssp_offset", "ssp_gradient"]
+    # the truth curve is the nominal plus the true terms
+    truth = [ln for ln in prof.get_lines() if ln.get_label() == "truth"][0]
+    np.testing.assert_allclose(truth.get_xdata()[[0, -1]], [1500.0 + 4.0 - 3.0, 1488.0 + 4.0 + 3.0])
