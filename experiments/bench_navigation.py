@@ -232,7 +232,7 @@ CASES = [
     bench.Case("unknown_bearing_particle", "particle filter from an unknown start bearing (4000 particles, 100 pings), then EKF; 4 runs",
                _pf_setup, _pf_run, accuracy=_pf_accuracy, params={"particles": 4000, "runs": 4}, n_warm=0),
     bench.Case("mission_30min_rays_reuse", "one 30 min refracting mission (900 pings) through the ray tracer, ray reuse on", _rays_setup, _rays_run,
-               extra=_rays_extra, params={"pings": 900, "runs": 1}, n_warm=2),
+               extra=_rays_extra, params={"pings": 900, "runs": 1}, n_warm=1),
     bench.Case("eigenrays_fresh_vs_warm", "one refracting eigenray evaluation: fresh fan search vs Newton from the last ping's angles",
                _eval_setup, _eval_run, extra=_eval_extra, params={"fan_rays": 181}, n_warm=5),
 ]
