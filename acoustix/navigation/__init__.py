@@ -6,7 +6,8 @@ through any ``DelayModel`` (image method or ray tracer) with a drifting receiver
 spurious peaks. The extended Kalman filter (:mod:`~acoustix.navigation.ekf`) fuses the raw delay
 vectors with the dead reckoning; a particle filter (:mod:`~acoustix.navigation.particle`) starts
 from an unknown bearing. Everything is pure JAX: a mission is one ``lax.scan`` over pings, Monte-Carlo
-runs are a ``vmap``.
+runs are a ``vmap``. Through the ray tracer, :mod:`~acoustix.navigation.rayreuse` carries each
+ping's eigenrays to the next (Newton from the last launch angles, thesis 7.4).
 """
 
 from acoustix.navigation.ekf import (
@@ -30,8 +31,10 @@ from acoustix.navigation.mission import (
     position_at,
     simulate,
 )
+from acoustix.navigation.rayreuse import ReuseSettings, WarmEigenrayModel, run_ekf_reuse
 
 __all__ = [
+    "ReuseSettings", "WarmEigenrayModel", "run_ekf_reuse",
     "FilterSettings", "FilterTrack", "Measurements", "Mission", "PingModel", "SensorModel", "Truth",
     "ekf_step", "filter_settings", "initial_state", "make_mission", "nees", "nees_bounds", "path_length_m",
     "ping_times_s", "position_at", "rms_after", "run_ekf", "simulate",

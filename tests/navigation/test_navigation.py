@@ -103,8 +103,8 @@ def test_ekf_tracks_truth_consistently():
     within 3 sigma of its own covariance at least 95 % of the time, the clock offset is recovered to a
     few microseconds, and dead reckoning alone is worse. NEES: the Monte-Carlo mean (over pings after
     the first minute) lies inside the 95 % chi-square interval of a consistent filter's mean, chi2(3 M) / M
-    (the filter is overconfident if its motion-during-flight model takes the velocity of the interval
-    before the ping: NEES ~6 on this mission)."""
+    (a filter whose motion-during-flight model took the velocity of the interval before the ping was
+    overconfident: NEES 6-7 on configs/navigation.toml, where turns fall at emissions)."""
     sync = False
     m, out = _nav(sync, ping_loss=0.2, n_spurious=1)
     late = ping_times_s(m) > 60.0

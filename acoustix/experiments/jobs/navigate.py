@@ -13,6 +13,11 @@ call). RMSEs are over the pings after the first 5 minutes, per run, then average
 3-D position NEES, its Monte-Carlo mean per ping averaged over the same pings, with the 95 % interval
 of that Monte-Carlo mean.
 
+Through the ray tracer (``delay_model = "eigenrays"``) with ``ray_reuse`` (the default), truth and filter
+carry their eigenrays from ping to ping (:mod:`acoustix.navigation.rayreuse`) and the runs are looped,
+not vmapped (a fresh search is a ``lax.cond``); ``navigation.ray_reuse.fresh_search_fraction`` says how
+often the filter searched afresh.
+
 This module is the only place that reads ``[navigation]`` (the core never sees a Config).
 """
 
