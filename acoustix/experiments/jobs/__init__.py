@@ -118,6 +118,22 @@ def figure_points(points: list, run_dir, stem: str, max_points: int = 6):
         yield p, run_dir / (f"{stem}_p{i:03d}.png" if len(points) > 1 else f"{stem}.png"), point_label(p.values, p.config.name)
 
 
+def summarise_points(point_summary, error_convention: str):
+    """A job's ``summarise``: one ``point_summary(config, arrays)`` dict per sweep point (with its
+    parameters), and the sign convention of its errors."""
+
+    def summarise(cfg, points: list) -> dict:
+        return {"points": [{"parameters": p.values, **point_summary(p.config, p.arrays)} for p in points], "error_convention": error_convention}
+
+    return summarise
+
+
+def point_suffixes(points: list):
+    """(point, file-name suffix) per sweep point: ``""`` for a single point, else ``"_K"``."""
+    for k, p in enumerate(points):
+        yield p, (f"_{k}" if len(points) > 1 else "")
+
+
 def register(job: Job) -> Job:
     if job.name in _REGISTRY and _REGISTRY[job.name] is not job:
         raise ValueError(f"job {job.name!r} registered twice")

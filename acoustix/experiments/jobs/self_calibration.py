@@ -33,7 +33,7 @@ import numpy as np
 
 from acoustix.errors import ConfigError
 from acoustix.experiments import build
-from acoustix.experiments.jobs import Job, PointResult, receiver_items, register
+from acoustix.experiments.jobs import Job, PointResult, point_suffixes, receiver_items, register, summarise_points
 
 _UNSYNC_OFFSET_S = 1.0
 
@@ -353,10 +353,8 @@ def point_summary(cfg, a: dict) -> dict:
     return out
 
 
-def _summarise(cfg, points: list[PointResult]) -> dict:
-    return {"points": [{"parameters": p.values, **point_summary(p.config, p.arrays)} for p in points],
-            "error_convention": "position e = true - estimated; environment error = estimate - truth; "
-                                "crlb_* are Cramer-Rao std bounds at the true position in the true ocean"}
+_summarise = summarise_points(point_summary, "position e = true - estimated; environment error = estimate - truth; "
+    "crlb_* are Cramer-Rao std bounds at the true position in the true ocean")
 
 
 def _figures(cfg, points: list[PointResult], run_dir: Path) -> list[str]:
@@ -364,8 +362,7 @@ def _figures(cfg, points: list[PointResult], run_dir: Path) -> list[str]:
 
     written = []
     grid = cfg.receivers.positions_m is None
-    for k, p in enumerate(points):
-        suffix = f"_{k}" if len(points) > 1 else ""
+    for p, suffix in point_suffixes(points):
         c = p.config
         names = list(c.self_calibration.estimate)
         if grid:

@@ -40,7 +40,7 @@ import numpy as np
 
 from acoustix.errors import ConfigError
 from acoustix.experiments import build
-from acoustix.experiments.jobs import Job, PointResult, register
+from acoustix.experiments.jobs import Job, PointResult, point_suffixes, register, summarise_points
 
 _TIMES: dict[str, float] = {}
 
@@ -277,18 +277,15 @@ def point_summary(cfg, a: dict) -> dict:
     return out
 
 
-def _summarise(cfg, points: list[PointResult]) -> dict:
-    return {"points": [{"parameters": p.values, **point_summary(p.config, p.arrays)} for p in points],
-            "error_convention": "position e = true - estimated; environment error = estimate - truth; crlb_* are Cramer-Rao std "
-                                "bounds at the true positions in the true ocean, per group of fit_receivers receivers"}
+_summarise = summarise_points(point_summary, "position e = true - estimated; environment error = estimate - truth; crlb_* are Cramer-Rao std "
+    "bounds at the true positions in the true ocean, per group of fit_receivers receivers")
 
 
 def _figures(cfg, points: list[PointResult], run_dir: Path) -> list[str]:
     from acoustix.plotting.calibration import plot_crlb_vs_error, plot_profile_estimates
 
     written = []
-    for k, p in enumerate(points):
-        suffix = f"_{k}" if len(points) > 1 else ""
+    for p, suffix in point_suffixes(points):
         c = p.config
         z, cn, _ = _nodes(c)
         from acoustix.localisation.joint import linear_profile_basis
