@@ -179,7 +179,10 @@ def _cubic_root(c, g0, g1, iters=6):
 def _first_positive_root(a, b, c):
     """Smallest root s > 0 of a s^2 + b s + c = 0 (inf if none); stable for a -> 0."""
     disc = b * b - 4.0 * a * c
-    sq = jnp.sqrt(jnp.maximum(disc, 0.0))
+    # double where: sqrt's derivative is infinite at 0, and reverse mode would multiply it by the zero
+    # cotangent of the untaken branch (0 * inf = NaN)
+    pos = disc > 0
+    sq = jnp.where(pos, jnp.sqrt(jnp.where(pos, disc, 1.0)), 0.0)
     qq = -0.5 * (b + jnp.where(b >= 0, sq, -sq))
     r1 = jnp.where(qq != 0, c / jnp.where(qq != 0, qq, 1.0), jnp.inf)
     r2 = jnp.where(a != 0, qq / jnp.where(a != 0, a, 1.0), jnp.inf)

@@ -78,15 +78,21 @@ def test_delay_gradients_match_central_differences():
 
 
 @pytest.mark.slow
-@pytest.mark.xfail(strict=True, reason="known bug (issue 11): reverse mode through refine_eigenrays gives NaN for range, source "
-                                       "depth and SSP whenever the slots hold the earliest paths (it did before the slots were "
-                                       "ordered by delay too, with more slots); forward mode (jacfwd, above) is exact")
 def test_reverse_mode_delay_gradient_equals_forward_mode():
+    """jax.grad of one eigenray delay (reverse mode, through the checkpointed scan) equals jacfwd and
+    central differences, and is finite (a masked sqrt at 0 once made it NaN)."""
     p0 = jnp.asarray([600.0, 40.0, 20.0, 1520.0])
     k = 2  # the third arrival
-    jac = np.asarray(jax.jit(jax.jacfwd(lambda p: _gradient_case_delays(p)[0]))(p0))
-    g = np.asarray(jax.jit(jax.grad(lambda p: _gradient_case_delays(p)[0][k]))(p0))
-    np.testing.assert_allclose(g, jac[k], rtol=1e-8)
+    f = jax.jit(lambda p: _gradient_case_delays(p)[0][k])
+    g = np.asarray(jax.jit(jax.grad(f))(p0))
+    assert np.all(np.isfinite(g)), g
+    fwd = np.asarray(jax.jit(jax.jacfwd(f))(p0))
+    np.testing.assert_allclose(g, fwd, rtol=1e-8, atol=1e-15)
+    h = 1e-3
+    for i in range(4):
+        dp = jnp.zeros(4).at[i].set(h)
+        fd = (float(f(p0 + dp)) - float(f(p0 - dp))) / (2 * h)
+        assert g[i] == pytest.approx(fd, rel=1e-4, abs=1e-12), (i, g[i], fd)
 
 
 def test_vmap_over_candidate_positions():
