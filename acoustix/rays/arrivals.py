@@ -23,47 +23,79 @@ import numpy as np
 
 from acoustix.environment.environment import Environment
 from acoustix.errors import AcoustixError
-from acoustix.rays.eigenrays import Eigenrays, interpolate_brackets, pair_signature
-from acoustix.rays.trace import trace_fan
+from acoustix.rays.eigenrays import (Eigenrays, depth_slope, interpolate_brackets, mirror_pairs, pair_signature, refine_eigenrays,
+                                     seeded_fan)
+from acoustix.rays.trace import RayState, trace_fan
+
+
+def _split(s: RayState):
+    """Both ends of every adjacent pair: (st0, st1), fields [n_rays-1, ...]."""
+    return jax.tree_util.tree_map(lambda f: f[:-1], s), jax.tree_util.tree_map(lambda f: f[1:], s)
+
+
+def _pair_depths(env, s: RayState):
+    """The depths at both ends of every candidate bracket, [J, 3 (n_rays-1)]: the adjacent ray pairs
+    with one signature (kind 0), then the two virtual pairs of each pair that differs by a reflection
+    just before the range (kinds 1 and 2, :func:`~acoustix.rays.eigenrays.mirror_pairs`), and which of
+    them are valid."""
+    st0, st1 = _split(s)
+    ok_m, m0, m1 = mirror_pairs(env, st0, st1)
+    z0 = jnp.concatenate([st0.depth_m, st0.depth_m, m0.depth_m]).T
+    z1 = jnp.concatenate([st1.depth_m, m1.depth_m, st1.depth_m]).T
+    sig = jnp.concatenate([pair_signature(s), ok_m, ok_m]).T
+    return z0, z1, sig
+
+
+def _pair_states(env, s: RayState, pair, col):
+    """The bracket ends (st0, st1) and launch-angle indices of candidate brackets ``pair`` (indices into the
+    3 (n_rays-1) list of :func:`_pair_depths`) in columns ``col``."""
+    n_pairs = s.range_m.shape[0] - 1
+    kind, i = pair // n_pairs, pair % n_pairs
+    st0 = jax.tree_util.tree_map(lambda f: f[i, col], s)
+    st1 = jax.tree_util.tree_map(lambda f: f[i + 1, col], s)
+    _, m0, m1 = mirror_pairs(env, st0, st1)
+    pick = lambda use, a, b: jax.tree_util.tree_map(lambda x, y: jnp.where(use, x, y), a, b)  # noqa: E731
+    return pick(kind == 2, m0, st0), pick(kind == 1, m1, st1), i
+
+
+_seeded_fan = jax.jit(seeded_fan)
 
 
 @partial(jax.jit, static_argnames=("n_steps", "order", "min_boundary_amplitude", "ray_chunk", "devices"))
 def _fan_columns(env, source_depth_m, launch, ds_m, column_ranges, column_depths, *, n_steps, order, min_boundary_amplitude,
                  ray_chunk, devices):
-    """Trace the fan, sample it at every column range, and find which receivers each ray pair covers.
+    """Trace the fan, sample it at every column range, and find which receivers each bracket covers.
 
-    Per column, an adjacent ray pair (i, i+1) with one bounce signature brackets the receiver depths in
-    (min z, max z] of the two rays there, found by binary search in the column's sorted depths: the cost
-    grows with rays x columns, not rays x receivers. Returns (samples [n_rays, J], first covered
-    receiver a [J, n_rays-1], entry offset start [J, n_rays-1], entries per column total [J], pairs
-    covering each receiver n_cover [J, M]).
+    Per column, a bracket (an adjacent ray pair (i, i+1) with one bounce signature, or one of the two
+    mirrored pairs of a pair that differs by a reflection just before the range, :func:`_pair_depths`)
+    covers the receiver depths in (min z, max z] of its two ends there, found by binary search in the
+    column's sorted depths: the cost grows with rays x columns, not rays x receivers. Returns (samples
+    [n_rays, J], first covered receiver a [J, P], entry offset start [J, P], entries per column total
+    [J], rays still travelling when the budget ran out), P = 3 (n_rays-1).
     """
     fan = trace_fan(env, source_depth_m, launch, ds_m, n_steps, mode="carry", stop_range_m=column_ranges[-1],
                     sample_ranges_m=column_ranges, order=order, min_boundary_amplitude=min_boundary_amplitude,
                     ray_chunk=ray_chunk, devices=devices)
     s = fan.samples
-    n_slots = column_depths.shape[1]
-    sig = pair_signature(s).T  # [J, n_rays-1]
-    z = s.depth_m.T  # [J, n_rays]
-    lo, hi = jnp.minimum(z[:, :-1], z[:, 1:]), jnp.maximum(z[:, :-1], z[:, 1:])
+    z0, z1, sig = _pair_depths(env, s)  # [J, 3 (n_rays-1)]
+    lo, hi = jnp.minimum(z0, z1), jnp.maximum(z0, z1)
     ss = jax.vmap(lambda d, v: jnp.searchsorted(d, v, side="right"))
     a = ss(column_depths, lo).astype(jnp.int32)
     b = ss(column_depths, hi).astype(jnp.int32)
     cnt = jnp.where(sig, b - a, 0)  # receivers covered by each pair
     start = jnp.cumsum(cnt, axis=1) - cnt
     total = start[:, -1] + cnt[:, -1]
-    cover = jax.vmap(lambda a_, b_, v: jnp.zeros(n_slots + 1, jnp.int32).at[a_].add(v).at[b_].add(-v))(a, b, sig.astype(jnp.int32))
-    n_cover = jnp.cumsum(cover, axis=1)[:, :n_slots]
     # rays still travelling when the step budget ran out (their later samples are missing)
     unfinished = jnp.sum(fan.final.active & (fan.final.range_m < column_ranges[-1]))
-    return s, a, start, total, n_cover, unfinished
+    return s, a, start, total, unfinished
 
 
 @partial(jax.jit, static_argnames=("n_entries",))
 def _column_entries(env, source_depth_m, launch, s, column_depths, a, start, total, *, n_entries):
     """The covered (pair, receiver) entries of each column, listed pair by pair (``n_entries`` per
     column, padding marked invalid), each solved for its eigenray on the cubic Hermite interpolant in
-    launch angle. Returns (Eigenrays [J, E], receiver slot m [J, E])."""
+    launch angle. Returns (Eigenrays [J, E], receiver slot m [J, E], the brackets: dict of [J, E] arrays for
+    :func:`_refine_suspects`)."""
     n_cols, n_slots = column_depths.shape
     e = jnp.arange(n_entries, dtype=jnp.int32)
     pair = jnp.maximum(jax.vmap(lambda st: jnp.searchsorted(st, e, side="right"))(start).astype(jnp.int32) - 1, 0)  # [J, E]
@@ -72,14 +104,64 @@ def _column_entries(env, source_depth_m, launch, s, column_depths, a, start, tot
     m = jnp.where(ok, m, n_slots)
     zr = jnp.take_along_axis(column_depths, jnp.minimum(m, n_slots - 1), axis=1)
     col = jnp.arange(n_cols)[:, None]
-    st0 = jax.tree_util.tree_map(lambda f: f[pair, col], s)
-    st1 = jax.tree_util.tree_map(lambda f: f[pair + 1, col], s)
-    return interpolate_brackets(env, source_depth_m, (launch[pair], launch[pair + 1]), st0, st1, jnp.where(ok, zr, 0.0), ok), m
+    st0, st1, i = _pair_states(env, s, pair, col)
+    zr = jnp.where(ok, zr, 0.0)
+    eig = interpolate_brackets(env, source_depth_m, (launch[i], launch[i + 1]), st0, st1, zr, ok)
+    # Brackets where the cubic Hermite may be poor: mirrored pairs, and pairs whose end slopes disagree
+    # with each other by more than a fraction of the depth step (a wavefront folding or turning between
+    # the two rays, a grazing ray beside them). Their eigenrays are re-solved on real rays.
+    dth = launch[i + 1] - launch[i]
+    m0, m1 = depth_slope(env, st0) * dth, depth_slope(env, st1) * dth
+    dz = st1.depth_m - st0.depth_m
+    kind = pair // (s.range_m.shape[0] - 1)
+    suspect = ok & ((kind > 0) | (jnp.abs(m1 - m0) > _SLOPE_MISMATCH * jnp.abs(dz)))
+    bracket = dict(lo=launch[i], hi=launch[i + 1], n_surface=st0.n_surface, n_bottom=st0.n_bottom, lo_deeper=st0.depth_m > zr,
+                   good_lo=kind < 2, depth_m=zr, suspect=suspect)
+    return eig, m, bracket
 
 
-def _gather_receivers(eig: Eigenrays, m, n_slots: int, rx_column, rx_slot, n_max: int) -> Eigenrays:
-    """Group the entries by receiver, each receiver's sorted by delay, and keep the earliest ``n_max``
-    (host-side NumPy: one float64 argsort whatever JAX's precision, far cheaper than XLA's CPU sort)."""
+# a pair is re-solved on real rays where its end slopes (m1 - m0) differ by more than this fraction of its depth step
+_SLOPE_MISMATCH = 0.25
+
+
+@partial(jax.jit, static_argnames=("n_steps", "order", "newton_iters"))
+def _refine_entries(env, source_depth_m, range_m, br, guess_rad, valid, ds_m, *, n_steps, order, newton_iters):
+    """Re-solve bracketed entries [K] on real rays (:func:`~acoustix.rays.eigenrays.refine_eigenrays`, kept in order)."""
+    return refine_eigenrays(env, source_depth_m, range_m, br["depth_m"], guess_rad, valid, ds_m=ds_m, n_steps=n_steps,
+                            newton_iters=newton_iters, order=order, bracket_rad=(br["lo"], br["hi"]),
+                            signature=(br["n_surface"], br["n_bottom"]), lo_deeper=br["lo_deeper"], good_lo=br["good_lo"], sort=False)
+
+
+def _refine_suspects(env, source_depth_m, cols, eig: Eigenrays, br, ds_m, n_steps, order, newton_iters) -> Eigenrays:
+    """Re-solve the suspect entries of ``eig [J, E]`` on real rays, in one batch padded to a power of two
+    (few compiled shapes); an entry whose re-solve fails keeps its Hermite solution."""
+    sus = np.asarray(br["suspect"])
+    jj, ee = np.nonzero(sus)
+    k = jj.size
+    if k == 0:
+        return eig
+    size = max(64, 1 << (k - 1).bit_length())
+    pad = lambda a: np.concatenate([a, np.repeat(a[-1:], size - k, axis=0)])  # noqa: E731
+    sel = {name: pad(np.asarray(v)[jj, ee]) for name, v in br.items() if name != "suspect"}
+    dt = np.asarray(eig.delay_s).dtype
+    rng = pad(np.asarray(cols, dt)[jj])
+    valid = np.arange(size) < k
+    ref = _refine_entries(env, source_depth_m, jnp.asarray(rng), {n: jnp.asarray(v) for n, v in sel.items()},
+                          jnp.asarray(pad(np.asarray(eig.launch_angle_rad)[jj, ee])), jnp.asarray(valid), jnp.asarray(ds_m, dt),
+                          n_steps=n_steps, order=order, newton_iters=newton_iters)
+    good = np.asarray(ref.valid)[:k]
+    out = {}
+    for name in Eigenrays.__dataclass_fields__:
+        a = np.array(getattr(eig, name))
+        a[jj[good], ee[good]] = np.asarray(getattr(ref, name))[:k][good]
+        out[name] = a
+    return Eigenrays(**out)
+
+
+def _gather_receivers(eig: Eigenrays, m, n_slots: int, rx_column, rx_slot, n_max: int):
+    """Group the entries by receiver, each receiver's sorted by delay, drop copies of one eigenray, and keep
+    the earliest ``n_max`` (host-side NumPy: one float64 argsort whatever JAX's precision, far cheaper
+    than XLA's CPU sort). Returns (Eigenrays [n, n_max], n_found [n]: eigenrays found before the cut)."""
     f = {k: np.asarray(getattr(eig, k)) for k in Eigenrays.__dataclass_fields__}
     m = np.asarray(m)
     n_cols, n_entries = m.shape
@@ -90,6 +172,24 @@ def _gather_receivers(eig: Eigenrays, m, n_slots: int, rx_column, rx_slot, n_max
     group = np.arange(n_cols)[:, None] * (n_slots + 1) + m  # receivers of a column, then columns; padding last
     key = group * span + np.where(ok, d - lo, span * 0.999)
     order = np.argsort(key, axis=None, kind="stable")
+    # one physical eigenray found from two brackets (a fan pair and a mirrored pair beside it): the same
+    # receiver, signature, delay (1 ns) and launch angle (1e-6 rad) -- the later copy is dropped
+    sk = {k: f[k].ravel()[order] for k in ("n_surface", "n_bottom", "n_caustic", "launch_angle_rad", "valid")}
+    sk["delay_s"] = np.where(ok, f["delay_s"], 0.0).ravel()[order]
+    gk = group.ravel()[order]
+    dup = np.zeros(order.size, bool)
+    dup[1:] = (sk["valid"][1:] & sk["valid"][:-1] & (gk[1:] == gk[:-1]) & (sk["n_surface"][1:] == sk["n_surface"][:-1])
+               & (sk["n_bottom"][1:] == sk["n_bottom"][:-1]) & (sk["n_caustic"][1:] == sk["n_caustic"][:-1])
+               & (np.abs(sk["delay_s"][1:] - sk["delay_s"][:-1]) < 1e-9)
+               & (np.abs(sk["launch_angle_rad"][1:] - sk["launch_angle_rad"][:-1]) < 1e-6))
+    if dup.any():
+        ok = ok.copy()
+        ok.ravel()[order[dup]] = False
+        f["valid"] = ok
+        m = np.where(ok, m, n_slots)  # dropped copies join the column's padding
+        group = np.arange(n_cols)[:, None] * (n_slots + 1) + m
+        key = group * span + np.where(ok, d - lo, span * 0.999)
+        order = np.argsort(key, axis=None, kind="stable")
     g_sorted = group.ravel()[order]
     rx = np.asarray(rx_column, np.int64) * (n_slots + 1) + np.asarray(rx_slot, np.int64)
     first = np.searchsorted(g_sorted, rx, side="left")
@@ -101,7 +201,7 @@ def _gather_receivers(eig: Eigenrays, m, n_slots: int, rx_column, rx_slot, n_max
     # padding: delay +inf, everything else zero
     out = {name: np.where(valid, v, np.inf if name == "delay_s" else 0) for name, v in out.items()}
     out["valid"] = valid
-    return Eigenrays(**{name: jnp.asarray(v) for name, v in out.items()})
+    return Eigenrays(**{name: jnp.asarray(v) for name, v in out.items()}), jnp.asarray(n_kept)
 
 
 def column_layout(receiver_range_m, receiver_depth_m, sample_ranges_m=None):
@@ -136,7 +236,8 @@ def column_layout(receiver_range_m, receiver_depth_m, sample_ranges_m=None):
 
 def receiver_arrivals(env: Environment, source_depth_m, receiver_range_m, receiver_depth_m, *, launch_angles_rad,
                       ds_m: float, n_steps: int, n_max: int = 32, order: int = 4, min_boundary_amplitude: float = 0.0,
-                      sample_ranges_m=None, ray_chunk: int | None = 256, devices: int | None = None) -> tuple[Eigenrays, jnp.ndarray]:
+                      sample_ranges_m=None, ray_chunk: int | None = 256, devices: int | None = None,
+                      seed_grazing: bool = True, refine: bool = True) -> tuple[Eigenrays, jnp.ndarray]:
     """Eigenrays of a list of receivers from one fan (source at range 0).
 
     Args:
@@ -154,6 +255,14 @@ def receiver_arrivals(env: Environment, source_depth_m, receiver_range_m, receiv
             the compiled shape the same across chunks of receivers).
         ray_chunk: rays traced per loop (see :func:`~acoustix.rays.trace.trace_fan`).
         devices: local devices the ray chunks are split over (default all; see :mod:`acoustix.parallel`).
+        seed_grazing: add rays clustered around the surface- and bottom-grazing launch angles
+            (:func:`~acoustix.rays.eigenrays.seeded_fan`, 8 per side of each), so eigenrays beside a
+            grazing ray are bracketed; eigenrays just past a reflection are bracketed by mirrored pairs
+            (:func:`~acoustix.rays.eigenrays.mirror_pairs`) whatever this setting.
+        refine: re-solve on real rays (Newton on the launch angle through the tracer,
+            :func:`~acoustix.rays.eigenrays.refine_eigenrays`) the eigenrays whose bracket the cubic
+            Hermite may resolve poorly: mirrored pairs and pairs whose end slopes disagree (turning,
+            folding or grazing rays between them). The rest keep the Hermite root.
 
     Returns:
         (:class:`Eigenrays` [n, n_max] sorted by delay, n_found [n]); ``n_found > n_max`` means slots
@@ -161,6 +270,8 @@ def receiver_arrivals(env: Environment, source_depth_m, receiver_range_m, receiv
     """
     cols, depths, col, slot = column_layout(receiver_range_m, receiver_depth_m, sample_ranges_m)
     launch = jnp.asarray(launch_angles_rad)
+    if seed_grazing:
+        launch = _seeded_fan(env, source_depth_m, launch)
     dt = launch.dtype
     depths = jnp.asarray(depths, dt)
     col, slot = jnp.asarray(col, jnp.int32), jnp.asarray(slot, jnp.int32)
@@ -168,7 +279,7 @@ def receiver_arrivals(env: Environment, source_depth_m, receiver_range_m, receiv
     single = np.dtype(dt) != np.float64
     before = None
     for attempt in range(3):
-        s, a, start, total, n_cover, unfinished = _fan_columns(
+        s, a, start, total, unfinished = _fan_columns(
             env, source_depth_m, launch, jnp.asarray(ds_m, dt), jnp.asarray(cols, dt), depths, n_steps=budget, order=order,
             min_boundary_amplitude=min_boundary_amplitude, ray_chunk=ray_chunk, devices=devices)
         if not int(unfinished):
@@ -193,8 +304,10 @@ def receiver_arrivals(env: Environment, source_depth_m, receiver_range_m, receiv
     need = max(int(jnp.max(total)), 1)
     n_entries = min(64 * -(-need // 64) if need <= 1024 else 1 << (need - 1).bit_length(), depths.shape[1] * n_max)
     n_entries = max(n_entries, 1)
-    eig, m = _column_entries(env, source_depth_m, launch, s, depths, a, start, total, n_entries=n_entries)
-    return _gather_receivers(eig, m, depths.shape[1], col, slot, n_max), jnp.asarray(np.asarray(n_cover)[np.asarray(col), np.asarray(slot)])
+    eig, m, br = _column_entries(env, source_depth_m, launch, s, depths, a, start, total, n_entries=n_entries)
+    if refine:
+        eig = _refine_suspects(env, source_depth_m, cols, eig, br, ds_m, budget, order, newton_iters=4)
+    return _gather_receivers(eig, m, depths.shape[1], col, slot, n_max)
 
 
 def grid_arrivals(env: Environment, source_depth_m, ranges_m, depths_m, **kw) -> tuple[Eigenrays, jnp.ndarray]:

@@ -26,6 +26,7 @@ from functools import partial
 import jax
 import jax.numpy as jnp
 
+from acoustix.environment import bathymetry as _bathy
 from acoustix.environment import ssp as _ssp
 from acoustix.environment.environment import Environment
 from acoustix.rays.trace import RayState, trace_fan
@@ -123,6 +124,76 @@ def pair_signature(st: RayState):
     )
 
 
+def critical_launch_angles(env: Environment, source_depth_m):
+    """Launch angles [4] (rad, from horizontal, + down) of the rays that graze the surface and the bottom
+    (at the source's range): Snell's ``cos(theta) = c_source / c_boundary`` (+-), where a ray launched a
+    hair steeper reflects and one a hair shallower turns first, so the bounce signature changes there at
+    every range. 0 where the boundary is not faster than the source (no grazing ray). No derivative."""
+    sg = jax.lax.stop_gradient
+    zs = sg(jnp.asarray(source_depth_m))
+    d0, _ = _bathy.depth_at(env.bathymetry, jnp.zeros((), zs.dtype))
+    cs = sg(_ssp.sound_speed(env.ssp, zs))
+    cb = sg(_ssp.sound_speed(env.ssp, jnp.stack([jnp.zeros_like(zs), sg(d0)])))
+    ratio = cs / cb
+    ok = ratio < 1.0
+    a = jnp.where(ok, jnp.arccos(jnp.where(ok, ratio, 0.5)), 0.0)
+    return jnp.concatenate([a, -a])
+
+
+def seeded_fan(env: Environment, source_depth_m, launch_angles_rad, n_per_side: int = 8, width_rad: float = 1e-3,
+               ratio: float = 8.0):
+    """The fan ``launch_angles_rad [n]`` plus rays clustered geometrically on both sides of each grazing
+    angle (:func:`critical_launch_angles`): ``theta_c +- width ratio^-k``, k < ``n_per_side``, kept inside
+    the fan's span; sorted, ``[n + 8 n_per_side]`` (a static shape).
+
+    Adjacent fan rays either side of a grazing ray differ in signature, so nothing between them is
+    bracketed; the cluster leaves only a sliver (below ``width ratio^(1-n_per_side)`` rad, about 2e-9 rad
+    by default) around the tracer's own grazing angle unbracketed, whatever its small integration error.
+    """
+    th = jnp.asarray(launch_angles_rad)
+    crit = critical_launch_angles(env, source_depth_m).astype(th.dtype)
+    off = width_rad * ratio ** -jnp.arange(n_per_side, dtype=th.dtype)
+    seeds = (crit[:, None, None] + jnp.asarray([-1.0, 1.0], th.dtype)[None, :, None] * off[None, None, :]).ravel()
+    seeds = jnp.clip(seeds, jnp.min(th), jnp.max(th))
+    return jnp.sort(jnp.concatenate([th, jax.lax.stop_gradient(seeds)]))
+
+
+def _mirror_state(env: Environment, st: RayState, partner: RayState, top):
+    """The virtual continuation of ray ``st`` mirrored in the surface (``top``) or the local bottom:
+    depth and vertical slowness mirrored, bounce counts, boundary loss and phase taken from ``partner``
+    (the adjacent ray with the signature the virtual ray stands in for)."""
+    d, _ = _bathy.depth_at(env.bathymetry, st.range_m)
+    return RayState(
+        range_m=st.range_m, depth_m=jnp.where(top, -st.depth_m, 2.0 * d - st.depth_m), xi=st.xi, zeta=-st.zeta, time_s=st.time_s,
+        q=st.q, p=st.p, length_m=st.length_m, n_surface=partner.n_surface, n_bottom=partner.n_bottom, n_caustic=st.n_caustic,
+        log_amp=partner.log_amp, phase_rad=partner.phase_rad, active=st.active & partner.active)
+
+
+def mirror_pairs(env: Environment, st0: RayState, st1: RayState):
+    """Adjacent rays whose signatures differ by one reflection that happened just before the range.
+
+    One ray (Y) still heads toward a boundary, the other (X) has just left it: the eigenrays between them
+    of Y's signature lie between Y and the virtual continuation of X mirrored back through the boundary,
+    those of X's signature between the mirror of Y and X. Returns (ok [...], m0, m1): m0 is ray 0
+    mirrored with ray 1's signature, m1 ray 1 mirrored with ray 0's; the virtual pairs are (st0, m1) and
+    (m0, st1), valid where ``ok``.
+    """
+    d_s = st1.n_surface - st0.n_surface
+    d_b = st1.n_bottom - st0.n_bottom
+    one = (jnp.abs(d_s) + jnp.abs(d_b) == 1) & (st0.n_caustic == st1.n_caustic) & st0.active & st1.active
+    top = d_s != 0
+    more = jnp.where(top, d_s, d_b) > 0  # ray 1 has the extra reflection (ray 1 is X)
+    c0 = _ssp.sound_speed(env.ssp, st0.depth_m)
+    c1 = _ssp.sound_speed(env.ssp, st1.depth_m)
+    s0, s1 = c0 * st0.zeta, c1 * st1.zeta  # sin of the ray angle, + down
+    toward = lambda s: jnp.where(top, -s, s)  # noqa: E731  heading into the boundary (> 0)
+    s_y, s_x = jnp.where(more, s0, s1), jnp.where(more, s1, s0)
+    # X leaves the boundary at about the mirror of Y's angle; a ray turning at the range is not such a pair
+    heading = (toward(s_y) > 1e-6) & (toward(s_x) < -1e-6) & (jnp.abs(s_x + s_y) <= 0.25 * (jnp.abs(s_x) + jnp.abs(s_y)))
+    ok = one & heading
+    return ok, _mirror_state(env, st0, st1, top), _mirror_state(env, st1, st0, top)
+
+
 def interpolate_brackets(env: Environment, source_depth_m, launch_rad, st0: RayState, st1: RayState, receiver_depth_m, valid):
     """Eigenrays from bracketing pairs by the root of the Hermite interpolant in launch angle.
 
@@ -204,29 +275,51 @@ def _eigenray_at_jvp(n_steps, order, primals, tangents):
     return (theta, st), (dtheta, dst)
 
 
+def dedupe(e: Eigenrays, delay_tol_s: float = 1e-9, angle_tol_rad: float = 1e-7) -> Eigenrays:
+    """Drop copies of one eigenray (found from two brackets): entries of a delay-sorted
+    :class:`Eigenrays` with the previous one's signature, delay (``delay_tol_s``) and launch angle
+    (``angle_tol_rad``) become padding; the result is sorted again."""
+    same = lambda a: a[..., 1:] == a[..., :-1]  # noqa: E731
+    close = lambda a, tol: jnp.abs(a[..., 1:] - a[..., :-1]) < tol  # noqa: E731
+    dup = (e.valid[..., 1:] & e.valid[..., :-1] & same(e.n_surface) & same(e.n_bottom) & same(e.n_caustic)
+           & close(jnp.where(e.valid, e.delay_s, 0.0), delay_tol_s) & close(e.launch_angle_rad, angle_tol_rad))
+    dup = jnp.concatenate([jnp.zeros(dup.shape[:-1] + (1,), bool), dup], axis=-1)
+    valid = e.valid & ~dup
+    inf = jnp.asarray(jnp.inf, e.delay_s.dtype)
+    e = Eigenrays(**{**{k: getattr(e, k) for k in Eigenrays.__dataclass_fields__}, "valid": valid,
+                     "delay_s": jnp.where(valid, e.delay_s, inf), "amplitude": jnp.where(valid, e.amplitude, 0.0)})
+    return sort_by_delay(e)
+
+
 def refine_eigenrays(env: Environment, source_depth_m, receiver_range_m, receiver_depth_m, launch_guess_rad, valid,
                      *, ds_m: float, n_steps: int, newton_iters: int = 4, order: int = 4, depth_tol_m: float = 1e-3,
-                     bracket_rad=None) -> Eigenrays:
+                     bracket_rad=None, signature=None, lo_deeper=None, good_lo=None, sort: bool = True) -> Eigenrays:
     """Newton-refine eigenray launch angles by re-tracing; gradients by the implicit-function theorem.
 
     Args:
         env, source_depth_m: the environment and source depth (scalar).
-        receiver_range_m, receiver_depth_m: one receiver (scalars).
+        receiver_range_m, receiver_depth_m: one receiver (scalars), or one per entry ([n_max]).
         launch_guess_rad [n_max]: starting launch angles (e.g. from bracketing); valid [n_max] bool.
         ds_m, n_steps: tracer step and static step budget (enough to reach the receiver range).
         newton_iters: static number of Newton iterations (one compiled loop; quadratic convergence
             from a bracket guess).
         depth_tol_m: an entry is valid only if the refined ray ends within this of the receiver depth
-            with the signature it started with.
+            with the signature it targets.
         bracket_rad: optional (lo [n_max], hi [n_max]) launch angles known to bracket each root (the
             fan pair); a Newton step that leaves the bracket is replaced by bisection. Default: the
             guess +- 0.05 rad.
+        signature: optional (n_surface [n_max], n_bottom [n_max]) each entry targets (default: the
+            guess ray's own). lo_deeper [n_max]: the bracket's low end lies below the receiver depth
+            (default: judged from the guess ray's slope). good_lo [n_max]: the target signature lies
+            at the bracket's low end (True) or high end, for brackets across a signature change (a
+            mirrored pair): an iterate with another signature then moves that end of the bracket.
+        sort: static; False keeps the entries in their given order (no sort, no :func:`dedupe`).
 
     Returns:
-        :class:`Eigenrays` [n_max], sorted by delay. ``delay_s`` etc. are differentiable (forward and
-        reverse mode) w.r.t. receiver range/depth, source depth and env leaves; the root's sensitivity
-        comes from the implicit-function theorem (a ``custom_jvp``), so the Newton iterations are never
-        differentiated.
+        :class:`Eigenrays` [n_max], sorted by delay, copies of one eigenray dropped (:func:`dedupe`).
+        ``delay_s`` etc. are differentiable (forward and reverse mode) w.r.t. receiver range/depth,
+        source depth and env leaves; the root's sensitivity comes from the implicit-function theorem
+        (a ``custom_jvp``), so the Newton iterations are never differentiated.
     """
     sg = jax.lax.stop_gradient
     theta0 = sg(jnp.asarray(launch_guess_rad))
@@ -236,7 +329,13 @@ def refine_eigenrays(env: Environment, source_depth_m, receiver_range_m, receive
     else:
         lo0, hi0 = (sg(jnp.asarray(b, theta0.dtype)) for b in bracket_rad)
         lo0, hi0 = jnp.minimum(lo0, hi0), jnp.maximum(lo0, hi0)
-    ival = jnp.full(theta0.shape, -1, jnp.int32)
+    given_sig = signature is not None
+    ival = (sg(jnp.asarray(signature[0])) * 4096 + sg(jnp.asarray(signature[1]))).astype(jnp.int32) if given_sig \
+        else jnp.full(theta0.shape, -1, jnp.int32)
+    ival = jnp.broadcast_to(ival, theta0.shape)
+    given_side = lo_deeper is not None
+    pos0 = jnp.broadcast_to(sg(jnp.asarray(lo_deeper, bool)), theta0.shape) if given_side else jnp.zeros(theta0.shape, bool)
+    glo = None if good_lo is None else jnp.broadcast_to(sg(jnp.asarray(good_lo, bool)), theta0.shape)
 
     def body(i, c):
         th, lo, hi, sig, pos_lo = c
@@ -245,29 +344,55 @@ def refine_eigenrays(env: Environment, source_depth_m, receiver_range_m, receive
         slope = depth_slope(env_s, st)
         s_now = st.n_surface * 4096 + st.n_bottom
         first = i == 0
-        sig = jnp.where(first, s_now, sig)
-        # the side of the root the bracket's low end lies on (from the first slope: z rises with theta if > 0)
-        pos_lo = jnp.where(first, slope < 0, pos_lo)
+        if not given_sig:
+            sig = jnp.where(first, s_now, sig)
+        if not given_side:
+            # the side of the root the bracket's low end lies on (from the first slope: z rises with theta if > 0)
+            pos_lo = jnp.where(first, slope < 0, pos_lo)
         same = s_now == sig
         lo_side = (f > 0) == pos_lo
         lo = jnp.where(same & lo_side, jnp.maximum(lo, th), lo)
         hi = jnp.where(same & ~lo_side, jnp.minimum(hi, th), hi)
+        if glo is not None:
+            # another signature: the change lies between the end holding the target signature and th
+            hi = jnp.where(~same & glo, jnp.minimum(hi, th), hi)
+            lo = jnp.where(~same & ~glo, jnp.maximum(lo, th), lo)
         newton = th - f / jnp.where(slope != 0, slope, 1.0)
         inside = same & (slope != 0) & (newton >= lo) & (newton <= hi)
-        th = jnp.where(f == 0, th, jnp.where(inside, newton, 0.5 * (lo + hi)))
+        th = jnp.where(same & (f == 0), th, jnp.where(inside, newton, 0.5 * (lo + hi)))
         return th, lo, hi, sig, pos_lo
 
-    th, _, _, sig, _ = jax.lax.fori_loop(0, max(int(newton_iters), 1), body, (theta0, lo0, hi0, ival, jnp.zeros(theta0.shape, bool)))
+    th, _, _, sig, _ = jax.lax.fori_loop(0, max(int(newton_iters), 1), body, (theta0, lo0, hi0, ival, pos0))
     theta, st = _eigenray_at(env, source_depth_m, receiver_range_m, receiver_depth_m, sg(th), ds_m, n_steps, order)
     same = (st.n_surface * 4096 + st.n_bottom) == sig
     reached = jnp.abs(sg(st.range_m) - rr_s) <= 1e-9 * (1.0 + jnp.abs(rr_s))
     ok = valid & same & reached & (jnp.abs(sg(st.depth_m) - zr_s) < depth_tol_m) & jnp.isfinite(st.time_s)
-    return sort_by_delay(_to_eigenrays(env, source_depth_m, theta, st, ok))
+    e = _to_eigenrays(env, source_depth_m, theta, st, ok)
+    return dedupe(sort_by_delay(e)) if sort else e
+
+
+def candidate_brackets(env: Environment, st: RayState, launch_rad):
+    """Every candidate bracket of a fan's states ``st [n_rays]`` at one range, ``3 (n_rays-1)`` of them:
+    adjacent pairs with one signature, then the two mirrored pairs of each pair that differs by a
+    reflection just before the range (:func:`mirror_pairs`). Returns (ends (A, B) as
+    :class:`RayState` [3 (n_rays-1)], launch angles (lo, hi), valid, good_lo: the end whose real ray
+    has the bracket's signature is the low one)."""
+    cat = lambda *xs: jax.tree_util.tree_map(lambda *a: jnp.concatenate(a), *xs)  # noqa: E731
+    st0 = jax.tree_util.tree_map(lambda f: f[:-1], st)
+    st1 = jax.tree_util.tree_map(lambda f: f[1:], st)
+    ok_m, m0, m1 = mirror_pairs(env, st0, st1)
+    a, b = cat(st0, st0, m0), cat(st1, m1, st1)
+    th = jnp.asarray(launch_rad)
+    n = th.shape[0] - 1
+    lo, hi = jnp.tile(th[:-1], 3), jnp.tile(th[1:], 3)
+    valid = jnp.concatenate([pair_signature(st), ok_m, ok_m])
+    good_lo = jnp.arange(3 * n) < 2 * n
+    return (a, b), (lo, hi), valid, good_lo
 
 
 def eigenrays(env: Environment, source_depth_m, receiver_range_m, receiver_depth_m, *, launch_angles_rad, ds_m: float,
               n_steps: int, n_max: int = 16, refine: bool = True, newton_iters: int = 3, order: int = 4,
-              min_boundary_amplitude: float = 0.0) -> Eigenrays:
+              min_boundary_amplitude: float = 0.0, seed_grazing: bool = True) -> Eigenrays:
     """Eigenrays from a source at range 0 to ONE receiver: fan, bracketing, root refinement.
 
     Args:
@@ -278,36 +403,45 @@ def eigenrays(env: Environment, source_depth_m, receiver_range_m, receiver_depth
         n_max: static size of the padded result: the ``n_max`` earliest eigenrays (by delay) are kept.
         refine: re-trace with Newton + IFT (:func:`refine_eigenrays`); False gives the Hermite-bracket
             root only (cheaper; still differentiable through the fan's interpolants).
+        seed_grazing: add rays clustered around the grazing launch angles (:func:`seeded_fan`), so
+            eigenrays beside a surface- or bottom-grazing ray are bracketed. Eigenrays just past a
+            reflection are bracketed by mirrored pairs (:func:`mirror_pairs`) whatever this setting.
 
     Returns:
         :class:`Eigenrays` with fields ``[n_max]`` sorted by delay; ``valid`` marks real eigenrays.
         Each eigenray appears once. Differentiable w.r.t. receiver range and depth (IFT), source depth and
         environment array leaves.
     """
-    fan = trace_fan(env, source_depth_m, launch_angles_rad, ds_m, n_steps, mode="carry", stop_range_m=receiver_range_m,
+    sg = jax.lax.stop_gradient
+    th = jnp.asarray(launch_angles_rad)
+    if seed_grazing:
+        th = seeded_fan(env, source_depth_m, th)
+    fan = trace_fan(env, source_depth_m, th, ds_m, n_steps, mode="carry", stop_range_m=receiver_range_m,
                     order=order, min_boundary_amplitude=min_boundary_amplitude)
-    st = jax.tree_util.tree_map(jax.lax.stop_gradient, fan.final) if refine else fan.final
+    st = jax.tree_util.tree_map(sg, fan.final) if refine else fan.final
     reached = st.active | (jnp.abs(st.range_m - receiver_range_m) < 1e-9 * (1.0 + receiver_range_m))
     st = RayState(**{**{k: getattr(st, k) for k in RayState.__dataclass_fields__}, "active": reached})
-    th = jnp.asarray(launch_angles_rad)
-    take = lambda i: jax.tree_util.tree_map(lambda a: a[i], st)  # noqa: E731
-    # every bracketing pair, then the n_max earliest by their interpolated delay (not the first in
-    # launch-angle order: a cut must drop the latest arrivals, never the direct path)
-    n_pairs = th.shape[0] - 1
-    all_idx, all_valid, _ = bracket_pairs(st.depth_m, pair_signature(st), jax.lax.stop_gradient(receiver_depth_m), n_pairs)
-    sg_rx = jax.lax.stop_gradient(receiver_depth_m)
-    pre = interpolate_brackets(jax.lax.stop_gradient(env), jax.lax.stop_gradient(source_depth_m), (th[all_idx], th[all_idx + 1]),
-                               take(all_idx), take(all_idx + 1), sg_rx, all_valid)
-    order_ = jnp.argsort(jnp.where(all_valid, jax.lax.stop_gradient(pre.delay_s), jnp.inf))[:n_max]
-    if n_max > n_pairs:
-        order_ = jnp.concatenate([order_, jnp.full((n_max - n_pairs,), 0, order_.dtype)])
-    idx = all_idx[order_]
-    valid = all_valid[order_] & (jnp.arange(n_max) < n_pairs)
-    guess = interpolate_brackets(env, source_depth_m, (th[idx], th[idx + 1]), take(idx), take(idx + 1), receiver_depth_m, valid)
+    env_b = sg(env) if refine else env
+    (a, b), (th_lo, th_hi), ok, good_lo = candidate_brackets(env_b, st, th)
+    take = lambda x, i: jax.tree_util.tree_map(lambda f: f[i], x)  # noqa: E731
+    # every bracket, then the n_max earliest by their interpolated delay (not the first in launch-angle
+    # order: a cut must drop the latest arrivals, never the direct path)
+    n_br = th_lo.shape[0]
+    sg_rx = sg(receiver_depth_m)
+    all_valid = ((a.depth_m >= sg_rx) != (b.depth_m >= sg_rx)) & ok
+    pre = interpolate_brackets(sg(env), sg(source_depth_m), (th_lo, th_hi), jax.tree_util.tree_map(sg, a), jax.tree_util.tree_map(sg, b),
+                               sg_rx, all_valid)
+    idx = jnp.argsort(jnp.where(all_valid, sg(pre.delay_s), jnp.inf))[:n_max]
+    if n_max > n_br:
+        idx = jnp.concatenate([idx, jnp.full((n_max - n_br,), 0, idx.dtype)])
+    valid = all_valid[idx] & (jnp.arange(n_max) < n_br)
+    a_i, b_i = take(a, idx), take(b, idx)
+    guess = interpolate_brackets(env_b, source_depth_m, (th_lo[idx], th_hi[idx]), a_i, b_i, receiver_depth_m, valid)
     if not refine:
-        return sort_by_delay(guess)
+        return dedupe(sort_by_delay(guess))
     return refine_eigenrays(env, source_depth_m, receiver_range_m, receiver_depth_m, guess.launch_angle_rad, valid,
-                            ds_m=ds_m, n_steps=n_steps, newton_iters=newton_iters, order=order, bracket_rad=(th[idx], th[idx + 1]))
+                            ds_m=ds_m, n_steps=n_steps, newton_iters=newton_iters, order=order, bracket_rad=(th_lo[idx], th_hi[idx]),
+                            signature=(a_i.n_surface, a_i.n_bottom), lo_deeper=a_i.depth_m > sg_rx, good_lo=good_lo[idx])
 
 
 def receive_radius_eigenrays(fan_trajectories: RayState, launch_angles_rad, receiver_range_m, receiver_depth_m, radius_m: float,
