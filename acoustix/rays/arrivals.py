@@ -61,6 +61,33 @@ def _pair_states(env, s: RayState, pair, col):
 _seeded_fan = jax.jit(seeded_fan)
 
 
+def _chunk_for_memory(n_rays: int, ray_chunk, n_steps: int, itemsize: int, devices, memory_budget_bytes: int) -> int:
+    """The ray chunk whose knot buffers (every step's state of each ray, ``(n_steps + 1) x 16`` values a
+    ray, one chunk at a time on each device) fit ``memory_budget_bytes``: the requested chunk, or the
+    largest power of two that fits. Raises AcoustixError when not even one ray fits."""
+    per_ray = (n_steps + 1) * (len(RayState.__dataclass_fields__) + 2) * itemsize
+    n_dev = jax.local_device_count() if devices is None else max(1, min(int(devices), jax.local_device_count()))
+    fit = int(memory_budget_bytes) // (per_ray * n_dev)
+    if fit < 1:
+        raise AcoustixError(
+            f"ray tracer: a step budget of n_steps={n_steps} needs {per_ray * n_dev / 2**20:.0f} MiB of knot memory for one ray per "
+            f"device, more than the memory budget of {int(memory_budget_bytes) / 2**20:.0f} MiB; use a longer step ds_m (fewer steps) "
+            "or raise memory_budget_bytes")
+    want = n_rays if ray_chunk is None else max(1, int(ray_chunk))
+    return want if want <= fit else 1 << (fit.bit_length() - 1)
+
+
+def _isovelocity_flat(env) -> bool:
+    """Constant sound speed over a flat bottom (concrete values; False when traced): no ray grazes a
+    boundary and the rays are straight, so neither grazing seeds nor re-solving add anything there."""
+    try:
+        coef = np.asarray(env.ssp.coef)
+        depth = np.asarray(env.bathymetry.depth_m)
+    except (TypeError, jax.errors.ConcretizationTypeError, jax.errors.TracerArrayConversionError):
+        return False
+    return env.ssp.kind != "munk" and bool(np.all(coef[:, 1:] == 0) and np.ptp(coef[:, 0]) == 0 and np.ptp(depth) == 0)
+
+
 @partial(jax.jit, static_argnames=("n_steps", "order", "min_boundary_amplitude", "ray_chunk", "devices"))
 def _fan_columns(env, source_depth_m, launch, ds_m, column_ranges, column_depths, *, n_steps, order, min_boundary_amplitude,
                  ray_chunk, devices):
@@ -121,7 +148,7 @@ def _column_entries(env, source_depth_m, launch, s, column_depths, a, start, tot
 
 
 # a pair is re-solved on real rays where its end slopes (m1 - m0) differ by more than this fraction of its depth step
-_SLOPE_MISMATCH = 0.25
+_SLOPE_MISMATCH = 0.05
 
 
 @partial(jax.jit, static_argnames=("n_steps", "order", "newton_iters"))
@@ -237,7 +264,7 @@ def column_layout(receiver_range_m, receiver_depth_m, sample_ranges_m=None):
 def receiver_arrivals(env: Environment, source_depth_m, receiver_range_m, receiver_depth_m, *, launch_angles_rad,
                       ds_m: float, n_steps: int, n_max: int = 32, order: int = 4, min_boundary_amplitude: float = 0.0,
                       sample_ranges_m=None, ray_chunk: int | None = 256, devices: int | None = None,
-                      seed_grazing: bool = True, refine: bool = True) -> tuple[Eigenrays, jnp.ndarray]:
+                      seed_grazing: bool = True, refine: bool = True, memory_budget_bytes: int = 1 << 30) -> tuple[Eigenrays, jnp.ndarray]:
     """Eigenrays of a list of receivers from one fan (source at range 0).
 
     Args:
@@ -253,16 +280,21 @@ def receiver_arrivals(env: Environment, source_depth_m, receiver_range_m, receiv
         min_boundary_amplitude: rays whose product of |R| falls below this stop (Bellhop uses 0.005).
         sample_ranges_m: optional fixed, increasing set of ranges containing every receiver range (keeps
             the compiled shape the same across chunks of receivers).
-        ray_chunk: rays traced per loop (see :func:`~acoustix.rays.trace.trace_fan`).
+        ray_chunk: rays traced per loop (see :func:`~acoustix.rays.trace.trace_fan`); lowered (to a
+            power of two) where the chunk's knot buffers would exceed ``memory_budget_bytes``.
         devices: local devices the ray chunks are split over (default all; see :mod:`acoustix.parallel`).
         seed_grazing: add rays clustered around the surface- and bottom-grazing launch angles
-            (:func:`~acoustix.rays.eigenrays.seeded_fan`, 8 per side of each), so eigenrays beside a
+            (:func:`~acoustix.rays.eigenrays.seeded_fan`, 8 per side of each; not in isovelocity water over
+            a flat bottom, which has no grazing rays), so eigenrays beside a
             grazing ray are bracketed; eigenrays just past a reflection are bracketed by mirrored pairs
             (:func:`~acoustix.rays.eigenrays.mirror_pairs`) whatever this setting.
         refine: re-solve on real rays (Newton on the launch angle through the tracer,
             :func:`~acoustix.rays.eigenrays.refine_eigenrays`) the eigenrays whose bracket the cubic
             Hermite may resolve poorly: mirrored pairs and pairs whose end slopes disagree (turning,
-            folding or grazing rays between them). The rest keep the Hermite root.
+            folding or grazing rays between them). The rest keep the Hermite root. Not in isovelocity
+            water over a flat bottom, where the rays are straight and the Hermite root exact to 1e-10 s.
+        memory_budget_bytes: the most the fan's knot buffers may take (all devices together; default
+            1 GiB); a step budget that cannot fit even one ray per device is an AcoustixError.
 
     Returns:
         (:class:`Eigenrays` [n, n_max] sorted by delay, n_found [n]); ``n_found > n_max`` means slots
@@ -270,7 +302,8 @@ def receiver_arrivals(env: Environment, source_depth_m, receiver_range_m, receiv
     """
     cols, depths, col, slot = column_layout(receiver_range_m, receiver_depth_m, sample_ranges_m)
     launch = jnp.asarray(launch_angles_rad)
-    if seed_grazing:
+    plain = _isovelocity_flat(env)
+    if seed_grazing and not plain:
         launch = _seeded_fan(env, source_depth_m, launch)
     dt = launch.dtype
     depths = jnp.asarray(depths, dt)
@@ -279,9 +312,10 @@ def receiver_arrivals(env: Environment, source_depth_m, receiver_range_m, receiv
     single = np.dtype(dt) != np.float64
     before = None
     for attempt in range(3):
+        chunk = _chunk_for_memory(launch.shape[0], ray_chunk, budget, np.dtype(dt).itemsize, devices, memory_budget_bytes)
         s, a, start, total, unfinished = _fan_columns(
             env, source_depth_m, launch, jnp.asarray(ds_m, dt), jnp.asarray(cols, dt), depths, n_steps=budget, order=order,
-            min_boundary_amplitude=min_boundary_amplitude, ray_chunk=ray_chunk, devices=devices)
+            min_boundary_amplitude=min_boundary_amplitude, ray_chunk=chunk, devices=devices)
         if not int(unfinished):
             break
         if single and before is not None and int(unfinished) >= before:
@@ -305,7 +339,7 @@ def receiver_arrivals(env: Environment, source_depth_m, receiver_range_m, receiv
     n_entries = min(64 * -(-need // 64) if need <= 1024 else 1 << (need - 1).bit_length(), depths.shape[1] * n_max)
     n_entries = max(n_entries, 1)
     eig, m, br = _column_entries(env, source_depth_m, launch, s, depths, a, start, total, n_entries=n_entries)
-    if refine:
+    if refine and not plain:
         eig = _refine_suspects(env, source_depth_m, cols, eig, br, ds_m, budget, order, newton_iters=4)
     return _gather_receivers(eig, m, depths.shape[1], col, slot, n_max)
 

@@ -8,10 +8,18 @@ Two ways, as the issue and the thesis (ch. 6, sec. 9.2) describe:
   receiver depth bracket one eigenray. Its launch angle is the root of ``z(theta) - z_rx`` at that
   range: first on the cubic Hermite interpolant in launch angle between the two rays (whose slopes
   ``dz/dtheta = sigma q / cos(theta_rx)`` come from the dynamic-ray ``q``; ``sigma = (-1)^reflections``),
-  then, in :func:`refine_eigenrays`, by Newton's method on re-traced rays. Each physical eigenray is
-  reported once. Gradients of the refined eigenray (delay, angles, amplitude) with respect to the
-  receiver position, source depth and environment use the implicit-function theorem through
-  ``jax.lax.custom_root`` -- never differentiation through the bracketing search.
+  then, in :func:`refine_eigenrays`, by Newton's method on re-traced rays. Gradients of the refined
+  eigenray (delay, angles, amplitude) with respect to the receiver position, source depth and
+  environment use the implicit-function theorem (a ``custom_jvp``) -- never differentiation through
+  the bracketing search.
+* **Completeness where signatures change.** Adjacent rays with different signatures bracket nothing,
+  so two things close those gaps. (1) A ray that grazes the surface or the bottom separates rays that
+  reflect there from rays that turn first, at every range; its launch angle follows from Snell's law
+  (:func:`critical_launch_angles`), and the fan gets rays clustered geometrically on both sides of it
+  (:func:`seeded_fan`), leaving a gap of ~1e-9 rad. (2) A reflection just before the receiver range
+  separates a ray still heading into the boundary from one that has left it; the eigenrays of each
+  signature lie between the one ray and the other mirrored back through the boundary
+  (:func:`mirror_pairs`). Copies of one eigenray found twice are dropped (:func:`dedupe`).
 * **Receive radius** (:func:`receive_radius_eigenrays`, thesis ch. 6): a ray that passes within
   ``radius_m`` of the receiver is an eigenray (the thesis's simulator; duplicates are possible).
 
@@ -103,19 +111,6 @@ def _hermite_eval(u, y0, y1, m0, m1):
     return (2 * u3 - 3 * u2 + 1) * y0 + (u3 - 2 * u2 + u) * m0 + (-2 * u3 + 3 * u2) * y1 + (u3 - u2) * m1
 
 
-def bracket_pairs(z_col, same_signature, receiver_depth_m, n_max: int):
-    """Indices i of the first ``n_max`` adjacent ray pairs (i, i+1) that bracket the receiver depth.
-
-    Args: z_col [n_rays] depths at the receiver range; same_signature [n_rays-1] pair has equal
-    counts and both rays reached the range. Returns (idx [n_max], valid [n_max], n_found).
-    """
-    above = z_col >= receiver_depth_m
-    mask = (above[:-1] != above[1:]) & same_signature
-    (idx,) = jnp.nonzero(mask, size=n_max, fill_value=0)
-    n_found = jnp.sum(mask)
-    return idx, jnp.arange(n_max) < n_found, n_found
-
-
 def pair_signature(st: RayState):
     """[n_rays-1, ...]: adjacent rays share surface, bottom and caustic counts and both reached the range."""
     return (
@@ -188,8 +183,12 @@ def mirror_pairs(env: Environment, st0: RayState, st1: RayState):
     s0, s1 = c0 * st0.zeta, c1 * st1.zeta  # sin of the ray angle, + down
     toward = lambda s: jnp.where(top, -s, s)  # noqa: E731  heading into the boundary (> 0)
     s_y, s_x = jnp.where(more, s0, s1), jnp.where(more, s1, s0)
-    # X leaves the boundary at about the mirror of Y's angle; a ray turning at the range is not such a pair
-    heading = (toward(s_y) > 1e-6) & (toward(s_x) < -1e-6) & (jnp.abs(s_x + s_y) <= 0.25 * (jnp.abs(s_x) + jnp.abs(s_y)))
+    xi_y = jnp.where(more, st0.xi, st1.xi)
+    d, _ = _bathy.depth_at(env.bathymetry, st0.range_m)
+    c_b = _ssp.sound_speed(env.ssp, jnp.where(top, jnp.zeros_like(d), d))
+    # Y heads into the boundary and can reach it (Snell: xi c_boundary < 1; a ray that turns first, beside a
+    # grazing one, is no such pair), X has left it; a ray turning at the range is not such a pair either
+    heading = (toward(s_y) > 1e-6) & (toward(s_x) < -1e-6) & (xi_y * c_b < 1.0)
     ok = one & heading
     return ok, _mirror_state(env, st0, st1, top), _mirror_state(env, st1, st0, top)
 

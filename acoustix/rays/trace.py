@@ -352,8 +352,10 @@ def _step_one(env: Environment, ds, order, min_amp, target, state: RayState):
     slope_hit = slope0
     new["depth_m"] = jnp.where(ev_top, 0.0, jnp.where(ev_bot, d0 + slope0 * (new["range_m"] - y0[0]), new["depth_m"]))
     if env.ssp.kind != "munk":
-        # just past the node, so the next step sees the segment it is entering
-        past = z_node + jnp.sign(z1 - y0[1]) * 1e-9 * jnp.maximum(1.0, jnp.abs(z_node))
+        # just past the node (a few ulp), so the next step sees the segment it is entering; a larger nudge
+        # moves the ray without moving its clock (1e-9 z once cost -25 ns over 20 km of Munk water)
+        nudge = 8.0 * jnp.finfo(z_node.dtype).eps * jnp.maximum(1.0, jnp.abs(z_node))
+        past = z_node + jnp.sign(z1 - y0[1]) * nudge
         new["depth_m"] = jnp.where(ev_node, past, new["depth_m"])
     zeta_end, p_end = new["zeta"], new["p"]
     # Crossing C-linear nodes: c_zz holds delta functions there, which kick p by
@@ -468,6 +470,14 @@ def trace_fan(env: Environment, source_depth_m, launch_angles_rad, ds_m, n_steps
         raise ValueError(f"mode must be one of {MODES}, got {mode!r}")
     if order not in (2, 4):
         raise ValueError(f"order must be 2 or 4, got {order}")
+    # options that only apply to some modes are refused elsewhere, never silently ignored
+    sampled = sample_ranges_m is not None
+    if sampled and mode == "trajectories":
+        raise ValueError("sample_ranges_m records samples, not trajectories: use mode='carry' with it")
+    if early_exit and (mode == "trajectories" or sampled):
+        raise ValueError("early_exit applies to mode='carry' without sample_ranges_m (a sampled fan always stops when its rays are done)")
+    if not sampled and (ray_chunk is not None or devices is not None):
+        raise ValueError("ray_chunk and devices split a sampled fan: they need sample_ranges_m")
     state = initial_state(env, source_depth_m, launch_angles_rad)
     dt = state.range_m.dtype
     n_rays = state.range_m.shape[0]

@@ -91,3 +91,14 @@ def test_float32_runs():
                     stop_range_m=150.0)
     assert fan.final.time_s.dtype == jnp.float32
     np.testing.assert_allclose(np.asarray(fan.final.range_m), 150.0, rtol=1e-6)
+
+
+@pytest.mark.parametrize("kw", [dict(mode="trajectories", sample_ranges_m=[10.0]), dict(mode="trajectories", early_exit=True),
+                                dict(mode="carry", early_exit=True, sample_ranges_m=[10.0]), dict(mode="carry", ray_chunk=4),
+                                dict(mode="carry", devices=1)])
+def test_options_of_other_modes_are_refused_not_ignored(kw):
+    env = isovelocity_waveguide(100.0, 1500.0)
+    if "sample_ranges_m" in kw:
+        kw = {**kw, "sample_ranges_m": jnp.asarray(kw["sample_ranges_m"])}
+    with pytest.raises(ValueError):
+        trace_fan(env, 50.0, jnp.zeros(3), 5.0, 10, **kw)
