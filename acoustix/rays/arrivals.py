@@ -23,8 +23,8 @@ import numpy as np
 
 from acoustix.environment.environment import Environment
 from acoustix.errors import AcoustixError
-from acoustix.rays.eigenrays import (Eigenrays, depth_slope, interpolate_brackets, mirror_pairs, pair_signature, refine_eigenrays,
-                                     seeded_fan)
+from acoustix.rays.eigenrays import (Eigenrays, depth_slope, interpolate_brackets, isovelocity_flat, mirror_pairs, pair_signature,
+                                     refine_eigenrays, seeded_fan)
 from acoustix.rays.trace import RayState, trace_fan
 
 
@@ -75,17 +75,6 @@ def _chunk_for_memory(n_rays: int, ray_chunk, n_steps: int, itemsize: int, devic
             "or raise memory_budget_bytes")
     want = n_rays if ray_chunk is None else max(1, int(ray_chunk))
     return want if want <= fit else 1 << (fit.bit_length() - 1)
-
-
-def _isovelocity_flat(env) -> bool:
-    """Constant sound speed over a flat bottom (concrete values; False when traced): no ray grazes a
-    boundary and the rays are straight, so neither grazing seeds nor re-solving add anything there."""
-    try:
-        coef = np.asarray(env.ssp.coef)
-        depth = np.asarray(env.bathymetry.depth_m)
-    except (TypeError, jax.errors.ConcretizationTypeError, jax.errors.TracerArrayConversionError):
-        return False
-    return env.ssp.kind != "munk" and bool(np.all(coef[:, 1:] == 0) and np.ptp(coef[:, 0]) == 0 and np.ptp(depth) == 0)
 
 
 @partial(jax.jit, static_argnames=("n_steps", "order", "min_boundary_amplitude", "ray_chunk", "devices"))
@@ -302,7 +291,7 @@ def receiver_arrivals(env: Environment, source_depth_m, receiver_range_m, receiv
     """
     cols, depths, col, slot = column_layout(receiver_range_m, receiver_depth_m, sample_ranges_m)
     launch = jnp.asarray(launch_angles_rad)
-    plain = _isovelocity_flat(env)
+    plain = isovelocity_flat(env)
     if seed_grazing and not plain:
         launch = _seeded_fan(env, source_depth_m, launch)
     dt = launch.dtype

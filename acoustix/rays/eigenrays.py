@@ -33,6 +33,7 @@ from functools import partial
 
 import jax
 import jax.numpy as jnp
+import numpy as np
 
 from acoustix.environment import bathymetry as _bathy
 from acoustix.environment import ssp as _ssp
@@ -133,6 +134,17 @@ def critical_launch_angles(env: Environment, source_depth_m):
     ok = ratio < 1.0
     a = jnp.where(ok, jnp.arccos(jnp.where(ok, ratio, 0.5)), 0.0)
     return jnp.concatenate([a, -a])
+
+
+def isovelocity_flat(env: Environment) -> bool:
+    """Constant sound speed over a flat bottom (concrete values; False when traced): no ray grazes a
+    boundary and the rays are straight, so neither grazing seeds nor re-solving add anything there."""
+    try:
+        coef = np.asarray(env.ssp.coef)
+        depth = np.asarray(env.bathymetry.depth_m)
+    except (TypeError, jax.errors.ConcretizationTypeError, jax.errors.TracerArrayConversionError):
+        return False
+    return env.ssp.kind != "munk" and bool(np.all(coef[:, 1:] == 0) and np.ptp(coef[:, 0]) == 0 and np.ptp(depth) == 0)
 
 
 def seeded_fan(env: Environment, source_depth_m, launch_angles_rad, n_per_side: int = 8, width_rad: float = 1e-3,
@@ -403,7 +415,8 @@ def eigenrays(env: Environment, source_depth_m, receiver_range_m, receiver_depth
         refine: re-trace with Newton + IFT (:func:`refine_eigenrays`); False gives the Hermite-bracket
             root only (cheaper; still differentiable through the fan's interpolants).
         seed_grazing: add rays clustered around the grazing launch angles (:func:`seeded_fan`), so
-            eigenrays beside a surface- or bottom-grazing ray are bracketed. Eigenrays just past a
+            eigenrays beside a surface- or bottom-grazing ray are bracketed (skipped where
+            :func:`isovelocity_flat` holds for a concrete ``env``: no ray grazes there). Eigenrays just past a
             reflection are bracketed by mirrored pairs (:func:`mirror_pairs`) whatever this setting.
 
     Returns:
@@ -413,7 +426,7 @@ def eigenrays(env: Environment, source_depth_m, receiver_range_m, receiver_depth
     """
     sg = jax.lax.stop_gradient
     th = jnp.asarray(launch_angles_rad)
-    if seed_grazing:
+    if seed_grazing and not isovelocity_flat(env):
         th = seeded_fan(env, source_depth_m, th)
     fan = trace_fan(env, source_depth_m, th, ds_m, n_steps, mode="carry", stop_range_m=receiver_range_m,
                     order=order, min_boundary_amplitude=min_boundary_amplitude)
