@@ -21,10 +21,12 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from acoustix.environment import bathymetry as _bathy
+from acoustix.environment import ssp as _ssp
 from acoustix.environment.environment import Environment
 from acoustix.errors import AcoustixError
-from acoustix.rays.eigenrays import (Eigenrays, depth_slope, interpolate_brackets, isovelocity_flat, mirror_pairs, pair_signature,
-                                     refine_eigenrays, seeded_fan)
+from acoustix.rays.eigenrays import (Eigenrays, depth_slope, interpolate_brackets, isovelocity_flat, mirror_pairs, mirror_test,
+                                     pair_signature, refine_eigenrays, seeded_fan)
 from acoustix.rays.trace import RayState, trace_fan
 
 
@@ -39,9 +41,12 @@ def _pair_depths(env, s: RayState):
     just before the range (kinds 1 and 2, :func:`~acoustix.rays.eigenrays.mirror_pairs`), and which of
     them are valid."""
     st0, st1 = _split(s)
-    ok_m, m0, m1 = mirror_pairs(env, st0, st1)
-    z0 = jnp.concatenate([st0.depth_m, st0.depth_m, m0.depth_m]).T
-    z1 = jnp.concatenate([st1.depth_m, m1.depth_m, st1.depth_m]).T
+    # the boundary at each column's range (the columns are ranges: [J], not one per ray)
+    d, _ = _bathy.depth_at(env.bathymetry, s.range_m[0])
+    ok_m, top = mirror_test(st0, st1, _ssp.sound_speed(env.ssp, jnp.zeros((), d.dtype)), _ssp.sound_speed(env.ssp, d))
+    mirror = lambda z: jnp.where(top, -z, 2.0 * d - z)  # noqa: E731
+    z0 = jnp.concatenate([st0.depth_m, st0.depth_m, mirror(st0.depth_m)]).T
+    z1 = jnp.concatenate([st1.depth_m, mirror(st1.depth_m), st1.depth_m]).T
     sig = jnp.concatenate([pair_signature(s), ok_m, ok_m]).T
     return z0, z1, sig
 

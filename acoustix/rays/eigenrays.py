@@ -165,15 +165,32 @@ def seeded_fan(env: Environment, source_depth_m, launch_angles_rad, n_per_side: 
     return jnp.sort(jnp.concatenate([th, jax.lax.stop_gradient(seeds)]))
 
 
-def _mirror_state(env: Environment, st: RayState, partner: RayState, top):
-    """The virtual continuation of ray ``st`` mirrored in the surface (``top``) or the local bottom:
-    depth and vertical slowness mirrored, bounce counts, boundary loss and phase taken from ``partner``
-    (the adjacent ray with the signature the virtual ray stands in for)."""
-    d, _ = _bathy.depth_at(env.bathymetry, st.range_m)
+def _mirror_state(st: RayState, partner: RayState, top, bottom_depth_m):
+    """The virtual continuation of ray ``st`` mirrored in the surface (``top``) or the local bottom
+    (flat there, at ``bottom_depth_m``): depth and vertical slowness mirrored, bounce counts, boundary
+    loss and phase taken from ``partner`` (the adjacent ray with the signature the virtual ray stands in for)."""
     return RayState(
-        range_m=st.range_m, depth_m=jnp.where(top, -st.depth_m, 2.0 * d - st.depth_m), xi=st.xi, zeta=-st.zeta, time_s=st.time_s,
-        q=st.q, p=st.p, length_m=st.length_m, n_surface=partner.n_surface, n_bottom=partner.n_bottom, n_caustic=st.n_caustic,
-        log_amp=partner.log_amp, phase_rad=partner.phase_rad, active=st.active & partner.active)
+        range_m=st.range_m, depth_m=jnp.where(top, -st.depth_m, 2.0 * bottom_depth_m - st.depth_m), xi=st.xi, zeta=-st.zeta,
+        time_s=st.time_s, q=st.q, p=st.p, length_m=st.length_m, n_surface=partner.n_surface, n_bottom=partner.n_bottom,
+        n_caustic=st.n_caustic, log_amp=partner.log_amp, phase_rad=partner.phase_rad, active=st.active & partner.active)
+
+
+def mirror_test(st0: RayState, st1: RayState, c_top, c_bottom):
+    """(ok, top) of :func:`mirror_pairs`, given the sound speed at the surface and at the bottom there."""
+    d_s = st1.n_surface - st0.n_surface
+    d_b = st1.n_bottom - st0.n_bottom
+    one = (jnp.abs(d_s) + jnp.abs(d_b) == 1) & (st0.n_caustic == st1.n_caustic) & st0.active & st1.active
+    top = d_s != 0
+    more = jnp.where(top, d_s, d_b) > 0  # ray 1 has the extra reflection (ray 1 is X)
+    toward = lambda zeta: jnp.where(top, -zeta, zeta)  # noqa: E731  heading into the boundary (> 0)
+    z_y, z_x = jnp.where(more, st0.zeta, st1.zeta), jnp.where(more, st1.zeta, st0.zeta)
+    xi_y = jnp.where(more, st0.xi, st1.xi)
+    c_b = jnp.where(top, c_top, c_bottom)
+    # Y heads into the boundary and can reach it (Snell: xi c_boundary < 1; a ray that turns first, beside a
+    # grazing one, is no such pair), X has left it; a ray turning at the range (|zeta| ~ 0) is neither
+    tiny = 1e-6 / c_b
+    ok = one & (toward(z_y) > tiny) & (toward(z_x) < -tiny) & (xi_y * c_b < 1.0)
+    return ok, top
 
 
 def mirror_pairs(env: Environment, st0: RayState, st1: RayState):
@@ -185,24 +202,10 @@ def mirror_pairs(env: Environment, st0: RayState, st1: RayState):
     mirrored with ray 1's signature, m1 ray 1 mirrored with ray 0's; the virtual pairs are (st0, m1) and
     (m0, st1), valid where ``ok``.
     """
-    d_s = st1.n_surface - st0.n_surface
-    d_b = st1.n_bottom - st0.n_bottom
-    one = (jnp.abs(d_s) + jnp.abs(d_b) == 1) & (st0.n_caustic == st1.n_caustic) & st0.active & st1.active
-    top = d_s != 0
-    more = jnp.where(top, d_s, d_b) > 0  # ray 1 has the extra reflection (ray 1 is X)
-    c0 = _ssp.sound_speed(env.ssp, st0.depth_m)
-    c1 = _ssp.sound_speed(env.ssp, st1.depth_m)
-    s0, s1 = c0 * st0.zeta, c1 * st1.zeta  # sin of the ray angle, + down
-    toward = lambda s: jnp.where(top, -s, s)  # noqa: E731  heading into the boundary (> 0)
-    s_y, s_x = jnp.where(more, s0, s1), jnp.where(more, s1, s0)
-    xi_y = jnp.where(more, st0.xi, st1.xi)
     d, _ = _bathy.depth_at(env.bathymetry, st0.range_m)
-    c_b = _ssp.sound_speed(env.ssp, jnp.where(top, jnp.zeros_like(d), d))
-    # Y heads into the boundary and can reach it (Snell: xi c_boundary < 1; a ray that turns first, beside a
-    # grazing one, is no such pair), X has left it; a ray turning at the range is not such a pair either
-    heading = (toward(s_y) > 1e-6) & (toward(s_x) < -1e-6) & (xi_y * c_b < 1.0)
-    ok = one & heading
-    return ok, _mirror_state(env, st0, st1, top), _mirror_state(env, st1, st0, top)
+    c_top = _ssp.sound_speed(env.ssp, jnp.zeros((), d.dtype))
+    ok, top = mirror_test(st0, st1, c_top, _ssp.sound_speed(env.ssp, d))
+    return ok, _mirror_state(st0, st1, top, d), _mirror_state(st1, st0, top, d)
 
 
 def interpolate_brackets(env: Environment, source_depth_m, launch_rad, st0: RayState, st1: RayState, receiver_depth_m, valid):
