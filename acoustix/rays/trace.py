@@ -354,7 +354,10 @@ def _step_one(env: Environment, ds, order, min_amp, target, state: RayState):
     if env.ssp.kind != "munk":
         # just past the node (a few ulp), so the next step sees the segment it is entering; a larger nudge
         # moves the ray without moving its clock (1e-9 z once cost -25 ns over 20 km of Munk water)
-        nudge = 8.0 * jnp.finfo(z_node.dtype).eps * jnp.maximum(1.0, jnp.abs(z_node))
+        # (float64 only: in float32 a few ulp at depth is too coarse a step in the root finding, and the
+        # old nudge, below its resolution, stalls the rays -- which receiver_arrivals reports as float32's fault)
+        rel = 8.0 * float(jnp.finfo(jnp.float64).eps) if z_node.dtype == jnp.float64 else 1e-9
+        nudge = rel * jnp.maximum(1.0, jnp.abs(z_node))
         past = z_node + jnp.sign(z1 - y0[1]) * nudge
         new["depth_m"] = jnp.where(ev_node, past, new["depth_m"])
     zeta_end, p_end = new["zeta"], new["p"]
