@@ -137,7 +137,7 @@ class RaysConfig:
     max_steps: int = setting(0, ge=0, doc="Step budget per ray (0: enough to reach the farthest receiver)")
     max_arrivals: int = setting(48, ge=1, le=1024, doc="Eigenray slots per receiver")
     min_boundary_amplitude: float = setting(0.005, ge=0, lt=1, doc="Stop a ray when its product of |R| falls below this (Bellhop: 0.005)")
-    order: int = setting(4, ge=2, le=4, doc="Runge-Kutta order: 2 (midpoint) or 4")
+    order: Literal[2, 4] = setting(4, doc="Runge-Kutta order: 2 (midpoint) or 4 (classic)")
 
 
 @dataclass(frozen=True)
@@ -146,6 +146,13 @@ class ArrivalsConfig:
         "auto", doc="Eigenray model: 'auto' (image where it is exact, i.e. isovelocity water and a flat bottom; rays otherwise), "
         "'image' (exact image method, isovelocity flat waveguide only) or 'rays' (ray tracer, [rays] settings)")
     max_bounces: int = setting(2, ge=0, le=60, doc="Keep eigenrays with at most this many surface + bottom reflections")
+
+
+@dataclass(frozen=True)
+class TLConfig:
+    coherence: Literal["coherent", "incoherent", "semicoherent"] = setting(
+        "coherent", doc="Field of job tl: 'coherent' (Bellhop run type C), 'incoherent' (I) or 'semicoherent' (S, Lloyd-mirror source pattern)")
+    beam: Literal["hat", "gaussian"] = setting("hat", doc="Beams of job tl: 'hat' (geometric hat beams, Bellhop 'G') or 'gaussian' (Bellhop 'B')")
 
 
 @dataclass(frozen=True)
@@ -178,6 +185,7 @@ class SignalConfig:
     snr_db: float | None = setting(None, unit="dB", doc="Per-sample SNR of the strongest arrival for jobs that simulate one reception (signal_study sweeps signal_study.snr_db instead); none = no noise")
     detector: Literal["correlation", "envelope"] = setting("correlation", doc="Peaks of |correlation| (carrier-resolved, as the thesis) or of its envelope")
     threshold_db: float = setting(12.0, unit="dB", doc="Peak threshold above the median noise floor of the detector output")
+    pfa: float = setting(1e-3, gt=0, lt=1, doc="Recordings (acoustix analyse, localise --wav): probability that noise alone gives an arrival anywhere in the recording, which sets the CFAR threshold (--pfa overrides it)")
     min_separation_s: float = setting(100e-6, unit="s", ge=0, doc="Minimum time between two reported peaks")
     max_peaks: int = setting(16, ge=1, le=1024, doc="Most peaks reported per signal")
 
@@ -268,6 +276,8 @@ class NavigationConfig:
     delay_model: Literal["auto", "image", "eigenrays"] = setting("auto", doc="Delay model of truth and filter: image method, ray tracer, or auto (image when it applies)")
     gate_sigmas: float = setting(4.0, gt=0, doc="Filter: an observed delay within this many innovation sigmas of its path is used")
     fix_runs: int = setting(1, ge=0, doc="Monte-Carlo runs whose every ping is also fixed independently (gradient localiser) for comparison")
+    ray_reuse: bool = setting(True, doc="Ray tracer: each ping's eigenrays start from the last ping's launch angles (Newton), truth and filter (thesis 7.4)")
+    ray_refresh_pings: int = setting(15, ge=1, doc="Ray reuse: a fresh eigenray search every this many pings (and whenever a path is lost)")
 
 
 @dataclass(frozen=True)
@@ -289,6 +299,14 @@ class SelfCalibrationConfig:
     track_step_m: float = setting(3.0, unit="m", gt=0, doc="Range step between consecutive pings of a track (the vehicle runs along range at its depth)")
     track_stride: int = setting(16, ge=1, doc="Every track_stride-th receiver starts a track (tracks cost n_pings fixes each)")
     seed: int = setting(0, ge=0, doc="Random seed of the noise (per receiver and per track)")
+    profile_terms: tuple[Literal["ssp_offset", "ssp_gradient", "ssp_curvature"], ...] = setting(
+        default_factory=lambda: ("ssp_offset", "ssp_gradient"), sweepable=False,
+        doc="Refracting variant (job self_calibration_refracting): sound-speed-profile terms estimated through the ray tracer "
+            "(offset m/s, linear gradient 1/s about the table's mid-depth, zero-mean curvature m/s); water_depth too when in estimate")
+    true_profile_coefficients: tuple[float, ...] = setting(
+        default_factory=lambda: (4.0, 0.05), doc="Refracting variant: true coefficient of each profile term (the delays' ocean is the nominal "
+                                                 "profile plus these)")
+    fit_receivers: int = setting(4, ge=1, doc="Refracting variant: consecutive receivers (pings) that share one joint fit of the ocean")
 
 
 @dataclass(frozen=True)
@@ -331,6 +349,7 @@ class Config:
     receivers: ReceiversConfig = setting(default_factory=ReceiversConfig, doc="Receivers", sweepable=False)
     arrivals: ArrivalsConfig = setting(default_factory=ArrivalsConfig, doc="Eigenray/arrival model")
     rays: RaysConfig = setting(default_factory=RaysConfig, doc="Ray tracer")
+    tl: TLConfig = setting(default_factory=TLConfig, doc="Transmission loss (job tl; the fan is [rays])")
     signal: SignalConfig = setting(default_factory=SignalConfig, doc="Transmitted signal and receiver processing")
     signal_study: SignalStudyConfig = setting(default_factory=SignalStudyConfig, doc="Signal study (job signal_study)")
     localise: LocaliseConfig = setting(default_factory=LocaliseConfig, doc="Localisation (jobs localise_*)")
@@ -364,6 +383,9 @@ class Config:
         data.pop("description", None)
         for limit in ("max_memory_gb", "max_hours"):  # guards, not part of the computation
             data.get("run", {}).pop(limit, None)
+        # read only by the recording commands (analyse, localise --wav), never by a job: leaving it out
+        # keeps the run folders made before the key existed resumable
+        data.get("signal", {}).pop("pfa", None)
         blob = json.dumps(data, sort_keys=True, default=str).encode()
         return hashlib.sha256(blob).hexdigest()[:16]
 

@@ -1,10 +1,12 @@
-"""Job ``tl``: transmission loss (coherent field of geometric hat beams) at every receiver.
+"""Job ``tl``: transmission loss at every receiver.
 
 The fan of ``[rays]`` (``ray_amount`` beams over ``angle_min_deg..angle_max_deg``, step ``ds_m``) is
-traced once per sweep point and summed as Bellhop's 'G' beams on the receivers' distinct depths x
-ranges (:func:`acoustix.tl.pressure_field`); each chunk of receivers then reads its entries. Columns:
-``tl_db``, ``pressure_re``, ``pressure_im`` per receiver; a TL image per point for grids.
-Sweepable like every job (frequency, source depth, sound speed, ...).
+traced once per sweep point and summed as beams on the receivers' distinct depths x ranges
+(:func:`acoustix.tl.pressure_field`); each chunk of receivers then reads its entries. ``[tl]`` chooses
+the field (``coherence``: coherent / incoherent / semicoherent, Bellhop's run types C / I / S) and the
+beams (``beam``: hat = Bellhop 'G', gaussian = 'B'). Columns: ``tl_db``, ``pressure_re``,
+``pressure_im`` per receiver; a TL image per point for grids. Sweepable like every job (frequency,
+source depth, sound speed, ``tl.coherence``, ...).
 """
 
 from __future__ import annotations
@@ -13,7 +15,7 @@ from pathlib import Path
 
 import numpy as np
 
-from acoustix.experiments.jobs import Job, PointResult, figure_points, per_config_cache, point_label, register
+from acoustix.experiments.jobs import Job, PointResult, figure_points, per_config_cache, point_report, receiver_items, register
 
 
 @per_config_cache(max_entries=4)
@@ -23,7 +25,7 @@ def _grid_field(cfg):
 
     from acoustix.experiments import build
     from acoustix.rays.trace import steps_for
-    from acoustix.tl import FieldSettings, pressure_field
+    from acoustix.tl import FieldSettings, pressure_field, trial_steps_for
 
     ranges, depths = cfg.receivers.positions()
     r = ranges - cfg.source.range_m
@@ -33,14 +35,16 @@ def _grid_field(cfg):
     env = build.environment(cfg)
     fan = build.launch_angles_rad(cfg)
     ds = cfg.rays.ds_m
-    n_steps = cfg.rays.max_steps or min(steps_for(env, cfg.source.depth_m, float(max(ur.max(), 1.0)), ds, float(np.max(np.abs(fan)))), 16000)
-    f = pressure_field(env, cfg.source.depth_m, jnp.asarray(fan), jnp.asarray(uz), jnp.asarray(ur), ds, n_steps=n_steps,
-                       settings=FieldSettings(min_boundary_amplitude=cfg.rays.min_boundary_amplitude))
+    r_max, max_angle = float(max(ur.max(), 1.0)), float(np.max(np.abs(fan)))
+    if cfg.rays.max_steps:
+        n_steps, trial = cfg.rays.max_steps, None
+    else:
+        n_steps = min(steps_for(env, cfg.source.depth_m, r_max, ds, max_angle), 16000)
+        trial = trial_steps_for(env, cfg.source.depth_m, r_max, ds, max_angle, n_steps)
+    f = pressure_field(env, cfg.source.depth_m, jnp.asarray(fan), jnp.asarray(uz), jnp.asarray(ur), ds, n_steps=n_steps, trial_steps=trial,
+                       settings=FieldSettings(beam=cfg.tl.beam, coherence=cfg.tl.coherence,
+                                              min_boundary_amplitude=cfg.rays.min_boundary_amplitude))
     return np.asarray(f.pressure), uz, ur
-
-
-def _n_items(cfg) -> int:
-    return cfg.receivers.count()
 
 
 def _compute(cfg, idx: np.ndarray) -> dict[str, np.ndarray]:
@@ -54,9 +58,11 @@ def _compute(cfg, idx: np.ndarray) -> dict[str, np.ndarray]:
     return {"tl_db": tl, "pressure_re": v.real, "pressure_im": v.imag}
 
 
-def _table(cfg, arrays: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
+def _table(cfg, arrays: dict[str, np.ndarray], items: np.ndarray | None = None) -> dict[str, np.ndarray]:
+    """One row per receiver of ``items`` (default all; ``arrays`` hold those)."""
     ranges, depths = cfg.receivers.positions()
-    return {"receiver": np.arange(len(ranges)), "range_m": ranges, "depth_m": depths, **{k: arrays[k] for k in ("tl_db", "pressure_re", "pressure_im")}}
+    items = np.arange(len(ranges)) if items is None else np.asarray(items)
+    return {"receiver": items, "range_m": ranges[items], "depth_m": depths[items], **{k: arrays[k] for k in ("tl_db", "pressure_re", "pressure_im")}}
 
 
 def _summarise(cfg, points: list[PointResult]) -> dict:
@@ -67,7 +73,7 @@ def _summarise(cfg, points: list[PointResult]) -> dict:
         out.append({"parameters": p.values, "n_receivers": int(tl.size),
                     "tl_db": {"min": float(fin.min()) if fin.size else None, "median": float(np.median(fin)) if fin.size else None,
                               "max": float(fin.max()) if fin.size else None}})
-    return {"beam": "hat", "coherence": "coherent", "points": out}
+    return {"beam": cfg.tl.beam, "coherence": cfg.tl.coherence, "points": out}
 
 
 def _figures(cfg, points: list[PointResult], run_dir: Path) -> list[str]:
@@ -84,20 +90,17 @@ def _figures(cfg, points: list[PointResult], run_dir: Path) -> list[str]:
         nz, nr = len(c.receivers.depths_m), len(c.receivers.ranges_m)
         field = SimpleNamespace(tl_db=p.arrays["tl_db"].reshape(nz, nr), depths_m=c.receivers.depths_m.to_numpy(),
                                 ranges_m=c.receivers.ranges_m.to_numpy())
-        plot_tl(field, env=build.environment(c), path=path, title=f"TL: {title}")
+        plot_tl(field, env=build.environment(c), path=path, title=f"TL ({c.tl.coherence}, {c.tl.beam} beams): {title}")
         written.append(str(path))
     return written
 
 
-def _report(summary: dict) -> str:
-    lines = []
-    for p in summary["points"]:
-        params = point_label(p["parameters"])
-        t = p["tl_db"]
-        span = f"TL {t['min']:.1f}..{t['max']:.1f} dB (median {t['median']:.1f})" if t["min"] is not None else "no field"
-        lines.append(f"  {params}: {p['n_receivers']} receivers, {span}")
-    return "\n".join(lines)
+def _report_point(p: dict, params: str) -> str:
+    t = p["tl_db"]
+    span = f"TL {t['min']:.1f}..{t['max']:.1f} dB (median {t['median']:.1f})" if t["min"] is not None else "no field"
+    return f"  {params}: {p['n_receivers']} receivers, {span}"
 
 
-JOB = register(Job("tl", "transmission loss (coherent geometric-hat beam sum) at every receiver",
-                   _n_items, _compute, _table, _summarise, _figures, _report))
+JOB = register(Job("tl", "transmission loss (coherent / incoherent / semi-coherent sum of hat or Gaussian beams, [tl]) at every receiver",
+                   receiver_items(), _compute, _table, _summarise, _figures, lambda s: point_report(s, _report_point),
+                   table_by_items=True))
