@@ -64,11 +64,11 @@ def compute(case: dict):
     from acoustix.experiments.buckets import bucketed_arrivals_kwargs
     from acoustix.rays.arrivals import grid_arrivals
 
-    from acoustix.experiments.guards import check_memory, fan_bytes
+    from acoustix.experiments.guards import arrivals_fan_bytes, check_memory
 
     tr = case["tracer"]
     n_rays, n_rec = len(tr.launch_angles_rad), len(case["ranges_m"]) * len(case["depths_m"])
-    check_memory(fan_bytes(n_rays, tr.n_steps) + 2.0 * n_rays * len(case["ranges_m"]) * 8 * 8 + n_rec * tr.n_max * 10 * 8 * 4,
+    check_memory(arrivals_fan_bytes(n_rays, tr.n_steps) + 2.0 * n_rays * len(case["ranges_m"]) * 8 * 8 + n_rec * tr.n_max * 10 * 8 * 4,
                  f"tracing {n_rays:,} rays x {tr.n_steps:,} steps to {n_rec:,} receivers", limit_gb=case.get("max_memory_gb"))
     kw = bucketed_arrivals_kwargs(case["tracer"].arrivals_kwargs(), case["ranges_m"])
     return grid_arrivals(case["env"], case["source_depth_m"], case["ranges_m"], case["depths_m"], **kw)

@@ -17,7 +17,7 @@ from dataclasses import dataclass
 
 from acoustix.errors import AcoustixError
 
-__all__ = ["RunEstimate", "estimate_run", "check_run", "check_memory", "check_disk", "fan_bytes", "DEFAULT_MAX_MEMORY_GB", "WARN_S"]
+__all__ = ["RunEstimate", "estimate_run", "check_run", "check_memory", "check_disk", "fan_bytes", "arrivals_fan_bytes", "DEFAULT_MAX_MEMORY_GB", "WARN_S"]
 
 DEFAULT_MAX_MEMORY_GB = 8.0
 WARN_S = 600.0
@@ -71,6 +71,15 @@ def fan_bytes(n_rays: int, n_steps: int, fields: int = 8) -> float:
     """Memory of a traced fan: ``fields`` float64 arrays [n_rays, n_steps], twice (the trace's
     working copy and the table kept)."""
     return 2.0 * float(n_rays) * float(n_steps) * fields * _F8
+
+
+def arrivals_fan_bytes(n_rays: int, n_steps: int) -> float:
+    """Memory of ``rays.arrivals.receiver_arrivals``' fan: :func:`fan_bytes`, but its knot buffers are
+    traced in ray chunks that fit the tracer's memory budget, so never more than that budget (and the
+    chunk's working copy)."""
+    from acoustix.rays.arrivals import MEMORY_BUDGET_BYTES
+
+    return min(fan_bytes(n_rays, n_steps), 2.0 * MEMORY_BUDGET_BYTES)
 
 
 def check_memory(need_bytes: float, what: str, *, limit_gb: float | None = None, how_to_raise: str = "--max-memory GB") -> None:
@@ -127,7 +136,7 @@ def _arrivals_point(cfg, n: int, chunk: int) -> tuple[float, float, float, str]:
     depths = [cfg.environment.water_depth_m, *cfg.environment.bathymetry.depths_m]
     n_steps = rc.max_steps or steps_needed(max(r_max, 1.0), rc.ds_m, angle, min(depths))
     n_cols = len(set(rng.tolist())) if rng is not None and n <= 1_000_000 else n
-    fan = fan_bytes(rc.ray_amount, n_steps) + 2.0 * rc.ray_amount * n_cols * 8 * _F8
+    fan = arrivals_fan_bytes(rc.ray_amount, n_steps) + 2.0 * rc.ray_amount * n_cols * 8 * _F8
     n_chunks = -(-n // chunk)
     secs = n_chunks * rc.ray_amount * n_steps / _RAY_STEPS_PER_S + n * _CSV_ROW_S
     return fan + chunk * rc.max_arrivals * 10 * _F8 * 4.0, n * rc.max_arrivals * _SLOT_BYTES, secs, \

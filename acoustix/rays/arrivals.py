@@ -21,6 +21,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from acoustix.cache import persistent_jit
 from acoustix.environment import bathymetry as _bathy
 from acoustix.environment import ssp as _ssp
 from acoustix.environment.environment import Environment
@@ -65,6 +66,9 @@ def _pair_states(env, s: RayState, pair, col):
 
 _seeded_fan = jax.jit(seeded_fan)
 
+# the default most receiver_arrivals lets the fan's per-step knot buffers take (bytes, all devices)
+MEMORY_BUDGET_BYTES = 1 << 30
+
 
 def _chunk_for_memory(n_rays: int, ray_chunk, n_steps: int, itemsize: int, devices, memory_budget_bytes: int) -> int:
     """The ray chunk whose knot buffers (every step's state of each ray, ``(n_steps + 1) x 16`` values a
@@ -82,7 +86,7 @@ def _chunk_for_memory(n_rays: int, ray_chunk, n_steps: int, itemsize: int, devic
     return want if want <= fit else 1 << (fit.bit_length() - 1)
 
 
-@partial(jax.jit, static_argnames=("n_steps", "order", "min_boundary_amplitude", "ray_chunk", "devices"))
+@partial(persistent_jit, static_argnames=("n_steps", "order", "min_boundary_amplitude", "ray_chunk", "devices"))
 def _fan_columns(env, source_depth_m, launch, ds_m, column_ranges, column_depths, *, n_steps, order, min_boundary_amplitude,
                  ray_chunk, devices):
     """Trace the fan, sample it at every column range, and find which receivers each bracket covers.
@@ -111,7 +115,7 @@ def _fan_columns(env, source_depth_m, launch, ds_m, column_ranges, column_depths
     return s, a, start, total, unfinished
 
 
-@partial(jax.jit, static_argnames=("n_entries",))
+@partial(persistent_jit, static_argnames=("n_entries",))
 def _column_entries(env, source_depth_m, launch, s, column_depths, a, start, total, *, n_entries):
     """The covered (pair, receiver) entries of each column, listed pair by pair (``n_entries`` per
     column, padding marked invalid), each solved for its eigenray on the cubic Hermite interpolant in
@@ -258,7 +262,7 @@ def column_layout(receiver_range_m, receiver_depth_m, sample_ranges_m=None):
 def receiver_arrivals(env: Environment, source_depth_m, receiver_range_m, receiver_depth_m, *, launch_angles_rad,
                       ds_m: float, n_steps: int, n_max: int = 32, order: int = 4, min_boundary_amplitude: float = 0.0,
                       sample_ranges_m=None, ray_chunk: int | None = 256, devices: int | None = None,
-                      seed_grazing: bool = True, refine: bool = True, memory_budget_bytes: int = 1 << 30) -> tuple[Eigenrays, jnp.ndarray]:
+                      seed_grazing: bool = True, refine: bool = True, memory_budget_bytes: int = MEMORY_BUDGET_BYTES) -> tuple[Eigenrays, jnp.ndarray]:
     """Eigenrays of a list of receivers from one fan (source at range 0).
 
     Args:

@@ -502,10 +502,15 @@ def trace_fan(env: Environment, source_depth_m, launch_angles_rad, ds_m, n_steps
 
         def run_chunk(args):
             st0, tg = args
-            knots = jax.tree_util.tree_map(lambda a: jnp.zeros((rows,) + a.shape, a.dtype).at[0].set(a), st0)
-            knots = dataclasses.replace(knots, range_m=jnp.full((rows,) + st0.range_m.shape, jnp.inf, dt).at[0].set(st0.range_m))
-            zend = jnp.zeros((rows,) + st0.zeta.shape, dt).at[0].set(st0.zeta)
-            pend = jnp.zeros((rows,) + st0.p.shape, dt).at[0].set(st0.p)
+            # row 0 holds the start, the rest zeros (ranges +inf); built with where over an iota, not
+            # full(...).at[0].set(...), which XLA folds into a [rows, rays] constant baked into the
+            # executable (24 MB for the thesis fan: slow to store and to load)
+            first = jnp.arange(rows) == 0
+            put = lambda a, fill: jnp.where(first.reshape((rows,) + (1,) * a.ndim), a[None], jnp.asarray(fill, a.dtype))  # noqa: E731
+            knots = jax.tree_util.tree_map(lambda a: put(a, 0), st0)
+            knots = dataclasses.replace(knots, range_m=put(st0.range_m, jnp.inf))
+            zend = put(st0.zeta, 0)
+            pend = put(st0.p, 0)
 
             def cond(c):
                 return (c[0] < n_steps) & moving(c[1], tg)
