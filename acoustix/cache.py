@@ -313,7 +313,8 @@ class _PersistentJit:
 
     def _program(self, args, kwargs):
         """(call over the argument leaves, output tree, the leaves) from this process, the folder or a
-        compile; None where plain jit is used (cache off, traced arguments, not storable)."""
+        compile; None where plain jit is used (cache off, traced arguments, arguments on several devices,
+        not storable)."""
         folder = programs_dir()
         if folder is None:
             return None
@@ -322,6 +323,8 @@ class _PersistentJit:
         leaves, tree, static = self._dynamic(args, kwargs)
         if any(isinstance(x, jax.core.Tracer) for x in leaves):
             return None
+        if any(len(getattr(getattr(x, "sharding", None), "device_set", ())) > 1 for x in leaves):
+            return None  # an argument spread over devices: a stored program is compiled for one (plain jit)
         key = self._key(tree, leaves, static)
         if key is None or key in self._plain:
             return None

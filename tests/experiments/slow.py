@@ -14,3 +14,12 @@ def slow_chunks_env(seconds: float | str) -> dict[str, str]:
     Dask workers) sleep ``seconds`` after computing."""
     path = os.pathsep.join(p for p in (str(HOOK_DIR), os.environ.get("PYTHONPATH", "")) if p)
     return {"PYTHONPATH": path, SLEEP_ENV: str(seconds)}
+
+
+def default_sigint() -> None:
+    """``preexec_fn`` for a child the test will Ctrl-C: SIGINT back to its default disposition. A
+    test run started in the background by a non-interactive shell inherits SIGINT *ignored*, and
+    Python then installs no KeyboardInterrupt handler, so the child would never see the Ctrl-C."""
+    import signal
+
+    signal.signal(signal.SIGINT, signal.SIG_DFL)

@@ -24,7 +24,7 @@ from acoustix.errors import AcoustixError  # noqa: E402
 from acoustix.experiments.config import load_config  # noqa: E402
 from acoustix.experiments.executors import DaskExecutor, _bind  # noqa: E402
 from acoustix.experiments.runner import run_experiment  # noqa: E402
-from tests.experiments.slow import slow_chunks_env  # noqa: E402
+from tests.experiments.slow import default_sigint, slow_chunks_env  # noqa: E402
 
 TOML = """
 name = "dask-test"
@@ -173,7 +173,7 @@ def test_client_killed_then_rerun_resumes_identically(tmp_path, config_path, ref
     env = dict(os.environ, JAX_PLATFORMS="cpu", **slow_chunks_env(TASK_SLEEP_S))
     # its own session, so Ctrl-C can be sent as a terminal does: SIGINT to the whole process group
     proc = subprocess.Popen(args, cwd=tmp_path, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
-                            start_new_session=True)
+                            start_new_session=True, preexec_fn=default_sigint)
     try:
         deadline = time.monotonic() + 120
         while len(list((out / "chunks").glob("*.npz"))) < 3:

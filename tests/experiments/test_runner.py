@@ -15,7 +15,7 @@ from acoustix.errors import AcoustixError
 from acoustix.experiments.config import load_config
 from acoustix.experiments.runner import run_experiment
 from acoustix.rays.image import image_arrivals
-from tests.experiments.slow import slow_chunks_env
+from tests.experiments.slow import default_sigint, slow_chunks_env
 
 SWEEP_TOML = """
 name = "sweep-test"
@@ -85,7 +85,7 @@ def _start(config: Path, out: Path, cwd: Path, sleep_s: str) -> subprocess.Popen
     args = [sys.executable, "-m", "acoustix.cli.main", "run", str(config), "--no-progress"]
     if out is not None:
         args += ["--out", str(out)]
-    return subprocess.Popen(args, cwd=cwd, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    return subprocess.Popen(args, cwd=cwd, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, preexec_fn=default_sigint)
 
 
 def _wait_for_chunks(chunks: Path, at_least: int, proc: subprocess.Popen, timeout: float = 120.0) -> None:
