@@ -4,7 +4,8 @@
 template (100 chips of 100 us), on the same data (same seed) in each case. Cases: acoustix float64 and
 float32, scipy ``fftconvolve`` float64 and float32, and the acoustix envelope (float64, float32);
 each runs in its own process (protocol: acoustix.experiments.bench), cold = with compile, warm =
-median of 5. Accuracy: the first 64 signals against scipy ``fftconvolve`` in float64 (correlation)
+median of 5. The ``_2dev`` cases split the batch over two host devices, i.e. both cores of a 2-core
+machine (``correlate(..., devices=2)``; scipy's ``fftconvolve`` has no such option). Accuracy: the first 64 signals against scipy ``fftconvolve`` in float64 (correlation)
 and ``scipy.signal.hilbert`` of the zero-padded correlation (envelope); ``max_rel_diff`` is relative
 to the largest reference value. Targets (issue 18): >= 2x scipy in both precisions, max_abs_diff
 <= 1e-12 (float64), max_rel_diff <= 1e-5 (float32), peak memory <= 1 GB.
@@ -49,7 +50,7 @@ def _data(dtype):
     return received, template
 
 
-def _jax_setup(dtype, what="correlate"):
+def _jax_setup(dtype, what="correlate", devices=1):
     def setup():
         from functools import partial
 
@@ -72,7 +73,11 @@ def _jax_setup(dtype, what="correlate"):
             y = put(y, jnp.asarray(block), i)
             if i < 64:
                 head.append(block[:64 - i])
-        fn = getattr(correlation, what)
+        fn = partial(getattr(correlation, what), devices=devices)
+        if devices > 1:  # the batch laid out over the devices, as a receiver writing each core's share would
+            from jax.sharding import Mesh, NamedSharding, PartitionSpec
+
+            y = jax.device_put(y, NamedSharding(Mesh(np.array(jax.devices()[:devices]), ("batch",)), PartitionSpec("batch")))
         return {"fn": fn, "y": y.block_until_ready(), "x": jnp.asarray(x), "y_np": np.concatenate(head)[:64], "x_np": x}
 
     return setup
@@ -139,6 +144,13 @@ CASES = [
                _jax_setup(np.float32), _jax_run, accuracy=_jax_accuracy, params={**_P, "precision": "float32"}),
     bench.Case("correlation_scipy_float32", "scipy.signal.fftconvolve, float32",
                _scipy_setup(np.float32), _scipy_run, params={**_P, "precision": "float32"}),
+    # both cores: the batch split over two host devices (JAX started with two CPU devices)
+    bench.Case("correlation_jax_float64_2dev", "acoustix batched FFT correlation, float64, batch split over 2 host devices (both cores)",
+               _jax_setup(np.float64, devices=2), _jax_run, accuracy=_jax_accuracy, params={**_P, "precision": "float64", "devices": 2},
+               host_devices=True),
+    bench.Case("correlation_jax_float32_2dev", "acoustix batched FFT correlation, float32, batch split over 2 host devices (both cores)",
+               _jax_setup(np.float32, devices=2), _jax_run, accuracy=_jax_accuracy, params={**_P, "precision": "float32", "devices": 2},
+               host_devices=True),
     bench.Case("envelope_jax_float64", "acoustix analytic-signal envelope of the correlation, float64",
                _jax_setup(np.float64, "envelope"), _jax_run, accuracy=_envelope_accuracy,
                params={**_P, "precision": "float64"}),
@@ -154,7 +166,7 @@ def finish(records: list[dict], out_dir) -> list[str]:
     warm = {r["case"]: r.get("warm_s_median") for r in records}
     for r in records:
         if r["case"].startswith("correlation_jax_"):
-            ref = warm.get(r["case"].replace("_jax_", "_scipy_"))
+            ref = warm.get(r["case"].replace("_jax_", "_scipy_").removesuffix("_2dev"))
             if ref and r.get("warm_s_median"):
                 r["speedup_vs_scipy"] = ref / r["warm_s_median"]
                 print(f"[bench_correlation] {r['case']}: {r['speedup_vs_scipy']:.2f}x scipy fftconvolve "

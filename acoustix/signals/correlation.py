@@ -241,9 +241,31 @@ def _analytic_pair_body(z, Xw, n_keep, *, n_fft):
     return r[:, :n_keep]
 
 
-@partial(jax.jit, static_argnames=("lags", "block_bytes"))
+def _over_devices(fn, received: jnp.ndarray, devices: int) -> jnp.ndarray:
+    """``fn(received)`` with the batch rows split evenly over ``devices`` local JAX devices (each
+    device correlates its share: on a CPU started with several host devices, one core each; see
+    :mod:`acoustix.parallel`). One device, or a single signal: ``fn(received)`` itself. Shares are an
+    even number of rows (signals are transformed in pairs), the last padded with zero rows."""
+    from acoustix.parallel import devices_for, map_over_devices
+
+    n_y = received.shape[-1]
+    lead = received.shape[:-1]
+    flat = received.reshape((-1, n_y))
+    b = flat.shape[0]
+    n_dev = devices_for(b, devices) if devices > 1 and received.ndim > 1 else 1
+    if n_dev == 1:
+        return fn(received)
+    per = -(-b // n_dev)
+    per += per % 2
+    shares = jnp.pad(flat, ((0, per * n_dev - b), (0, 0))).reshape(n_dev, per, n_y)
+    out = map_over_devices(fn, shares, n_dev)
+    out = out.reshape((n_dev * per,) + out.shape[2:])[:b]
+    return out.reshape(lead + out.shape[1:])
+
+
+@partial(jax.jit, static_argnames=("lags", "block_bytes", "devices"))
 def correlate(received: jnp.ndarray, template: jnp.ndarray, lags: str = "causal",
-              block_bytes: int = DEFAULT_BLOCK_BYTES) -> jnp.ndarray:
+              block_bytes: int = DEFAULT_BLOCK_BYTES, devices: int = 1) -> jnp.ndarray:
     """Normalised cross-correlation (real), see the module docstring.
 
     Args:
@@ -251,27 +273,31 @@ def correlate(received: jnp.ndarray, template: jnp.ndarray, lags: str = "causal"
         template: x [n_x] real.
         lags: "causal", "full" or "valid" (static).
         block_bytes: FFT working memory per block (static; a tuning knob, the result does not depend on it).
+        devices: split the batch over this many local JAX devices (static; default 1). On a CPU, JAX
+            must be started with several host devices (:func:`acoustix.parallel.request_host_devices`);
+            results equal the one-device ones to rounding (signals are paired differently).
 
     Returns: r [..., n_lags(n_y, n_x, lags)].
     """
-    return _run(received, template, lags, block_bytes, analytic=False)
+    return _over_devices(lambda y: _run(y, template, lags, block_bytes, analytic=False), received, devices)
 
 
-@partial(jax.jit, static_argnames=("lags", "block_bytes"))
+@partial(jax.jit, static_argnames=("lags", "block_bytes", "devices"))
 def analytic_correlate(received: jnp.ndarray, template: jnp.ndarray, lags: str = "causal",
-                       block_bytes: int = DEFAULT_BLOCK_BYTES) -> jnp.ndarray:
-    """Complex analytic correlation ``r + j H{r}``: ``.real`` is :func:`correlate`, ``abs`` the envelope.
+                       block_bytes: int = DEFAULT_BLOCK_BYTES, devices: int = 1) -> jnp.ndarray:
+    """Complex analytic correlation ``r + j H{r}``: ``.real`` is :func:`correlate`, ``abs`` the envelope
+    (arguments as :func:`correlate`).
 
     Returns: r_a [..., n_lags] complex (complex64 for float32 input).
     """
-    return _run(received, template, lags, block_bytes, analytic=True)
+    return _over_devices(lambda y: _run(y, template, lags, block_bytes, analytic=True), received, devices)
 
 
-@partial(jax.jit, static_argnames=("lags", "block_bytes"))
+@partial(jax.jit, static_argnames=("lags", "block_bytes", "devices"))
 def envelope(received: jnp.ndarray, template: jnp.ndarray, lags: str = "causal",
-             block_bytes: int = DEFAULT_BLOCK_BYTES) -> jnp.ndarray:
-    """Envelope of the matched-filter output, ``|analytic_correlate|``.
+             block_bytes: int = DEFAULT_BLOCK_BYTES, devices: int = 1) -> jnp.ndarray:
+    """Envelope of the matched-filter output, ``|analytic_correlate|`` (arguments as :func:`correlate`).
 
     Returns: env [..., n_lags] real, >= 0.
     """
-    return _run(received, template, lags, block_bytes, analytic=True, magnitude=True)
+    return _over_devices(lambda y: _run(y, template, lags, block_bytes, analytic=True, magnitude=True), received, devices)

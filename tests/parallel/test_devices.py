@@ -1,4 +1,4 @@
-"""Ray chunks split over two host devices give the single-device results (run in a subprocess, since
+"""Ray chunks and matched-filter batches split over two host devices give the single-device results (run in a subprocess, since
 the device count is fixed when JAX starts)."""
 
 import json
@@ -40,6 +40,14 @@ SCRIPT = textwrap.dedent(
                                                            "n_bottom", "valid")}
         out[dev]["n_found"] = np.asarray(n)
     same = {k: bool(np.array_equal(out[1][k], out[2][k])) for k in out[1]}
+    # the matched filter split over the devices (an odd batch: shares padded) against one device
+    from acoustix.signals import correlation
+    rng = np.random.default_rng(1)
+    y, x = jnp.asarray(rng.standard_normal((7, 300))), jnp.asarray(rng.standard_normal(50))
+    for name in ("correlate", "envelope"):
+        fn = getattr(correlation, name)
+        one, two = np.asarray(fn(y, x)), np.asarray(fn(y, x, devices=2))
+        same[name] = bool(one.shape == two.shape and np.max(np.abs(one - two)) <= 1e-12 * np.max(np.abs(one)))
     print(json.dumps({"same": same, "n_valid": int(out[1]["valid"].sum())}))
     """
 )
