@@ -264,13 +264,13 @@ def _track_bound(truth, st, tr, tz):
 # tables, summary, figures
 
 
-def _table(cfg, arrays: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
-    names = list(cfg.self_calibration.estimate)
-    n = len(arrays["true_range_m"])
-    out = {"receiver": np.arange(n)}
+def receiver_table(arrays: dict[str, np.ndarray], names: list[str], skip_prefix: str) -> dict[str, np.ndarray]:
+    """One row per receiver: its 1-D arrays, and one ``<array>_<name>`` column per estimated
+    environment parameter of the [n, len(names)] ones; arrays named ``skip_prefix...`` are left out."""
+    out = {"receiver": np.arange(len(arrays["true_range_m"]))}
     for k, v in arrays.items():
-        if k.startswith("track_"):
-            continue  # per-track curves live in summary.json
+        if k.startswith(skip_prefix):
+            continue
         if v.ndim == 1:
             out[k] = v
         elif v.ndim == 2 and v.shape[1] == len(names):
@@ -279,13 +279,18 @@ def _table(cfg, arrays: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
     return out
 
 
+def _table(cfg, arrays: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
+    return receiver_table(arrays, list(cfg.self_calibration.estimate), "track_")  # per-track curves live in summary.json
+
+
 def _errors(a: dict, name: str):
     e_r = a["true_range_m"] - a[f"{name}_range_m"]
     e_z = a["true_depth_m"] - a[f"{name}_depth_m"]
     return e_r, e_z, np.hypot(e_r, e_z)
 
 
-def _stats(v):
+def finite_stats(v):
+    """mean, median, p99 and max of the finite entries of ``v`` (None when there are none)."""
     v = np.asarray(v, float)
     v = v[np.isfinite(v)]
     if not len(v):
@@ -304,15 +309,15 @@ def point_summary(cfg, a: dict) -> dict:
     e_r, e_z, e = _errors(a, "nominal")
     ok = a["nominal_converged"].astype(bool)
     out["nominal"] = {"converged_pct": 100.0 * ok.mean(), "mean_e_r_m": float(np.nanmean(e_r)), "mean_e_z_m": float(np.nanmean(e_z)),
-                      "error_m": _stats(e), "assumed_sigma_s": sc.nominal_sigma_s,
+                      "error_m": finite_stats(e), "assumed_sigma_s": sc.nominal_sigma_s,
                       "mean_time_per_fix_s": float(np.median(a["nominal_time_s"]))}
     e_r, e_z, e = _errors(a, "joint")
     ok = a["joint_converged"].astype(bool)
     crlb = a["crlb_joint_m"]
     j = {"converged_pct": 100.0 * ok.mean(), "ambiguous_pct": 100.0 * a["joint_ambiguous"].mean(),
          "identifiable_pct": 100.0 * a["joint_identifiable"].mean(),
-         "mean_e_r_m": float(np.nanmean(e_r)), "mean_e_z_m": float(np.nanmean(e_z)), "error_m": _stats(e),
-         "crlb_joint_m": _stats(crlb), "crlb_known_environment_m": _stats(a["crlb_known_m"]),
+         "mean_e_r_m": float(np.nanmean(e_r)), "mean_e_z_m": float(np.nanmean(e_z)), "error_m": finite_stats(e),
+         "crlb_joint_m": finite_stats(crlb), "crlb_known_environment_m": finite_stats(a["crlb_known_m"]),
          "mean_error_over_mean_crlb": float(np.nanmean(e) / np.mean(crlb)),
          "rmse_over_rms_crlb": float(np.sqrt(np.nanmean(e**2)) / np.sqrt(np.mean(crlb**2))),
          "receivers_error_within_2_crlb_pct": 100.0 * float(np.mean(np.where(ok, e <= 2.0 * crlb * 1.0, False))),
@@ -322,7 +327,7 @@ def point_summary(cfg, a: dict) -> dict:
         z = (est - tv[n]) / a["joint_std_environment"][:, k]
         j["environment"][n] = {"truth": tv[n], "mean": float(np.nanmean(est)), "bias": float(np.nanmean(est) - tv[n]),
                                "rmse": float(np.sqrt(np.nanmean((est - tv[n]) ** 2))), "mean_std": float(np.nanmean(a["joint_std_environment"][:, k])),
-                               "crlb_std": _stats(a["crlb_environment"][:, k]),
+                               "crlb_std": finite_stats(a["crlb_environment"][:, k]),
                                "within_3_sigma_pct": 100.0 * float(np.mean(np.where(ok, np.abs(z) <= 3.0, False)))}
     out["joint"] = j
     # tracks
@@ -352,9 +357,6 @@ def point_summary(cfg, a: dict) -> dict:
     out["tracks"] = rows
     return out
 
-
-_summarise = summarise_points(point_summary, "position e = true - estimated; environment error = estimate - truth; "
-    "crlb_* are Cramer-Rao std bounds at the true position in the true ocean")
 
 
 def _figures(cfg, points: list[PointResult], run_dir: Path) -> list[str]:
@@ -401,5 +403,8 @@ def _report(summary: dict) -> str:
     return "\n".join(lines)
 
 
+_ERROR_CONVENTION = ("position e = true - estimated; environment error = estimate - truth; "
+    "crlb_* are Cramer-Rao std bounds at the true position in the true ocean")
+
 JOB = register(Job("self_calibration", "self-calibrating localisation: nominal-model fixes vs joint position + ocean estimation from one ping and from tracks",
-                   receiver_items(_check), _compute, _table, _summarise, _figures, _report))
+                   receiver_items(_check), _compute, _table, summarise_points(point_summary, _ERROR_CONVENTION), _figures, _report))

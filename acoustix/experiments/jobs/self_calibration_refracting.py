@@ -41,6 +41,7 @@ import numpy as np
 from acoustix.errors import ConfigError
 from acoustix.experiments import build
 from acoustix.experiments.jobs import Job, PointResult, point_suffixes, register, summarise_points
+from acoustix.experiments.jobs.self_calibration import finite_stats, receiver_table
 
 _TIMES: dict[str, float] = {}
 
@@ -218,25 +219,7 @@ def _truth_values(cfg) -> dict:
 
 
 def _table(cfg, arrays: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
-    names = _names(cfg)
-    out = {"receiver": np.arange(len(arrays["true_range_m"]))}
-    for k, v in arrays.items():
-        if k.startswith("time_"):
-            continue
-        if v.ndim == 1:
-            out[k] = v
-        elif v.ndim == 2 and v.shape[1] == len(names):
-            for j, name in enumerate(names):
-                out[f"{k}_{name}"] = v[:, j]
-    return out
-
-
-def _stats(v):
-    v = np.asarray(v, float)
-    v = v[np.isfinite(v)]
-    if not len(v):
-        return None
-    return {"mean": float(v.mean()), "median": float(np.median(v)), "p99": float(np.percentile(v, 99)), "max": float(v.max())}
+    return receiver_table(arrays, _names(cfg), "time_")
 
 
 def point_summary(cfg, a: dict) -> dict:
@@ -249,15 +232,15 @@ def point_summary(cfg, a: dict) -> dict:
            "timings_s": {k[5:]: float(np.max(a[k])) for k in a if k.startswith("time_")},
            "timings_note": "*_first_s: the first call of the process, compilation included; *_last_s: the last chunk's call"}
     e_nom = np.hypot(a["true_range_m"] - a["nominal_range_m"], a["true_depth_m"] - a["nominal_depth_m"])
-    out["nominal"] = {"converged_pct": 100.0 * float(np.mean(a["nominal_converged"])), "error_m": _stats(e_nom),
+    out["nominal"] = {"converged_pct": 100.0 * float(np.mean(a["nominal_converged"])), "error_m": finite_stats(e_nom),
                       "mean_e_r_m": float(np.nanmean(a["true_range_m"] - a["nominal_range_m"])),
                       "mean_e_z_m": float(np.nanmean(a["true_depth_m"] - a["nominal_depth_m"]))}
     ok = a["joint_converged"].astype(bool)
     e = np.hypot(a["true_range_m"] - a["joint_range_m"], a["true_depth_m"] - a["joint_depth_m"])
     crlb = a["crlb_joint_m"]
     j = {"converged_pct": 100.0 * float(ok.mean()), "identifiable_groups_pct": 100.0 * float(np.mean(a["joint_identifiable"][first])),
-         "condition_number": _stats(a["joint_condition_number"][first]), "error_m": _stats(e), "crlb_joint_m": _stats(crlb),
-         "crlb_known_environment_m": _stats(a["crlb_known_m"]),
+         "condition_number": finite_stats(a["joint_condition_number"][first]), "error_m": finite_stats(e), "crlb_joint_m": finite_stats(crlb),
+         "crlb_known_environment_m": finite_stats(a["crlb_known_m"]),
          "mean_error_over_mean_crlb": float(np.nanmean(e) / np.mean(crlb)),
          "rmse_over_rms_crlb": float(np.sqrt(np.nanmean(e**2)) / np.sqrt(np.mean(crlb**2))), "environment": {}}
     # a group's ocean counts where its fit is identifiable (a ping that did not converge leaves the
@@ -270,15 +253,12 @@ def point_summary(cfg, a: dict) -> dict:
         zsc = (est - tv[n]) / std
         j["environment"][n] = {"truth": tv[n], "mean": float(np.nanmean(est)), "bias": float(np.nanmean(est) - tv[n]),
                                "rmse": float(np.sqrt(np.nanmean((est - tv[n]) ** 2))), "mean_std": float(np.nanmean(std)),
-                               "crlb_std": _stats(a["crlb_environment"][first, k]),
+                               "crlb_std": finite_stats(a["crlb_environment"][first, k]),
                                "within_3_sigma_pct": 100.0 * float(np.mean(np.where(okg, np.abs(zsc) <= 3.0, False))),
                                "z_scores": [float(v) for v in zsc]}
     out["joint"] = j
     return out
 
-
-_summarise = summarise_points(point_summary, "position e = true - estimated; environment error = estimate - truth; crlb_* are Cramer-Rao std "
-    "bounds at the true positions in the true ocean, per group of fit_receivers receivers")
 
 
 def _figures(cfg, points: list[PointResult], run_dir: Path) -> list[str]:
@@ -318,6 +298,9 @@ def _report(summary: dict) -> str:
     return "\n".join(lines)
 
 
+_ERROR_CONVENTION = ("position e = true - estimated; environment error = estimate - truth; crlb_* are Cramer-Rao std "
+    "bounds at the true positions in the true ocean, per group of fit_receivers receivers")
+
 JOB = register(
     Job(
         name="self_calibration_refracting",
@@ -325,7 +308,7 @@ JOB = register(
         n_items=_n_items,
         compute=_compute,
         table=_table,
-        summarise=_summarise,
+        summarise=summarise_points(point_summary, _ERROR_CONVENTION),
         figures=_figures,
         report=_report,
     )
