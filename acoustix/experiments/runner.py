@@ -6,6 +6,7 @@ Layout of a run folder::
     <run>/config.source.toml   the file as the user wrote it (when run from a file)
     <run>/run.json             metadata: versions, git commit, JAX backend, status, stage wall times
     <run>/chunks/pPPPP-cCCCCC.npz   one finished chunk (sweep point P, chunk C)
+    <run>/.assembled/pPPPP/*.npy    while assembling only: point P's arrays, memory-mapped
     <run>/results.csv          one table for all points (parameter columns first)
     <run>/summary.json         the job's summary, plus config hash and sweep
     <run>/*.png                figures
