@@ -28,7 +28,7 @@ from acoustix.environment.environment import Environment
 from acoustix.errors import AcoustixError
 from acoustix.rays.eigenrays import (Eigenrays, depth_slope, interpolate_brackets, isovelocity_flat, mirror_pairs, mirror_test,
                                      pair_signature, refine_eigenrays, seeded_fan)
-from acoustix.rays.trace import RayState, trace_fan
+from acoustix.rays.trace import RayState, count_sorted, trace_fan
 
 
 def _split(s: RayState):
@@ -36,35 +36,60 @@ def _split(s: RayState):
     return jax.tree_util.tree_map(lambda f: f[:-1], s), jax.tree_util.tree_map(lambda f: f[1:], s)
 
 
-def _pair_depths(env, s: RayState):
-    """The depths at both ends of every candidate bracket, [J, 3 (n_rays-1)]: the adjacent ray pairs
-    with one signature (kind 0), then the two virtual pairs of each pair that differs by a reflection
-    just before the range (kinds 1 and 2, :func:`~acoustix.rays.eigenrays.mirror_pairs`), and which of
-    them are valid."""
-    st0, st1 = _split(s)
+def _candidates(env, s: RayState, n_mirror_slots: int):
+    """Every candidate bracket of each column, [C, J] with C = P + 2 K (P = n_rays - 1 adjacent pairs,
+    K = ``n_mirror_slots``): the adjacent ray pairs with one signature (kind 0, candidate c = pair i), then,
+    compacted per column, the pairs that differ by a reflection just before the range, twice: as
+    (ray i, ray i+1 mirrored) (kind 1) and (ray i mirrored, ray i+1) (kind 2)
+    (:func:`~acoustix.rays.eigenrays.mirror_pairs`). Such pairs are few (a reflection front crossing the
+    column), so listing them compactly instead of 3 P candidates a column cuts the scan by two thirds.
+
+    Returns (z0, z1 [C, J] the depths of both ends, valid [C, J], pair [C, J] the ray pair i of each
+    candidate, n_mirror [J] the mirrored pairs of each column: more than K means some were not listed).
+    """
+    st0, st1 = _split(s)  # [P, J]
+    n_pairs, n_cols = st0.depth_m.shape
     # the boundary at each column's range (the columns are ranges: [J], not one per ray)
     d, _ = _bathy.depth_at(env.bathymetry, s.range_m[0])
     ok_m, top = mirror_test(st0, st1, _ssp.sound_speed(env.ssp, jnp.zeros((), d.dtype)), _ssp.sound_speed(env.ssp, d))
-    mirror = lambda z: jnp.where(top, -z, 2.0 * d - z)  # noqa: E731
-    z0 = jnp.concatenate([st0.depth_m, st0.depth_m, mirror(st0.depth_m)]).T
-    z1 = jnp.concatenate([st1.depth_m, mirror(st1.depth_m), st1.depth_m]).T
-    sig = jnp.concatenate([pair_signature(s), ok_m, ok_m]).T
-    return z0, z1, sig
+    k = n_mirror_slots
+    col = jnp.broadcast_to(jnp.arange(n_cols, dtype=jnp.int32)[None, :], (n_pairs, n_cols))
+    ray = jnp.broadcast_to(jnp.arange(n_pairs, dtype=jnp.int32)[:, None], (n_pairs, n_cols))
+    rank = jnp.cumsum(ok_m, axis=0, dtype=jnp.int32) - 1
+    slot = jnp.where(ok_m & (rank < k), rank, k)  # k: not listed (dropped by the scatter)
+    mpair = jnp.zeros((k, n_cols), jnp.int32).at[slot, col].set(ray, mode="drop")
+    n_mirror = jnp.sum(ok_m, axis=0, dtype=jnp.int32)
+    mvalid = jnp.arange(k, dtype=jnp.int32)[:, None] < n_mirror[None, :]
+    take = lambda f: jnp.take_along_axis(f, mpair, axis=0)  # noqa: E731
+    z0m, z1m, topm = take(st0.depth_m), take(st1.depth_m), take(top)
+    mirror = lambda z: jnp.where(topm, -z, 2.0 * d - z)  # noqa: E731
+    z0 = jnp.concatenate([st0.depth_m, z0m, mirror(z0m)])
+    z1 = jnp.concatenate([st1.depth_m, mirror(z1m), z1m])
+    valid = jnp.concatenate([pair_signature(s), mvalid, mvalid])
+    pair = jnp.concatenate([ray, mpair, mpair])
+    return z0, z1, valid, pair, n_mirror
 
 
-def _pair_states(env, s: RayState, pair, col):
-    """The bracket ends (st0, st1) and launch-angle indices of candidate brackets ``pair`` (indices into the
-    3 (n_rays-1) list of :func:`_pair_depths`) in columns ``col``."""
+def _candidate_states(env, s: RayState, cand, pair, col):
+    """The bracket ends (st0, st1) and ray pair i of candidates ``cand`` (indices into the C list of
+    :func:`_candidates`, whose ``pair`` [C, J] it is) in columns ``col``, and each one's kind (0, 1, 2)."""
     n_pairs = s.range_m.shape[0] - 1
-    kind, i = pair // n_pairs, pair % n_pairs
+    k = (pair.shape[0] - n_pairs) // 2
+    kind = (cand >= n_pairs).astype(jnp.int32) + (cand >= n_pairs + k).astype(jnp.int32)
+    i = pair[cand, col]
     st0 = jax.tree_util.tree_map(lambda f: f[i, col], s)
     st1 = jax.tree_util.tree_map(lambda f: f[i + 1, col], s)
     _, m0, m1 = mirror_pairs(env, st0, st1)
     pick = lambda use, a, b: jax.tree_util.tree_map(lambda x, y: jnp.where(use, x, y), a, b)  # noqa: E731
-    return pick(kind == 2, m0, st0), pick(kind == 1, m1, st1), i
+    return pick(kind == 2, m0, st0), pick(kind == 1, m1, st1), i, kind
 
 
 _seeded_fan = jax.jit(seeded_fan)
+
+# Mirrored pairs listed per column (:func:`_candidates`): a first guess, raised (to a power of two, and
+# remembered per fan size in this process) when a column holds more.
+_MIRROR_SLOTS_DEFAULT = 64
+_MIRROR_SLOTS: dict[int, int] = {}
 
 # the default most receiver_arrivals lets the fan's per-step knot buffers take (bytes, all devices)
 MEMORY_BUDGET_BYTES = 1 << 30
@@ -86,50 +111,52 @@ def _chunk_for_memory(n_rays: int, ray_chunk, n_steps: int, itemsize: int, devic
     return want if want <= fit else 1 << (fit.bit_length() - 1)
 
 
-@partial(persistent_jit, static_argnames=("n_steps", "order", "min_boundary_amplitude", "ray_chunk", "devices"))
+@partial(persistent_jit, static_argnames=("n_steps", "order", "min_boundary_amplitude", "ray_chunk", "devices", "n_mirror_slots"))
 def _fan_columns(env, source_depth_m, launch, ds_m, column_ranges, column_depths, *, n_steps, order, min_boundary_amplitude,
-                 ray_chunk, devices):
+                 ray_chunk, devices, n_mirror_slots):
     """Trace the fan, sample it at every column range, and find which receivers each bracket covers.
 
-    Per column, a bracket (an adjacent ray pair (i, i+1) with one bounce signature, or one of the two
-    mirrored pairs of a pair that differs by a reflection just before the range, :func:`_pair_depths`)
-    covers the receiver depths in (min z, max z] of its two ends there, found by binary search in the
-    column's sorted depths: the cost grows with rays x columns, not rays x receivers. Returns (samples
-    [n_rays, J], first covered receiver a [J, P], entry offset start [J, P], entries per column total
-    [J], rays still travelling when the budget ran out), P = 3 (n_rays-1).
+    Per column, a candidate bracket (an adjacent ray pair (i, i+1) with one bounce signature, or one of
+    the two mirrored pairs of a pair that differs by a reflection just before the range,
+    :func:`_candidates`) covers the receiver depths in (min z, max z] of its two ends there, found by
+    binary search in the column's sorted depths: the cost grows with rays x columns, not rays x
+    receivers. Returns (samples [n_rays, J], first covered receiver a [C, J], entry offset start [C, J],
+    entries per column total [J], the candidates' ray pairs [C, J], rays still travelling when the budget
+    ran out, the most mirrored pairs of a column: above ``n_mirror_slots`` some were not listed),
+    C = n_rays - 1 + 2 ``n_mirror_slots``.
     """
     fan = trace_fan(env, source_depth_m, launch, ds_m, n_steps, mode="carry", stop_range_m=column_ranges[-1],
                     sample_ranges_m=column_ranges, order=order, min_boundary_amplitude=min_boundary_amplitude,
                     ray_chunk=ray_chunk, devices=devices)
     s = fan.samples
-    z0, z1, sig = _pair_depths(env, s)  # [J, 3 (n_rays-1)]
+    z0, z1, sig, pair, n_mirror = _candidates(env, s, n_mirror_slots)  # [C, J]
     lo, hi = jnp.minimum(z0, z1), jnp.maximum(z0, z1)
-    ss = jax.vmap(lambda d, v: jnp.searchsorted(d, v, side="right"))
-    a = ss(column_depths, lo).astype(jnp.int32)
-    b = ss(column_depths, hi).astype(jnp.int32)
-    cnt = jnp.where(sig, b - a, 0)  # receivers covered by each pair
-    start = jnp.cumsum(cnt, axis=1) - cnt
-    total = start[:, -1] + cnt[:, -1]
+    col = jnp.arange(column_depths.shape[0], dtype=jnp.int32)[None, :]
+    a = count_sorted(column_depths, lo, rows=col)
+    b = count_sorted(column_depths, hi, rows=col)
+    cnt = jnp.where(sig, b - a, 0)  # receivers covered by each candidate
+    start = jnp.cumsum(cnt, axis=0, dtype=jnp.int32) - cnt
+    total = start[-1] + cnt[-1]
     # rays still travelling when the step budget ran out (their later samples are missing)
     unfinished = jnp.sum(fan.final.active & (fan.final.range_m < column_ranges[-1]))
-    return s, a, start, total, unfinished
+    return s, a, start, total, pair, unfinished, jnp.max(n_mirror)
 
 
 @partial(persistent_jit, static_argnames=("n_entries",))
-def _column_entries(env, source_depth_m, launch, s, column_depths, a, start, total, *, n_entries):
-    """The covered (pair, receiver) entries of each column, listed pair by pair (``n_entries`` per
-    column, padding marked invalid), each solved for its eigenray on the cubic Hermite interpolant in
+def _column_entries(env, source_depth_m, launch, s, column_depths, a, start, total, pair, *, n_entries):
+    """The covered (candidate, receiver) entries of each column, listed candidate by candidate (``n_entries``
+    per column, padding marked invalid), each solved for its eigenray on the cubic Hermite interpolant in
     launch angle. Returns (Eigenrays [J, E], receiver slot m [J, E], the brackets: dict of [J, E] arrays for
     :func:`_refine_suspects`)."""
     n_cols, n_slots = column_depths.shape
     e = jnp.arange(n_entries, dtype=jnp.int32)
-    pair = jnp.maximum(jax.vmap(lambda st: jnp.searchsorted(st, e, side="right"))(start).astype(jnp.int32) - 1, 0)  # [J, E]
+    cand = jnp.maximum(count_sorted(start, jnp.broadcast_to(e, (n_cols, n_entries)), sorted_axis=0) - 1, 0)  # [J, E]
     ok = e[None, :] < total[:, None]
-    m = jnp.take_along_axis(a, pair, axis=1) + e[None, :] - jnp.take_along_axis(start, pair, axis=1)
+    col = jnp.arange(n_cols)[:, None]
+    m = a[cand, col] + e[None, :] - start[cand, col]
     m = jnp.where(ok, m, n_slots)
     zr = jnp.take_along_axis(column_depths, jnp.minimum(m, n_slots - 1), axis=1)
-    col = jnp.arange(n_cols)[:, None]
-    st0, st1, i = _pair_states(env, s, pair, col)
+    st0, st1, i, kind = _candidate_states(env, s, cand, pair, col)
     zr = jnp.where(ok, zr, 0.0)
     eig = interpolate_brackets(env, source_depth_m, (launch[i], launch[i + 1]), st0, st1, zr, ok)
     # Brackets where the cubic Hermite may be poor: mirrored pairs, and pairs whose end slopes disagree
@@ -138,7 +165,6 @@ def _column_entries(env, source_depth_m, launch, s, column_depths, a, start, tot
     dth = launch[i + 1] - launch[i]
     m0, m1 = depth_slope(env, st0) * dth, depth_slope(env, st1) * dth
     dz = st1.depth_m - st0.depth_m
-    kind = pair // (s.range_m.shape[0] - 1)
     suspect = ok & ((kind > 0) | (jnp.abs(m1 - m0) > _SLOPE_MISMATCH * jnp.abs(dz)))
     bracket = dict(lo=launch[i], hi=launch[i + 1], n_surface=st0.n_surface, n_bottom=st0.n_bottom, lo_deeper=st0.depth_m > zr,
                    good_lo=kind < 2, depth_m=zr, suspect=suspect)
@@ -308,12 +334,19 @@ def receiver_arrivals(env: Environment, source_depth_m, receiver_range_m, receiv
     col, slot = jnp.asarray(col, jnp.int32), jnp.asarray(slot, jnp.int32)
     budget = int(n_steps)
     single = np.dtype(dt) != np.float64
+    mirror_slots = _MIRROR_SLOTS.get(launch.shape[0], min(_MIRROR_SLOTS_DEFAULT, launch.shape[0] - 1))
     before = None
     for attempt in range(3):
         chunk = _chunk_for_memory(launch.shape[0], ray_chunk, budget, np.dtype(dt).itemsize, devices, memory_budget_bytes)
-        s, a, start, total, unfinished = _fan_columns(
-            env, source_depth_m, launch, jnp.asarray(ds_m, dt), jnp.asarray(cols, dt), depths, n_steps=budget, order=order,
-            min_boundary_amplitude=min_boundary_amplitude, ray_chunk=chunk, devices=devices)
+        while True:
+            s, a, start, total, pair, unfinished, n_mirror = _fan_columns(
+                env, source_depth_m, launch, jnp.asarray(ds_m, dt), jnp.asarray(cols, dt), depths, n_steps=budget, order=order,
+                min_boundary_amplitude=min_boundary_amplitude, ray_chunk=chunk, devices=devices, n_mirror_slots=mirror_slots)
+            if int(n_mirror) <= mirror_slots:
+                break
+            # more mirrored pairs in a column than listed: again with room for all of them (remembered for this fan size)
+            mirror_slots = min(1 << (int(n_mirror) - 1).bit_length(), launch.shape[0] - 1)
+            _MIRROR_SLOTS[launch.shape[0]] = mirror_slots
         if not int(unfinished):
             break
         if single and before is not None and int(unfinished) >= before:
@@ -336,7 +369,7 @@ def receiver_arrivals(env: Environment, source_depth_m, receiver_range_m, receiv
     need = max(int(jnp.max(total)), 1)
     n_entries = min(64 * -(-need // 64) if need <= 1024 else 1 << (need - 1).bit_length(), depths.shape[1] * n_max)
     n_entries = max(n_entries, 1)
-    eig, m, br = _column_entries(env, source_depth_m, launch, s, depths, a, start, total, n_entries=n_entries)
+    eig, m, br = _column_entries(env, source_depth_m, launch, s, depths, a, start, total, pair, n_entries=n_entries)
     if refine and not plain:
         eig = _refine_suspects(env, source_depth_m, cols, eig, br, ds_m, budget, order, newton_iters=4)
     return _gather_receivers(eig, m, depths.shape[1], col, slot, n_max)

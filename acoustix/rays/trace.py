@@ -391,6 +391,38 @@ def initial_state(env: Environment, source_depth_m, launch_angles_rad) -> RaySta
                     jnp.ones(th.shape, bool))
 
 
+def count_sorted(table, values, *, strict: bool = False, sorted_axis: int = -1, rows=None):
+    """``jnp.searchsorted`` row by row, by binary lifting.
+
+    ``table`` [B, M] (or [M, B] with ``sorted_axis=0``) ascending along its sorted axis; ``values``
+    [B, P], or any shape with ``rows`` (int, broadcastable to ``values``: the table row of each value).
+    Returns int32 of ``values``' shape: how many entries of the row are ``<= value`` (``side='right'``;
+    ``strict``: ``< value``, ``side='left'``). ``log2(M) + 1`` gathers from the flat table, unrolled:
+    several times faster on CPU than a ``vmap`` of ``jnp.searchsorted``, whose loop gathers from a
+    batched table. NaN values count 0. No derivative (an integer result).
+    """
+    table = jax.lax.stop_gradient(table)
+    values = jax.lax.stop_gradient(values)
+    if sorted_axis not in (0, -1, 1):
+        raise ValueError(f"sorted_axis must be 0 or -1, got {sorted_axis}")
+    flat = table.reshape(-1)
+    if sorted_axis == 0:
+        m, b = table.shape
+    else:
+        b, m = table.shape
+    row = jnp.arange(b, dtype=jnp.int32)[:, None] if rows is None else jnp.asarray(rows, jnp.int32)
+    index = (lambda k: (k - 1) * b + row) if sorted_axis == 0 else (lambda k: row * m + (k - 1))  # noqa: E731
+    pos = jnp.zeros(values.shape, jnp.int32)
+    step = 1 << (max(int(m), 1).bit_length() - 1)
+    while step:
+        cand = pos + step
+        v = flat[index(jnp.minimum(cand, m))]
+        below = (v < values) if strict else (v <= values)
+        pos = jnp.where((cand <= m) & below, cand, pos)
+        step >>= 1
+    return pos
+
+
 def _sample_knots(env: Environment, knots: RayState, zeta_end, p_end, n_rows, sample_ranges_m) -> RayState:
     """Dense output of traced rays at exact ranges.
 
@@ -404,10 +436,10 @@ def _sample_knots(env: Environment, knots: RayState, zeta_end, p_end, n_rows, sa
     """
     sr = sample_ranges_m
     n_max = knots.range_m.shape[0]
-    # k1: the first knot at or beyond each range (knot ranges are non-decreasing along a ray, xi > 0)
-    # (a loop over the rows actually written: a [rows, rays, ranges] comparison would cost the whole budget)
-    k1 = jax.lax.fori_loop(0, n_rows, lambda r, k: k + (knots.range_m[r][:, None] < sr[None, :]),
-                           jnp.zeros(knots.range_m.shape[1:] + sr.shape, jnp.int32))  # [n_rays, n_ranges]
+    # k1: the first knot at or beyond each range (knot ranges are non-decreasing along a ray, xi > 0), by a
+    # binary search per ray and range (log2(rows) gathers; a [rows, rays, ranges] comparison would cost the whole budget)
+    # (rows at and past n_rows hold range +inf, so counting over every row is counting over the written ones)
+    k1 = count_sorted(knots.range_m, jnp.broadcast_to(sr, knots.range_m.shape[1:] + sr.shape), strict=True, sorted_axis=0)
     ok = (k1 >= 1) & (k1 < n_rows)
     k1 = jnp.clip(k1, 1, n_max - 1)
     k0 = k1 - 1
