@@ -198,48 +198,41 @@ def _first_event(events):
     range, node, vertex). One code path, no branch: the event whose linear guess comes first is solved
     by safeguarded Newton; if another crossing event has changed sign before that root (it came first
     after all), that one is solved inside [0, root] instead. Root iterations carry no derivative; the
-    chosen root's derivative is the implicit-function theorem's (:func:`_ift_root`).
+    chosen root's derivative is the implicit-function theorem's (:func:`_ift_root`). The events are
+    stacked ([n_events, rays]) and picked by index, so the program stays small (no select chain over
+    the events, which XLA would copy into every consumer of the root).
     """
     n = len(events)
     sg = jax.lax.stop_gradient
-    cs = [tuple(sg(a) for a in ev[1]) for ev in events]
-    g0s = [sg(ev[2]) for ev in events]
-    crosses = [ev[0] for ev in events]
-
-    def earliest(vals):
-        best, pick = vals[0], jnp.zeros(vals[0].shape, jnp.int32)
-        for i in range(1, n):
-            better = vals[i] < best
-            best, pick = jnp.where(better, vals[i], best), jnp.where(better, i, pick)
-        return best, pick
-
-    sel = lambda vals, pick: functools.reduce(lambda acc, iv: jnp.where(pick == iv[0], iv[1], acc), enumerate(vals), vals[0])  # noqa: E731
-    guess = []
-    for cross, (_, _, g0, g1) in zip(crosses, events):
-        g0, g1 = sg(g0), sg(g1)
-        den = g0 - g1
-        guess.append(jnp.where(cross, jnp.where(den != 0, g0 / jnp.where(den != 0, den, 1.0), 0.0), 2.0))
-    best, pick = earliest(guess)
+    coef = jnp.stack([jnp.stack(jnp.broadcast_arrays(*ev[1])) for ev in events])  # [n, 4, rays]
+    cs = sg(coef)
+    g0s = sg(jnp.stack([jnp.broadcast_to(ev[2], coef.shape[2:]) for ev in events]))  # [n, rays]
+    g1s = sg(jnp.stack([jnp.broadcast_to(ev[3], coef.shape[2:]) for ev in events]))
+    cross = jnp.stack([jnp.broadcast_to(ev[0], coef.shape[2:]) for ev in events])
+    den = g0s - g1s
+    guess = jnp.where(cross, jnp.where(den != 0, g0s / jnp.where(den != 0, den, 1.0), 0.0), 2.0)
+    pick = jnp.argmin(guess, axis=0).astype(jnp.int32)
+    best = jnp.min(guess, axis=0)
     any_cross = best <= 1.0
-    c_sel = tuple(sel([c[j] for c in cs], pick) for j in range(4))
-    g0_sel = sel(g0s, pick)
+    at = lambda a, k: jnp.take_along_axis(a, k.reshape((1,) * (a.ndim - k.ndim) + k.shape), axis=0)[0]  # noqa: E731
+    at_c = lambda c, k: jnp.take_along_axis(c, k[None, None, :], axis=0)[0]  # noqa: E731
+    c_sel = tuple(at_c(cs, pick))
+    g0_sel = at(g0s, pick)
     zero, one = jnp.zeros_like(best), jnp.ones_like(best)
     h1 = _safeguarded_root(c_sel, g0_sel, zero, one, jnp.clip(best, 0.0, 1.0))
     # another crossing event that changed sign on [0, h1] comes first: solve it inside [0, h1]
-    guess2 = []
-    for i, (cross, c, g0) in enumerate(zip(crosses, cs, g0s)):
-        g = _cubic_eval(c, h1)
-        first = any_cross & cross & (pick != i) & (g != 0) & ((g > 0) != (g0 > 0))
-        den = g0 - g
-        guess2.append(jnp.where(first, h1 * jnp.where(den != 0, g0 / jnp.where(den != 0, den, 1.0), 0.5), 2.0))
-    best2, pick2 = earliest(guess2)
+    g = cs[:, 0] + h1 * (cs[:, 1] + h1 * (cs[:, 2] + h1 * cs[:, 3]))  # [n, rays]
+    ev_ids = jnp.arange(n, dtype=jnp.int32)[:, None]
+    first = any_cross & cross & (ev_ids != pick) & (g != 0) & ((g > 0) != (g0s > 0))
+    den2 = g0s - g
+    guess2 = jnp.where(first, h1 * jnp.where(den2 != 0, g0s / jnp.where(den2 != 0, den2, 1.0), 0.5), 2.0)
+    pick2 = jnp.argmin(guess2, axis=0).astype(jnp.int32)
+    best2 = jnp.min(guess2, axis=0)
     redo = best2 <= 1.0
-    c2 = tuple(sel([c[j] for c in cs], pick2) for j in range(4))
-    h2 = _safeguarded_root(c2, sel(g0s, pick2), zero, h1, jnp.clip(best2, 0.0, h1))
+    h2 = _safeguarded_root(tuple(at_c(cs, pick2)), at(g0s, pick2), zero, h1, jnp.clip(best2, 0.0, h1))
     pick = jnp.where(redo, pick2, pick)
     h_root = jnp.where(redo, h2, h1)
-    c_final = tuple(sel([ev[1][j] for ev in events], pick) for j in range(4))
-    h = jnp.where(any_cross, _ift_root(c_final, h_root), 1.0)
+    h = jnp.where(any_cross, _ift_root(tuple(at_c(coef, pick)), h_root), 1.0)
     return h, tuple(any_cross & (pick == i) for i in range(n))
 
 
@@ -369,7 +362,11 @@ def _step_one(env: Environment, ds, order, min_amp, target, state: RayState):
         az = jnp.maximum(jnp.abs(new["zeta"]), 1e-9 / c_new)
         new["p"] = new["p"] - jnp.where(jump != 0, jump * xi**2 * new["q"] / (c_new * az), 0.0)
     new["n_caustic"] = st["n_caustic"] + (st["q"] * new["q"] < 0).astype(st["n_caustic"].dtype)
-    new = _reflect(env, new, ev_top, ev_bot, slope_hit)
+    # (skipped, by a batch-level branch, in steps where no ray of the batch meets a boundary: most steps
+    # end at a sound-speed node in deep water; under vmap both branches run, with the same result)
+    refl = ("xi", "zeta", "p", "n_surface", "n_bottom", "log_amp", "phase_rad")
+    new.update(jax.lax.cond(jnp.any(ev_top | ev_bot), lambda d: {k: _reflect(env, d, ev_top, ev_bot, slope_hit)[k] for k in refl},
+                            lambda d: {k: d[k] for k in refl}, new))
 
     moving = st["active"] & (st["range_m"] < target)
     keep = new["xi"] > 0
