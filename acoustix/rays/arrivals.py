@@ -288,7 +288,7 @@ def column_layout(receiver_range_m, receiver_depth_m, sample_ranges_m=None):
 def receiver_arrivals(env: Environment, source_depth_m, receiver_range_m, receiver_depth_m, *, launch_angles_rad,
                       ds_m: float, n_steps: int, n_max: int = 32, order: int = 4, min_boundary_amplitude: float = 0.0,
                       sample_ranges_m=None, ray_chunk: int | None = 256, devices: int | None = None,
-                      seed_grazing: bool = True, refine: bool = True, memory_budget_bytes: int = MEMORY_BUDGET_BYTES) -> tuple[Eigenrays, jnp.ndarray]:
+                      seed_grazing: bool = True, refine: bool | str = True, memory_budget_bytes: int = MEMORY_BUDGET_BYTES) -> tuple[Eigenrays, jnp.ndarray]:
     """Eigenrays of a list of receivers from one fan (source at range 0).
 
     Args:
@@ -312,11 +312,14 @@ def receiver_arrivals(env: Environment, source_depth_m, receiver_range_m, receiv
             a flat bottom, which has no grazing rays), so eigenrays beside a
             grazing ray are bracketed; eigenrays just past a reflection are bracketed by mirrored pairs
             (:func:`~acoustix.rays.eigenrays.mirror_pairs`) whatever this setting.
-        refine: re-solve on real rays (Newton on the launch angle through the tracer,
-            :func:`~acoustix.rays.eigenrays.refine_eigenrays`) the eigenrays whose bracket the cubic
-            Hermite may resolve poorly: mirrored pairs and pairs whose end slopes disagree (turning,
-            folding or grazing rays between them). The rest keep the Hermite root. Not in isovelocity
-            water over a flat bottom, where the rays are straight and the Hermite root exact to 1e-10 s.
+        refine: True (default): re-solve every eigenray on real rays (Newton on the launch angle through
+            the tracer, :func:`~acoustix.rays.eigenrays.refine_eigenrays`), so delays are exact to the
+            integrator (the Hermite root in launch angle alone was off by up to 0.3 us on steep
+            bottom-reflected Munk paths with a 2001-ray fan); ``"suspect"``: only those whose bracket the
+            cubic Hermite may resolve poorly (mirrored pairs, pairs whose end slopes disagree: turning,
+            folding or grazing rays between them), the rest keep the Hermite root; False: none. Never in
+            isovelocity water over a flat bottom, where the rays are straight and the Hermite root exact
+            to 1e-10 s.
         memory_budget_bytes: the most the fan's knot buffers may take (all devices together; default
             1 GiB); a step budget that cannot fit even one ray per device is an AcoustixError.
 
@@ -371,7 +374,14 @@ def receiver_arrivals(env: Environment, source_depth_m, receiver_range_m, receiv
     n_entries = max(n_entries, 1)
     eig, m, br = _column_entries(env, source_depth_m, launch, s, depths, a, start, total, pair, n_entries=n_entries)
     if refine and not plain:
+        suspect = br["suspect"]
         eig = _refine_suspects(env, source_depth_m, cols, eig, br, ds_m, budget, order, newton_iters=4)
+        if refine != "suspect":
+            # the rest from their Hermite roots, already close: one Newton step on a real ray, then the ray at
+            # the corrected angle (its delay that ray's own; the depth left over after a Newton step from a
+            # close guess is second order)
+            rest = np.asarray(eig.valid) & ~np.asarray(suspect)
+            eig = _refine_suspects(env, source_depth_m, cols, eig, {**br, "suspect": rest}, ds_m, budget, order, newton_iters=1)
     return _gather_receivers(eig, m, depths.shape[1], col, slot, n_max)
 
 

@@ -254,9 +254,12 @@ def sort_by_delay(e: Eigenrays) -> Eigenrays:
     return jax.tree_util.tree_map(lambda a: jnp.take_along_axis(a, order, axis=-1), e)
 
 
-def _shoot(env, source_depth_m, receiver_range_m, theta, ds_m, n_steps: int, order: int) -> RayState:
-    """Rays at launch angles ``theta`` [n] traced to exactly ``receiver_range_m`` (a checkpointed scan)."""
-    return trace_fan(env, source_depth_m, theta, ds_m, n_steps, mode="carry", stop_range_m=receiver_range_m, order=order).final
+def _shoot(env, source_depth_m, receiver_range_m, theta, ds_m, n_steps: int, order: int, early_exit: bool = False) -> RayState:
+    """Rays at launch angles ``theta`` [n] traced to exactly ``receiver_range_m`` (a checkpointed scan, so
+    reverse mode works; ``early_exit``: a loop that ends when every ray is there, for undifferentiated
+    iterations)."""
+    return trace_fan(env, source_depth_m, theta, ds_m, n_steps, mode="carry", stop_range_m=receiver_range_m, order=order,
+                     early_exit=early_exit).final
 
 
 def _float_leaf(a) -> bool:
@@ -267,7 +270,8 @@ def _float_leaf(a) -> bool:
 def _eigenray_at(env, source_depth_m, receiver_range_m, receiver_depth_m, theta, ds_m, n_steps, order):
     """(theta, RayState at the receiver range) for launch angles ``theta`` that are roots of
     ``z(theta) = receiver_depth_m``; the root's sensitivity is the implicit-function theorem's."""
-    return theta, _shoot(env, source_depth_m, receiver_range_m, theta, ds_m, n_steps, order)
+    # the primal alone is never differentiated (the rule below is), so it may stop once every ray is there
+    return theta, _shoot(env, source_depth_m, receiver_range_m, theta, ds_m, n_steps, order, early_exit=True)
 
 
 @_eigenray_at.defjvp
@@ -353,7 +357,7 @@ def refine_eigenrays(env: Environment, source_depth_m, receiver_range_m, receive
 
     def body(i, c):
         th, lo, hi, sig, pos_lo = c
-        st = _shoot(env_s, zs_s, rr_s, th, ds_s, n_steps, order)
+        st = _shoot(env_s, zs_s, rr_s, th, ds_s, n_steps, order, early_exit=True)  # nothing here is differentiated
         f = st.depth_m - zr_s
         slope = depth_slope(env_s, st)
         s_now = st.n_surface * 4096 + st.n_bottom

@@ -118,6 +118,12 @@ def _critical(prof, source_depth_m):
 def eigenrays(prof: Layered, source_depth_m, range_m, depth_m, theta_min, theta_max, n_fan=4001, max_reflections=3):
     """Every eigenray with at most ``max_reflections`` boundary reflections and launch angle in
     [theta_min, theta_max]: list of dicts (theta, delay_s, n_surface, n_bottom), sorted by delay."""
+    return eigenrays_at_range(prof, source_depth_m, range_m, [depth_m], theta_min, theta_max, n_fan, max_reflections)[0]
+
+
+def eigenrays_at_range(prof: Layered, source_depth_m, range_m, depths_m, theta_min, theta_max, n_fan=4001, max_reflections=3):
+    """:func:`eigenrays` of several receivers at one range (a list per depth): the fan and its signature
+    changes, which do not depend on the receiver depth, are shot once for all of them."""
     fan = np.unique(np.concatenate([np.linspace(theta_min, theta_max, n_fan),
                                     [a for a in _critical(prof, source_depth_m) if theta_min < a < theta_max]]))
     shot = [shoot(prof, source_depth_m, th, range_m) for th in fan]
@@ -139,25 +145,28 @@ def eigenrays(prof: Layered, source_depth_m, range_m, depth_m, theta_min, theta_
                     hi, shi = mid, sm
             pts += [(lo, slo), (hi, shi)]
         pts.append((b, sb))
-    out = []
-    for (a, sa), (b, sb) in zip(pts[:-1], pts[1:]):
-        if sa[2:] != sb[2:] or sa[2] + sa[3] > max_reflections or b <= a:
-            continue
-        fa, fb = sa[0] - depth_m, sb[0] - depth_m
-        if fa == 0.0:
-            th = a
-        elif fa * fb < 0:
-            sig = sa[2:]
+    found = []
+    for depth_m in depths_m:
+        out = []
+        for (a, sa), (b, sb) in zip(pts[:-1], pts[1:]):
+            if sa[2:] != sb[2:] or sa[2] + sa[3] > max_reflections or b <= a:
+                continue
+            fa, fb = sa[0] - depth_m, sb[0] - depth_m
+            if fa == 0.0:
+                th = a
+            elif fa * fb < 0:
+                sig = sa[2:]
 
-            def f(x):
-                st = shoot(prof, source_depth_m, x, range_m)
-                if st[2:] != sig:  # cannot happen inside a same-signature pair of a bracketed fan
-                    raise RuntimeError("signature changed inside a bracket")
-                return st[0] - depth_m
+                def f(x, sig=sig, depth_m=depth_m):
+                    st = shoot(prof, source_depth_m, x, range_m)
+                    if st[2:] != sig:  # cannot happen inside a same-signature pair of a bracketed fan
+                        raise RuntimeError("signature changed inside a bracket")
+                    return st[0] - depth_m
 
-            th = brentq(f, a, b, xtol=1e-15, rtol=1e-15, maxiter=200)
-        else:
-            continue
-        st = shoot(prof, source_depth_m, th, range_m)
-        out.append(dict(theta=th, delay_s=st[1], n_surface=st[2], n_bottom=st[3]))
-    return sorted(out, key=lambda e: e["delay_s"])
+                th = brentq(f, a, b, xtol=1e-15, rtol=1e-15, maxiter=200)
+            else:
+                continue
+            st = shoot(prof, source_depth_m, th, range_m)
+            out.append(dict(theta=th, delay_s=st[1], n_surface=st[2], n_bottom=st[3]))
+        found.append(sorted(out, key=lambda e: e["delay_s"]))
+    return found

@@ -20,12 +20,15 @@ def x64():
 
 
 FAN = np.radians(np.linspace(-60.0, 60.0, 121))
+# isovelocity water: the rays are straight, so RK4 with exactly located events is exact at any step, and a
+# long step only saves steps (every step then ends at a boundary or the receiver range)
+ISO_DS_M = 1000.0
 
 
 def test_refined_eigenrays_match_image_method_once_each():
     env = isovelocity_waveguide(100.0, 1500.0, bottom=boundary("fluid", 1600.0, 1.8, 0.2))
-    ns = steps_needed(150.0, 10.0, np.radians(60.0), 100.0)
-    e = eigenrays(env, 65.0, 150.0, 30.0, launch_angles_rad=jnp.asarray(FAN), ds_m=10.0, n_steps=ns, n_max=12)
+    ns = steps_needed(150.0, ISO_DS_M, np.radians(60.0), 100.0)
+    e = eigenrays(env, 65.0, 150.0, 30.0, launch_angles_rad=jnp.asarray(FAN), ds_m=ISO_DS_M, n_steps=ns, n_max=12)
     img = image_arrivals(65.0, 150.0, 30.0, 100.0, 1500.0, max_bounces=8)
     v = np.asarray(e.valid)
     inside = np.abs(np.asarray(img.launch_angle_rad)) < np.radians(60.0)
@@ -38,8 +41,8 @@ def test_too_few_slots_keep_the_earliest_eigenrays():
     """n_max smaller than the eigenray count: the earliest by delay are kept (the direct path first),
     not the first bracketing pairs in launch-angle order (the steep negative angles here)."""
     env = isovelocity_waveguide(100.0, 1500.0, bottom=boundary("fluid", 1600.0, 1.8, 0.2))
-    ns = steps_needed(150.0, 10.0, np.radians(60.0), 100.0)
-    e = eigenrays(env, 65.0, 150.0, 30.0, launch_angles_rad=jnp.asarray(FAN), ds_m=10.0, n_steps=ns, n_max=2, refine=False)
+    ns = steps_needed(150.0, ISO_DS_M, np.radians(60.0), 100.0)
+    e = eigenrays(env, 65.0, 150.0, 30.0, launch_angles_rad=jnp.asarray(FAN), ds_m=ISO_DS_M, n_steps=ns, n_max=2, refine=False)
     img = np.sort(np.asarray(image_arrivals(65.0, 150.0, 30.0, 100.0, 1500.0, max_bounces=8).delay_s))
     assert np.asarray(e.valid).all()
     np.testing.assert_allclose(np.asarray(e.delay_s), img[:2], atol=1e-9)
@@ -51,17 +54,21 @@ def _sdown_env(c_top):
 
 
 def _gradient_case_delays(params):
-    """Delays [6] and valid [6] of the gradient tests' case, params = (receiver range, receiver depth,
-    source depth, SSP value at the surface)."""
+    """Delays [6] and valid [6] of the gradient test's case, params = (receiver range, receiver depth,
+    source depth, SSP value at the surface). A 20 m step: the refined eigenrays need no finer one for a
+    gradient check (finite differences see the same step)."""
     r, z, zs, c_top = params
-    ns = steps_needed(600.0, 10.0, np.radians(60.0), 100.0, 1.03, n_samples=0)
-    e = eigenrays(_sdown_env(c_top), zs, r, z, launch_angles_rad=jnp.asarray(FAN), ds_m=10.0, n_steps=ns, n_max=6)
+    ns = steps_needed(600.0, 20.0, np.radians(60.0), 100.0, 1.03, n_samples=0)
+    e = eigenrays(_sdown_env(c_top), zs, r, z, launch_angles_rad=jnp.asarray(FAN), ds_m=20.0, n_steps=ns, n_max=6)
     return e.delay_s, e.valid
 
 
 @pytest.mark.slow
-def test_delay_gradients_match_central_differences():
-    """d delay / d (receiver range, receiver depth, source depth, one SSP value): IFT vs central FD, 1e-4 rel."""
+def test_delay_gradients_reverse_forward_and_central_differences():
+    """d delay / d (receiver range, receiver depth, source depth, one SSP value) of the direct and the third
+    (a reflected) arrival: forward mode (IFT) equals central differences to 1e-4 relative; reverse mode
+    (``jax.grad`` through the checkpointed scan) of the third is finite (a masked sqrt at 0 once made it
+    NaN) and equals forward mode to 1e-8. Three compiled programs (delays, jacfwd, grad)."""
     delays = _gradient_case_delays
     p0 = jnp.asarray([600.0, 40.0, 20.0, 1520.0])
     f = jax.jit(delays)
@@ -69,6 +76,9 @@ def test_delay_gradients_match_central_differences():
     jac = np.asarray(jax.jit(jax.jacfwd(lambda p: delays(p)[0]))(p0))  # [n_max, 4]
     k = int(np.argmax(np.asarray(valid).cumsum() == 3))  # the third arrival (a reflected path)
     assert bool(valid[0]) and bool(valid[k])
+    g = np.asarray(jax.jit(jax.grad(lambda p: delays(p)[0][k]))(p0))
+    assert np.all(np.isfinite(g)), g
+    np.testing.assert_allclose(g, jac[k], rtol=1e-8, atol=1e-15)
     h = 1e-3
     for i in range(4):
         dp = jnp.zeros(4).at[i].set(h)
@@ -77,28 +87,10 @@ def test_delay_gradients_match_central_differences():
             assert jac[idx, i] == pytest.approx(fd[idx], rel=1e-4, abs=1e-12), (idx, i, jac[idx, i], fd[idx])
 
 
-@pytest.mark.slow
-def test_reverse_mode_delay_gradient_equals_forward_mode():
-    """jax.grad of one eigenray delay (reverse mode, through the checkpointed scan) equals jacfwd and
-    central differences, and is finite (a masked sqrt at 0 once made it NaN)."""
-    p0 = jnp.asarray([600.0, 40.0, 20.0, 1520.0])
-    k = 2  # the third arrival
-    f = jax.jit(lambda p: _gradient_case_delays(p)[0][k])
-    g = np.asarray(jax.jit(jax.grad(f))(p0))
-    assert np.all(np.isfinite(g)), g
-    fwd = np.asarray(jax.jit(jax.jacfwd(f))(p0))
-    np.testing.assert_allclose(g, fwd, rtol=1e-8, atol=1e-15)
-    h = 1e-3
-    for i in range(4):
-        dp = jnp.zeros(4).at[i].set(h)
-        fd = (float(f(p0 + dp)) - float(f(p0 - dp))) / (2 * h)
-        assert g[i] == pytest.approx(fd, rel=1e-4, abs=1e-12), (i, g[i], fd)
-
-
 def test_vmap_over_candidate_positions():
     env = isovelocity_waveguide(100.0, 1500.0)
-    ns = steps_needed(200.0, 10.0, np.radians(60.0), 100.0)
-    f = jax.jit(jax.vmap(lambda r, z: eigenrays(env, 65.0, r, z, launch_angles_rad=jnp.asarray(FAN), ds_m=10.0, n_steps=ns, n_max=8).delay_s))
+    ns = steps_needed(200.0, ISO_DS_M, np.radians(60.0), 100.0)
+    f = jax.jit(jax.vmap(lambda r, z: eigenrays(env, 65.0, r, z, launch_angles_rad=jnp.asarray(FAN), ds_m=ISO_DS_M, n_steps=ns, n_max=8).delay_s))
     r = jnp.asarray([100.0, 150.0, 200.0])
     z = jnp.asarray([20.0, 50.0, 80.0])
     got = np.asarray(f(r, z))

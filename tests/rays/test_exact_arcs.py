@@ -96,8 +96,12 @@ def test_receiver_arrivals_match_exact_arcs():
         prof = ea.Layered(z, c)
         stats = np.zeros(3, int)
         errs = []
+        wants = {}
+        for rr in np.unique(r):  # the reference shoots its fan once per range, for every depth there
+            at = np.flatnonzero(r == rr)
+            wants.update(zip(at, ea.eigenrays_at_range(prof, zs, rr, d[at], FAN_RAD[0], FAN_RAD[-1], n_fan=601)))
         for i in range(r.size):
-            want = ea.eigenrays(prof, zs, r[i], d[i], FAN_RAD[0], FAN_RAD[-1], n_fan=601)
+            want = wants[i]
             v = np.asarray(e.valid[i])
             mi, du, sp, er = _match(want, np.asarray(e.delay_s[i])[v], np.asarray(e.n_surface[i])[v], np.asarray(e.n_bottom[i])[v])
             stats += (mi, du, sp)
