@@ -183,14 +183,15 @@ def _refine_entries(env, source_depth_m, range_m, br, guess_rad, valid, ds_m, *,
                             signature=(br["n_surface"], br["n_bottom"]), lo_deeper=br["lo_deeper"], good_lo=br["good_lo"], sort=False)
 
 
-def _refine_suspects(env, source_depth_m, cols, eig: Eigenrays, br, ds_m, n_steps, order, newton_iters) -> Eigenrays:
+def _refine_suspects(env, source_depth_m, cols, eig: Eigenrays, br, ds_m, n_steps, order, newton_iters):
     """Re-solve the suspect entries of ``eig [J, E]`` on real rays, in one batch padded to a power of two
-    (few compiled shapes); an entry whose re-solve fails keeps its Hermite solution."""
+    (few compiled shapes). Returns (Eigenrays, failed [J, E]: suspect entries whose re-solve failed; they
+    keep their Hermite solution)."""
     sus = np.asarray(br["suspect"])
     jj, ee = np.nonzero(sus)
     k = jj.size
     if k == 0:
-        return eig
+        return eig, np.zeros(sus.shape, bool)
     size = max(64, 1 << (k - 1).bit_length())
     pad = lambda a: np.concatenate([a, np.repeat(a[-1:], size - k, axis=0)])  # noqa: E731
     sel = {name: pad(np.asarray(v)[jj, ee]) for name, v in br.items() if name != "suspect"}
@@ -206,7 +207,9 @@ def _refine_suspects(env, source_depth_m, cols, eig: Eigenrays, br, ds_m, n_step
         a = np.array(getattr(eig, name))
         a[jj[good], ee[good]] = np.asarray(getattr(ref, name))[:k][good]
         out[name] = a
-    return Eigenrays(**out)
+    failed = np.zeros(sus.shape, bool)
+    failed[jj[~good], ee[~good]] = True
+    return Eigenrays(**out), failed
 
 
 def _gather_receivers(eig: Eigenrays, m, n_slots: int, rx_column, rx_slot, n_max: int):
@@ -217,6 +220,7 @@ def _gather_receivers(eig: Eigenrays, m, n_slots: int, rx_column, rx_slot, n_max
     m = np.asarray(m)
     n_cols, n_entries = m.shape
     ok = f["valid"]
+    m = np.where(ok, m, n_slots)  # entries dropped on the way (failed re-solves) join the column's padding
     d = np.where(ok, f["delay_s"], np.nan).astype(np.float64)
     lo = np.nanmin(d) if ok.any() else 0.0
     span = (np.nanmax(d) - lo if ok.any() else 0.0) * 2.0 + 1.0
@@ -374,14 +378,24 @@ def receiver_arrivals(env: Environment, source_depth_m, receiver_range_m, receiv
     n_entries = max(n_entries, 1)
     eig, m, br = _column_entries(env, source_depth_m, launch, s, depths, a, start, total, pair, n_entries=n_entries)
     if refine and not plain:
-        suspect = br["suspect"]
-        eig = _refine_suspects(env, source_depth_m, cols, eig, br, ds_m, budget, order, newton_iters=4)
+        suspect = np.asarray(br["suspect"])
+        eig, failed = _refine_suspects(env, source_depth_m, cols, eig, br, ds_m, budget, order, newton_iters=4)
         if refine != "suspect":
-            # the rest from their Hermite roots, already close: one Newton step on a real ray, then the ray at
+            # the rest from their Hermite roots, usually close: one Newton step on a real ray, then the ray at
             # the corrected angle (its delay that ray's own; the depth left over after a Newton step from a
             # close guess is second order)
-            rest = np.asarray(eig.valid) & ~np.asarray(suspect)
-            eig = _refine_suspects(env, source_depth_m, cols, eig, {**br, "suspect": rest}, ds_m, budget, order, newton_iters=1)
+            rest = np.asarray(eig.valid) & ~suspect
+            eig, failed_rest = _refine_suspects(env, source_depth_m, cols, eig, {**br, "suspect": rest}, ds_m, budget, order, newton_iters=1)
+            failed = failed | failed_rest
+            if failed.any():
+                # where z(theta) turns fast between the two rays (near a caustic) the Hermite root can be far off:
+                # safeguarded Newton (bisection inside the fan pair) with more iterations; an entry that still
+                # finds no real ray is no eigenray (a root of the interpolant only) and is dropped
+                eig, still = _refine_suspects(env, source_depth_m, cols, eig, {**br, "suspect": failed}, ds_m, budget, order,
+                                              newton_iters=24)
+                if still.any():
+                    eig = Eigenrays(**{**{n: np.asarray(getattr(eig, n)) for n in Eigenrays.__dataclass_fields__},
+                                       "valid": np.asarray(eig.valid) & ~still})
     return _gather_receivers(eig, m, depths.shape[1], col, slot, n_max)
 
 
