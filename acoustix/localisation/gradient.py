@@ -79,6 +79,8 @@ class GradientSettings:
     """Settings of the gradient localiser (array fields may be swept without recompiling).
 
     Attributes:
+        n_starts, n_iterations, max_outliers: static counts.
+        unsynchronised: static; estimate the emission time jointly with the position.
         sigma_s: assumed delay noise standard deviation; scales cost, gate and covariance.
         gate_sigmas: an observation within ``gate_sigmas * sigma_s`` of its path is an inlier.
         coarse_cap_s: cap of each observation's mismatch in the coarse-grid cost.
@@ -86,10 +88,12 @@ class GradientSettings:
         start_separation_m: minimum distance between two coarse starts.
         merge_distance_m: refined solutions closer than this are one solution.
         ambiguity_cost_margin: a second solution within this cost of the best makes the fix ambiguous.
-        n_starts, n_iterations, max_outliers: static counts.
-        unsynchronised: static; estimate the emission time jointly with the position.
     """
 
+    n_starts: int = dataclasses.field(default=4, metadata=_static)
+    n_iterations: int = dataclasses.field(default=20, metadata=_static)
+    max_outliers: int = dataclasses.field(default=1, metadata=_static)
+    unsynchronised: bool = dataclasses.field(default=False, metadata=_static)
     sigma_s: jnp.ndarray | float = 1e-6
     gate_sigmas: jnp.ndarray | float = 5.0
     coarse_cap_s: jnp.ndarray | float = 5e-3
@@ -97,10 +101,6 @@ class GradientSettings:
     start_separation_m: jnp.ndarray | float = 10.0
     merge_distance_m: jnp.ndarray | float = 0.5
     ambiguity_cost_margin: jnp.ndarray | float = 6.0
-    n_starts: int = dataclasses.field(default=4, metadata=_static)
-    n_iterations: int = dataclasses.field(default=20, metadata=_static)
-    max_outliers: int = dataclasses.field(default=1, metadata=_static)
-    unsynchronised: bool = dataclasses.field(default=False, metadata=_static)
 
 
 @jax.tree_util.register_dataclass

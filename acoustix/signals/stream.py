@@ -121,8 +121,8 @@ class StreamResult:
     n_cells: float
     n_lags: int
     overflow_blocks: int = 0
-    peak_abs: float = 0.0
     settings: StreamSettings = field(default_factory=StreamSettings)
+    peak_abs: float = 0.0
 
     @property
     def arrivals(self) -> tuple[Arrival, ...]:
@@ -313,8 +313,8 @@ def detect_stream(read: Callable[[int, int], np.ndarray], n_samples: int, templa
         amp = delta = np.zeros(0)
     keep = _suppress(idx, amp, st.min_separation)
     arrivals = [Arrival(float(idx[i] + delta[i]), float(amp[i])) for i in keep]
-    return StreamResult(group_repetitions(arrivals, st.group_gap), floors, thrs, float(factor), float(n_cells),
-                        int(n_samples), overflow, state["peak"], st)
+    return StreamResult(group_repetitions(arrivals, st.group_gap), floors, thrs, factor=float(factor), n_cells=float(n_cells),
+                        n_lags=int(n_samples), overflow_blocks=overflow, settings=st, peak_abs=state["peak"])
 
 
 def _refine(yl, ym, yr):
