@@ -13,6 +13,7 @@ from dataclasses import dataclass, field
 
 import jax
 import jax.numpy as jnp
+from acoustix.errors import AcoustixError
 
 BOUNDARY_KINDS = ("vacuum", "rigid", "fluid")
 
@@ -39,7 +40,6 @@ class Boundary:
 
 def boundary(kind: str, sound_speed_m_s=1600.0, density_g_cm3=1.8, attenuation_db_per_wavelength=0.0, wind_speed_m_s=0.0) -> Boundary:
     if kind not in BOUNDARY_KINDS:
-        from acoustix.errors import AcoustixError
 
         raise AcoustixError(f"boundary kind: expected one of {', '.join(BOUNDARY_KINDS)}, got {kind!r}")
     dt = jnp.result_type(float)

@@ -6,6 +6,7 @@ from dataclasses import dataclass
 
 import jax
 import jax.numpy as jnp
+import numpy as np
 
 from acoustix.environment import bathymetry as _bathy
 from acoustix.environment import boundaries as _bnd
@@ -54,7 +55,6 @@ def sound_speed_extremes(env: Environment, n_depths: int = 256) -> tuple[float, 
     """``(c_min, c_max)`` in m/s of the environment's c(z) at ``n_depths`` even depths from the surface
     to its deepest bottom. Host-side (concrete numbers, one compiled call), for sizing step budgets
     and thresholds; not traceable."""
-    import numpy as np
 
     depth_max = float(np.max(np.asarray(env.bathymetry.depth_m)))
     c = np.asarray(_ssp.sound_speed(env.ssp, np.linspace(0.0, depth_max, n_depths)))  # jitted: one program per shape

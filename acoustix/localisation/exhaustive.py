@@ -35,6 +35,10 @@ from functools import partial
 import jax
 import jax.numpy as jnp
 import numpy as np
+from acoustix.environment.ssp import sound_speed
+from acoustix.localisation.batching import map_in_batches
+from acoustix.rays import trace_fan
+from acoustix.rays.trace import initial_state
 
 _static = dict(static=True)
 
@@ -85,7 +89,6 @@ def fan_table(env, source_depth_m, launch_angles_rad, ds_m, n_steps: int, ray_va
     Returns:
         :class:`FanTable` with ``n_points = n_steps + 1``.
     """
-    from acoustix.rays import trace_fan
 
     fan = trace_fan(env, source_depth_m, launch_angles_rad, ds_m, n_steps, mode="trajectories")
     tr = fan.trajectories
@@ -93,7 +96,6 @@ def fan_table(env, source_depth_m, launch_angles_rad, ds_m, n_steps: int, ray_va
     cat = lambda a, b: jnp.concatenate([a, b], axis=1)  # noqa: E731
     n = fan.launch_angle_rad.shape[0]
     valid = jnp.ones(n, bool) if ray_valid is None else jnp.asarray(ray_valid)
-    from acoustix.environment.ssp import sound_speed
 
     depth = cat(first.depth_m, tr.depth_m)
     c2 = sound_speed(env.ssp, depth) ** 2
@@ -107,7 +109,6 @@ def fan_table(env, source_depth_m, launch_angles_rad, ds_m, n_steps: int, ray_va
 
 
 def _initial(env, source_depth_m, launch_angles_rad):
-    from acoustix.rays.trace import initial_state
 
     return initial_state(env, source_depth_m, launch_angles_rad)
 
@@ -401,7 +402,6 @@ def localise_batch(fan: FanTable, st: ExhaustiveSettings, observed_s, observed_m
     """Many receivers against one traced fan: ``observed_s``, ``observed_mask`` [n_fixes, n_obs].
     With ``n_offsets`` the delays are unsynchronised (:func:`localise_one_unsynchronised`; each fix
     then batches its candidates, so the fixes go one at a time)."""
-    from acoustix.localisation.batching import map_in_batches
 
     if n_offsets is not None:
         return map_in_batches(lambda o, m: localise_one_unsynchronised(fan, st, o, m, n_offsets=n_offsets), observed_s,

@@ -34,8 +34,10 @@ from functools import partial
 
 import jax
 import jax.numpy as jnp
+import numpy as np
 
 from acoustix.localisation.association import associate, unique_inliers
+from acoustix.localisation.batching import map_in_batches
 from acoustix.localisation.uncertainty import delay_jacobian, inv_small, position_covariance
 
 _static = dict(static=True)
@@ -145,7 +147,6 @@ def coarse_grid_predictions(model, box: SearchBox):
     Returns:
         delay_s, valid [n_depth * n_range, n_paths] (depth-major, as :meth:`SearchBox.grid`).
     """
-    import numpy as np
 
     if hasattr(model, "grid_delays"):
         r = np.linspace(float(box.range_min_m), float(box.range_max_m), box.n_range)
@@ -376,7 +377,6 @@ def localise_batch(model, box: SearchBox, st: GradientSettings, observed_s, obse
     """Many fixes: ``observed_s``, ``observed_mask`` [n_fixes, n_obs] -> :class:`GradientFix` with a
     leading ``n_fixes`` axis. ``lax.map`` in vmapped batches of ``batch_size`` bounds memory.
     ``grid_pred``: optional :func:`coarse_grid_predictions` (computed here when absent)."""
-    from acoustix.localisation.batching import map_in_batches
 
     if grid_pred is None:
         grid_pred = grid_predictions(model, box)

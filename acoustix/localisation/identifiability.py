@@ -31,6 +31,7 @@ from dataclasses import dataclass
 
 import jax
 import jax.numpy as jnp
+import numpy as np
 
 from acoustix.localisation.uncertainty import inv_small
 
@@ -126,7 +127,6 @@ def describe_null_direction(direction, names, threshold: float = 0.2) -> list[tu
         direction [n]: :attr:`Identifiability.null_direction` (concrete values).
         names [n]: one name per unknown (e.g. ``"range_m[0]"``, ``"sound_speed"``).
     """
-    import numpy as np
 
     v = np.asarray(direction, dtype=float)
     order = np.argsort(-np.abs(v))

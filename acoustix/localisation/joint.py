@@ -58,8 +58,10 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from acoustix.environment import bathymetry, ssp
 from acoustix.localisation.association import associate, unique_inliers
-from acoustix.localisation.gradient import GradientSettings, SearchBox, _coarse_starts, grid_predictions
+from acoustix.localisation.batching import map_in_batches
+from acoustix.localisation.gradient import GradientSettings, SearchBox, _coarse_starts, grid_predictions, localise_batch
 from acoustix.localisation.identifiability import identifiability_of, schur_covariance
 from acoustix.localisation.uncertainty import inv_small
 
@@ -198,7 +200,6 @@ class ProfileParametrisation:
         return lo, hi
 
     def apply(self, p):
-        from acoustix.environment import bathymetry, ssp
 
         k = self.basis.shape[0]
         c = self.nominal_speed_m_s + p[:k] @ self.basis
@@ -549,7 +550,6 @@ def joint_localise_batch(param, box: SearchBox, st: GradientSettings, js: JointS
     """Independent single-ping joint fixes (each with its own environment estimate): ``observed_s``,
     ``observed_mask`` [n_fixes, n_obs] -> :class:`JointFix` with a leading ``n_fixes`` axis (``P = 1``
     inside)."""
-    from acoustix.localisation.batching import map_in_batches
 
     if grid_pred is None:
         grid_pred = grid_predictions(param.apply(param.nominal()), box)
@@ -586,7 +586,6 @@ def joint_localise_pings(param, box: SearchBox, st: GradientSettings, js: JointS
     Returns:
         :class:`JointFix` with ``P`` pings (``ambiguous`` from step 3).
     """
-    from acoustix.localisation.gradient import localise_batch
 
     observed_s, observed_mask = _prepare(observed_s, observed_mask)
     if single is None:

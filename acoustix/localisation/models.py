@@ -21,7 +21,12 @@ from typing import Protocol
 
 import jax
 import jax.numpy as jnp
+import numpy as np
 
+from acoustix.environment.ssp import sound_speed
+from acoustix.localisation.uncertainty import autodiff_delay_jacobian
+from acoustix.rays.arrivals import grid_arrivals
+from acoustix.rays.eigenrays import eigenrays
 from acoustix.rays.image import image_arrivals
 
 __all__ = ["DelayModel", "EigenrayDelayModel", "ImageDelayModel"]
@@ -114,7 +119,6 @@ class EigenrayDelayModel:
         return jnp.where(valid, e.delay_s, 0.0), valid
 
     def _eigenrays(self, model, r, z):
-        from acoustix.rays.eigenrays import eigenrays
 
         return eigenrays(model.env, model.source_depth_m, r - self.source_range_m, z, launch_angles_rad=model.launch_angles_rad,
                          ds_m=model.ds_m, n_steps=self.n_steps, n_max=self.n_max, refine=self.refine)
@@ -139,7 +143,6 @@ class EigenrayDelayModel:
         return jnp.where(valid, delay, 0.0), valid
 
     def _slowness(self, r, z):
-        from acoustix.environment.ssp import sound_speed
 
         m = jax.tree_util.tree_map(jax.lax.stop_gradient, self)
         r0, z0 = jax.lax.stop_gradient(r), jax.lax.stop_gradient(z)
@@ -152,7 +155,6 @@ class EigenrayDelayModel:
     def delays_and_jacobian(self, range_m, depth_m):
         """``(delay_s, valid [n_paths], jacobian_s_per_m [n_paths, 2])`` at a position; with
         ``jacobian="slowness"`` without differentiating (or tracing a derivative of) the tracer."""
-        from acoustix.localisation.uncertainty import autodiff_delay_jacobian
 
         if self.jacobian == "autodiff":
             return autodiff_delay_jacobian(self, range_m, depth_m)
@@ -167,9 +169,7 @@ class EigenrayDelayModel:
         Returns:
             delay_s, valid [n_z * n_r, n_max].
         """
-        import numpy as np
 
-        from acoustix.rays.arrivals import grid_arrivals
 
         ranges = np.asarray(ranges_m, dtype=float) - self.source_range_m
         e, _ = grid_arrivals(self.env, self.source_depth_m, ranges, np.asarray(depths_m, dtype=float),

@@ -48,6 +48,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from acoustix.parallel import devices_for, map_over_devices
 from acoustix.signals.channel import next_fast_len
 
 __all__ = ["LAGS", "Plan", "plan", "correlate", "analytic_correlate", "envelope", "n_lags", "first_lag"]
@@ -246,7 +247,6 @@ def _over_devices(fn, received: jnp.ndarray, devices: int) -> jnp.ndarray:
     device correlates its share: on a CPU started with several host devices, one core each; see
     :mod:`acoustix.parallel`). One device, or a single signal: ``fn(received)`` itself. Shares are an
     even number of rows (signals are transformed in pairs), the last padded with zero rows."""
-    from acoustix.parallel import devices_for, map_over_devices
 
     n_y = received.shape[-1]
     lead = received.shape[:-1]
