@@ -36,6 +36,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from acoustix.cache import persistent_jit
 from acoustix.environment import ssp as _ssp
 from acoustix.environment.environment import Environment
 from acoustix.rays.trace import RayState, trace_fan
@@ -215,7 +216,7 @@ def _trace_samples(env, source_depth_m, launch, ranges_m, ds_m, n_steps, min_bou
     return RayState(**safe), unfinished.astype(jnp.int32)
 
 
-def _prepare(env, settings, source_depth_m, launch, s, depths_m, source_level_db):
+def _prepare(env, source_depth_m, launch, s, depths_m, source_level_db, *, settings):
     """Per-sample terms of the beam sums and the receiver-depth window each beam reaches:
     (terms [n], window start [n], window count [n], launch-angle spacing)."""
     t = _sample_terms(env, settings, source_depth_m, launch, s, s.range_m[0])
@@ -285,11 +286,12 @@ def _accumulate(env, settings, t, lo, count, d_alpha, depths_m, n_r, plan, block
     return acc.reshape(n_r, n_z + 1)[:, :n_z]
 
 
-_traced = jax.jit(_trace_samples, static_argnames=("n_steps", "min_boundary_amplitude", "ray_chunk", "order"))
-_prepared = jax.jit(_prepare, static_argnames=("settings",))
+# stored programs (acoustix.cache.persistent_jit): a later process loads them without tracing or lowering
+_traced = persistent_jit(_trace_samples, static_argnames=("n_steps", "min_boundary_amplitude", "ray_chunk", "order"))
+_prepared = persistent_jit(_prepare, static_argnames=("settings",))
 
 
-@partial(jax.jit, static_argnames=("settings", "plan", "block_elems", "uniform"))
+@partial(persistent_jit, static_argnames=("settings", "plan", "block_elems", "uniform"))
 def _summed(env, t, lo, count, d_alpha, depths_m, ranges_m, source_depth_m, *, settings, plan, block_elems, uniform=False):
     acc = _accumulate(env, settings, t, lo, count, d_alpha, depths_m, ranges_m.shape[0], plan, block_elems, uniform)
     coherent = settings.coherence == "coherent"
@@ -408,7 +410,7 @@ def pressure_field(env: Environment, source_depth_m, launch_angles_rad, depths_m
             if budget >= n_steps or int(unfinished) == 0:
                 break
             budget = min(4 * budget, n_steps)
-        t, lo, count, d_alpha = _prepared(env, settings, source_depth_m, launch, smp, depths_m, source_level_db)
+        t, lo, count, d_alpha = _prepared(env, source_depth_m, launch, smp, depths_m, source_level_db, settings=settings)
         plan = _plan(np.asarray(count), int(depths_m.shape[0]))
         z = np.asarray(depths_m, float)
         gaps = np.diff(z)
@@ -424,7 +426,7 @@ def _field_one_program(env, source_depth_m, launch, depths_m, ranges_m, ds_m, so
                        n_wide, block_elems):
     smp, _ = _trace_samples(env, source_depth_m, launch, ranges_m, ds_m, n_steps, settings.min_boundary_amplitude,
                             settings.ray_chunk or _chunk_for(n_steps, launch.shape[0]), settings.order)
-    t, lo, count, d_alpha = _prepare(env, settings, source_depth_m, launch, smp, depths_m, source_level_db)
+    t, lo, count, d_alpha = _prepare(env, source_depth_m, launch, smp, depths_m, source_level_db, settings=settings)
     n_z = int(depths_m.shape[0])
     window = max(1, min(int(window), n_z))
     # static plan: every sample whose beam fits the window, then the n_wide first wider ones over every depth
