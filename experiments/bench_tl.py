@@ -41,7 +41,7 @@ def _setup(name):
         path = bench.reference_dir() / "bellhop" / "tl" / f"{name}.env"
         case = read_env(path)
         fan = np.radians(np.linspace(case.angle_min_deg, case.angle_max_deg, case.n_beams))
-        return dict(case=case, fan=fan, ds=tl_step_m(case.step_m, case.environment), ref=np.load(path.with_suffix(".npz")))
+        return dict(case=case, fan=fan, ds=tl_step_m(case.step_m, case.environment, float(np.max(case.receiver_ranges_m))), ref=np.load(path.with_suffix(".npz")))
 
     return setup
 

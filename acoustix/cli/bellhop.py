@@ -174,7 +174,7 @@ def run(root: Path, prt: list[str]) -> list[Path]:
         from acoustix.cli.tl import compute_field, tl_step_m
         from acoustix.io.shd import write_shd
 
-        ds = tl_step_m(case.step_m, env)
+        ds = tl_step_m(case.step_m, env, float(np.max(rr)))
         fields = []
         for zs in sources:
             f, n_steps = compute_field(env, zs, _fan(case), rd, rr, ds, beam=case.beam, coherence=case.coherence,

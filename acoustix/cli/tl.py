@@ -18,17 +18,23 @@ def add_parser(sub) -> None:
     p.add_argument("--coherence", choices=("coherent", "incoherent", "semicoherent"),
                    help="default: the .env run type (C, I, S), else coherent")
     p.add_argument("--beam", choices=("hat", "gaussian"), help="default: the .env beam type (G: hat, B: gaussian), else hat")
-    p.add_argument("--step-m", type=float, default=0.0, help="tracer step (default: the file's step or a tenth of the water depth, the longer)")
+    p.add_argument("--step-m", type=float, default=0.0, help="tracer step (default: the longest of the file's step, a tenth of the water depth and the step the profile's "
+                   "ray curvature allows, acoustix.tl.smooth_step_m)")
     p.set_defaults(func=_main)
 
 
-def tl_step_m(step_m: float, env) -> float:
-    """Tracer step for TL: the file's step, but not below a tenth of the shallowest water depth (Bellhop's
-    default step). RK4 with exactly located boundary events and dense output at the receiver ranges is
+def tl_step_m(step_m: float, env, max_range_m: float) -> float:
+    """Tracer step (m) for TL: the longest of the file's step, a tenth of the shallowest water depth
+    (Bellhop's default step) and :func:`acoustix.tl.smooth_step_m` (the step the profile's ray
+    curvature allows at this frequency and range; the whole range in isovelocity water). RK4 with
+    exactly located boundary and sound-speed-node events and dense output at the receiver ranges is
     exact for straight rays and 4th-order otherwise, so Bellhop's fine steps buy nothing here."""
     import numpy as np
 
-    return max(float(step_m), float(np.min(np.asarray(env.bathymetry.depth_m))) / 10.0)
+    from acoustix.tl import smooth_step_m
+
+    depth = float(np.min(np.asarray(env.bathymetry.depth_m)))
+    return max(float(step_m), depth / 10.0, smooth_step_m(env, max_range_m))
 
 
 def compute_field(env, source_depth_m: float, fan_rad, depths_m, ranges_m, ds_m: float, *, beam: str = "hat",
@@ -81,7 +87,8 @@ def _main(args) -> int:
     coherence = args.coherence or coherence
     if args.step_m < 0:
         raise AcoustixError(f"--step-m: expected a step > 0 m, got {args.step_m}")
-    ds = args.step_m or tl_step_m(case["tracer"].ds_m, case["env"])
+    ranges = np.asarray(case["ranges_m"], float)
+    ds = args.step_m or tl_step_m(case["tracer"].ds_m, case["env"], float(ranges.max()) if ranges.size else 1.0)
     sources = case.get("source_depths_m", [case["source_depth_m"]])
     fields = [compute_field(case["env"], float(zs), case["tracer"].launch_angles_rad, case["depths_m"], case["ranges_m"], ds, beam=beam,
                             coherence=coherence, source_pattern=pattern)[0] for zs in sources]

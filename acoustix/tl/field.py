@@ -353,6 +353,43 @@ def trial_steps_for(env: Environment, source_depth_m: float, max_range_m: float,
     return min(max(256, 1 << (2 * moderate - 1).bit_length()), int(n_steps))
 
 
+# The constant of :func:`smooth_step_m`'s rule (validated on the Bellhop TL references and held-out
+# refracting cases: experiments/bench_tl.py, tl_step_* cases).
+SMOOTH_STEP_FACTOR = 0.2
+
+
+@jax.jit
+def _profile_bend(ssp, depth_max_m):
+    """(smallest c [m/s], largest |dc/dz| [1/s]) over 4097 depths from 0 to ``depth_max_m``."""
+    z = jnp.linspace(0.0, depth_max_m, 4097)
+    c, cz, _ = _ssp.evaluate(ssp, z)
+    return jnp.min(c), jnp.max(jnp.abs(cz))
+
+
+def smooth_step_m(env: Environment, max_range_m: float, factor: float = SMOOTH_STEP_FACTOR) -> float:
+    """The longest tracer step (m) that keeps a TL field's phase error small, from how much the rays
+    bend (host-side): ``factor * R * (lambda / (2 pi L))^(1/4)``, at most ``L``.
+
+    ``R = c_min / max|dc/dz|`` is the smallest radius of curvature of a ray in the water column
+    (a ray turns by ``|dc/dz| cos(theta) / c`` per metre), ``lambda = c_min / f`` the shortest
+    wavelength and ``L = max_range_m`` the path length. RK4's travel-time error per step is
+    ``~ ds (ds / R)^4 / c``; summed over ``L / ds`` steps the phase error ``omega L (ds / R)^4 / c``
+    stays at a fixed small fraction of a radian for this step. Boundaries, sound-speed table nodes and
+    bathymetry vertices are located exactly whatever the step, and receivers are sampled by dense
+    output, so in an isovelocity ocean (``R`` infinite) one step may span the whole range.
+    """
+    import math
+
+    depth_max = float(np.max(np.asarray(env.bathymetry.depth_m, float)))
+    c_min, bend = (float(v) for v in _profile_bend(env.ssp, depth_max))
+    length = max(float(max_range_m), 1e-3)
+    if not bend > 0:
+        return length
+    radius = c_min / bend
+    lam = c_min / max(float(env.frequency_hz), 1e-12)
+    return min(length, factor * radius * (lam / (2.0 * math.pi * length)) ** 0.25)
+
+
 def _chunk_for(n_steps: int, n_rays: int) -> int:
     """Rays per tracing chunk: a power of two up to 512, knots of one chunk within ~2 M states."""
     c = 512
