@@ -216,9 +216,27 @@ def _trace_samples(env, source_depth_m, launch, ranges_m, ds_m, n_steps, min_bou
     return RayState(**safe), unfinished.astype(jnp.int32)
 
 
-def _prepare(env, source_depth_m, launch, s, depths_m, source_level_db, *, settings):
+def _grid_index(z0, step, n, x, side):
+    """``searchsorted`` of ``x`` in the uniform grid ``z0 + i step`` (i < n), by arithmetic (a rounded
+    guess, then one correction each way against the computed grid depths): 7 times cheaper than a
+    binary search over a million samples."""
+    g = (x - z0) / step
+    i = jnp.clip(jnp.ceil(g) if side == "left" else jnp.floor(g) + 1.0, 0, n).astype(jnp.int32)
+    at = lambda k: z0 + k.astype(x.dtype) * step  # noqa: E731
+    if side == "left":  # first i with z_i >= x
+        i = jnp.where((i > 0) & (at(i - 1) >= x), i - 1, i)
+        i = jnp.where((i < n) & (at(i) < x), i + 1, i)
+    else:  # first i with z_i > x
+        i = jnp.where((i > 0) & (at(i - 1) > x), i - 1, i)
+        i = jnp.where((i < n) & (at(i) <= x), i + 1, i)
+    return i
+
+
+def _prepare(env, source_depth_m, launch, s, depths_m, source_level_db, *, settings, uniform=False):
     """Per-sample terms of the beam sums and the receiver-depth window each beam reaches:
-    (terms [n], window start [n], window count [n], launch-angle spacing)."""
+    (terms [n], window start [n], window count [n], launch-angle spacing). ``uniform`` (static): the
+    depths are evenly spaced (the windows are found by arithmetic, as :func:`_accumulate` computes
+    the window depths)."""
     t = _sample_terms(env, settings, source_depth_m, launch, s, s.range_m[0])
     if source_level_db is not None:
         gain = jnp.broadcast_to((10.0 ** (jnp.asarray(source_level_db, launch.dtype) / 20.0))[:, None], s.q.shape)
@@ -226,8 +244,17 @@ def _prepare(env, source_depth_m, launch, s, depths_m, source_level_db, *, setti
     n_rays = launch.shape[0]
     d_alpha = jnp.abs(launch[-1] - launch[0]) / max(n_rays - 1, 1)
     reach = _reach_m(env, settings, d_alpha, t)
-    lo = jnp.searchsorted(depths_m, t["depth"] - reach, side="left").astype(jnp.int32)
-    hi = jnp.searchsorted(depths_m, t["depth"] + reach, side="right").astype(jnp.int32)
+    if uniform:
+        n_z = depths_m.shape[0]
+        # the grid as _accumulate computes it (in the sum's precision)
+        sdt = jnp.dtype(settings.sum_dtype) if depths_m.dtype == jnp.float64 else depths_m.dtype
+        zs = depths_m.astype(sdt)
+        z0, step = zs[0], (zs[-1] - zs[0]) / max(n_z - 1, 1)
+        lo = _grid_index(z0, step, n_z, (t["depth"] - reach).astype(sdt), "left")
+        hi = _grid_index(z0, step, n_z, (t["depth"] + reach).astype(sdt), "right")
+    else:
+        lo = jnp.searchsorted(depths_m, t["depth"] - reach, side="left").astype(jnp.int32)
+        hi = jnp.searchsorted(depths_m, t["depth"] + reach, side="right").astype(jnp.int32)
     return t, lo, jnp.maximum(hi - lo, 0), d_alpha
 
 
@@ -288,7 +315,7 @@ def _accumulate(env, settings, t, lo, count, d_alpha, depths_m, n_r, plan, block
 
 # stored programs (acoustix.cache.persistent_jit): a later process loads them without tracing or lowering
 _traced = persistent_jit(_trace_samples, static_argnames=("n_steps", "min_boundary_amplitude", "ray_chunk", "order"))
-_prepared = persistent_jit(_prepare, static_argnames=("settings",))
+_prepared = persistent_jit(_prepare, static_argnames=("settings", "uniform"))
 
 
 @partial(persistent_jit, static_argnames=("settings", "plan", "block_elems", "uniform"))
@@ -447,11 +474,12 @@ def pressure_field(env: Environment, source_depth_m, launch_angles_rad, depths_m
             if budget >= n_steps or int(unfinished) == 0:
                 break
             budget = min(4 * budget, n_steps)
-        t, lo, count, d_alpha = _prepared(env, source_depth_m, launch, smp, depths_m, source_level_db, settings=settings)
-        plan = _plan(np.asarray(count), int(depths_m.shape[0]))
         z = np.asarray(depths_m, float)
         gaps = np.diff(z)
         uniform = z.size > 1 and bool(np.all(np.abs(gaps - gaps.mean()) <= 1e-6 * max(abs(gaps.mean()), 1e-300)))
+        t, lo, count, d_alpha = _prepared(env, source_depth_m, launch, smp, depths_m, source_level_db, settings=settings,
+                                          uniform=uniform)
+        plan = _plan(np.asarray(count), int(depths_m.shape[0]))
         return _summed(env, t, lo, count, d_alpha, depths_m, ranges_m, source_depth_m, settings=settings, plan=plan,
                        block_elems=block_elems, uniform=uniform)
     return _field_one_program(env, source_depth_m, launch, depths_m, ranges_m, ds_m, source_level_db, n_steps=n_steps,

@@ -9,6 +9,7 @@ import numpy as np
 import pytest
 
 from acoustix.environment import boundaries, make_environment, ssp
+from acoustix.cli.tl import compute_field, tl_step_m
 from acoustix.io.bellhop import read_env
 from acoustix.rays.trace import steps_for
 from acoustix.tl import FieldSettings, pressure_field
@@ -96,13 +97,14 @@ def test_matches_bellhop_shallow_downward_refracting(name, coherence, beam):
     assert (case.coherence, case.beam) == (coherence, beam)
     # a decimated grid: every 7th depth, every 10th range beyond 100 m
     iz, ir = np.arange(3, 99, 7), np.arange(10, 200, 10)
-    fan = jnp.radians(jnp.linspace(case.angle_min_deg, case.angle_max_deg, case.n_beams))
+    fan = np.radians(np.linspace(case.angle_min_deg, case.angle_max_deg, case.n_beams))
     env = case.environment
     zs = float(case.source_depths_m[0])
     rr = ref["receiver_ranges_m"][ir]
-    n_steps = steps_for(env, zs, float(rr.max()), 10.0, float(np.radians(89.0)))
-    f = pressure_field(env, zs, fan, jnp.asarray(ref["receiver_depths_m"][iz]), jnp.asarray(rr), 10.0, n_steps=n_steps,
-                       settings=FieldSettings(beam=beam, coherence=coherence))
+    # the drop-in's path: the TL step rule (here about 100 m, ten times Bellhop's default) and the trial budget
+    ds = tl_step_m(case.step_m, env, float(rr.max()))
+    assert ds > 50.0
+    f, _ = compute_field(env, zs, fan, ref["receiver_depths_m"][iz], rr, ds, beam=beam, coherence=coherence)
     tl = np.asarray(f.tl_db)
     tl_ref = ref["tl_db"][np.ix_(iz, ir)]
     lit = tl_ref < 80
@@ -133,3 +135,16 @@ def test_forward_mode_gradient_matches_finite_differences():
         fd = (power(zs0 + h * tangent[0], c0 + h * tangent[1]) - power(zs0 - h * tangent[0], c0 - h * tangent[1])) / (2 * h)
         scale = float(jnp.max(jnp.abs(fd)))
         np.testing.assert_allclose(np.asarray(jvp), np.asarray(fd), rtol=1e-3, atol=1e-4 * scale)
+
+
+def test_smooth_step_rule_is_the_curvature_formula():
+    """The TL step rule: the whole range in isovelocity water; in a linear gradient g, 0.2 c_min / |g|
+    (the rays' smallest radius of curvature) times (lambda / (2 pi L))^(1/4), capped at L."""
+    from acoustix.tl import smooth_step_m
+
+    assert smooth_step_m(_lloyd_env(), 1000.0) == pytest.approx(1000.0)
+    lin = make_environment(ssp.tabulated([0.0, 100.0], jnp.asarray([1520.0, 1490.0])), 100.0, boundaries.boundary("vacuum"),
+                           boundaries.boundary("vacuum"), frequency_hz=1000.0)
+    want = 0.2 * (1490.0 / 0.3) * (1.49 / (2 * np.pi * 2000.0)) ** 0.25
+    assert smooth_step_m(lin, 2000.0) == pytest.approx(want, rel=1e-6)
+    assert smooth_step_m(lin, 10.0) == pytest.approx(10.0)  # capped at the range
