@@ -36,6 +36,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from acoustix.cache import persistent_jit
 from acoustix.environment import ssp as _ssp
 from acoustix.environment.environment import Environment
 from acoustix.rays.trace import RayState, trace_fan
@@ -215,9 +216,27 @@ def _trace_samples(env, source_depth_m, launch, ranges_m, ds_m, n_steps, min_bou
     return RayState(**safe), unfinished.astype(jnp.int32)
 
 
-def _prepare(env, settings, source_depth_m, launch, s, depths_m, source_level_db):
+def _grid_index(z0, step, n, x, side):
+    """``searchsorted`` of ``x`` in the uniform grid ``z0 + i step`` (i < n), by arithmetic (a rounded
+    guess, then one correction each way against the computed grid depths): 7 times cheaper than a
+    binary search over a million samples."""
+    g = (x - z0) / step
+    i = jnp.clip(jnp.ceil(g) if side == "left" else jnp.floor(g) + 1.0, 0, n).astype(jnp.int32)
+    at = lambda k: z0 + k.astype(x.dtype) * step  # noqa: E731
+    if side == "left":  # first i with z_i >= x
+        i = jnp.where((i > 0) & (at(i - 1) >= x), i - 1, i)
+        i = jnp.where((i < n) & (at(i) < x), i + 1, i)
+    else:  # first i with z_i > x
+        i = jnp.where((i > 0) & (at(i - 1) > x), i - 1, i)
+        i = jnp.where((i < n) & (at(i) <= x), i + 1, i)
+    return i
+
+
+def _prepare(env, source_depth_m, launch, s, depths_m, source_level_db, *, settings, uniform=False):
     """Per-sample terms of the beam sums and the receiver-depth window each beam reaches:
-    (terms [n], window start [n], window count [n], launch-angle spacing)."""
+    (terms [n], window start [n], window count [n], launch-angle spacing). ``uniform`` (static): the
+    depths are evenly spaced (the windows are found by arithmetic, as :func:`_accumulate` computes
+    the window depths)."""
     t = _sample_terms(env, settings, source_depth_m, launch, s, s.range_m[0])
     if source_level_db is not None:
         gain = jnp.broadcast_to((10.0 ** (jnp.asarray(source_level_db, launch.dtype) / 20.0))[:, None], s.q.shape)
@@ -225,8 +244,17 @@ def _prepare(env, settings, source_depth_m, launch, s, depths_m, source_level_db
     n_rays = launch.shape[0]
     d_alpha = jnp.abs(launch[-1] - launch[0]) / max(n_rays - 1, 1)
     reach = _reach_m(env, settings, d_alpha, t)
-    lo = jnp.searchsorted(depths_m, t["depth"] - reach, side="left").astype(jnp.int32)
-    hi = jnp.searchsorted(depths_m, t["depth"] + reach, side="right").astype(jnp.int32)
+    if uniform:
+        n_z = depths_m.shape[0]
+        # the grid as _accumulate computes it (in the sum's precision)
+        sdt = jnp.dtype(settings.sum_dtype) if depths_m.dtype == jnp.float64 else depths_m.dtype
+        zs = depths_m.astype(sdt)
+        z0, step = zs[0], (zs[-1] - zs[0]) / max(n_z - 1, 1)
+        lo = _grid_index(z0, step, n_z, (t["depth"] - reach).astype(sdt), "left")
+        hi = _grid_index(z0, step, n_z, (t["depth"] + reach).astype(sdt), "right")
+    else:
+        lo = jnp.searchsorted(depths_m, t["depth"] - reach, side="left").astype(jnp.int32)
+        hi = jnp.searchsorted(depths_m, t["depth"] + reach, side="right").astype(jnp.int32)
     return t, lo, jnp.maximum(hi - lo, 0), d_alpha
 
 
@@ -285,11 +313,12 @@ def _accumulate(env, settings, t, lo, count, d_alpha, depths_m, n_r, plan, block
     return acc.reshape(n_r, n_z + 1)[:, :n_z]
 
 
-_traced = jax.jit(_trace_samples, static_argnames=("n_steps", "min_boundary_amplitude", "ray_chunk", "order"))
-_prepared = jax.jit(_prepare, static_argnames=("settings",))
+# stored programs (acoustix.cache.persistent_jit): a later process loads them without tracing or lowering
+_traced = persistent_jit(_trace_samples, static_argnames=("n_steps", "min_boundary_amplitude", "ray_chunk", "order"))
+_prepared = persistent_jit(_prepare, static_argnames=("settings", "uniform"))
 
 
-@partial(jax.jit, static_argnames=("settings", "plan", "block_elems", "uniform"))
+@partial(persistent_jit, static_argnames=("settings", "plan", "block_elems", "uniform"))
 def _summed(env, t, lo, count, d_alpha, depths_m, ranges_m, source_depth_m, *, settings, plan, block_elems, uniform=False):
     acc = _accumulate(env, settings, t, lo, count, d_alpha, depths_m, ranges_m.shape[0], plan, block_elems, uniform)
     coherent = settings.coherence == "coherent"
@@ -351,6 +380,43 @@ def trial_steps_for(env: Environment, source_depth_m: float, max_range_m: float,
     return min(max(256, 1 << (2 * moderate - 1).bit_length()), int(n_steps))
 
 
+# The constant of :func:`smooth_step_m`'s rule (validated on the Bellhop TL references and held-out
+# refracting cases: experiments/bench_tl.py, tl_step_* cases).
+SMOOTH_STEP_FACTOR = 0.2
+
+
+@jax.jit
+def _profile_bend(ssp, depth_max_m):
+    """(smallest c [m/s], largest |dc/dz| [1/s]) over 4097 depths from 0 to ``depth_max_m``."""
+    z = jnp.linspace(0.0, depth_max_m, 4097)
+    c, cz, _ = _ssp.evaluate(ssp, z)
+    return jnp.min(c), jnp.max(jnp.abs(cz))
+
+
+def smooth_step_m(env: Environment, max_range_m: float, factor: float = SMOOTH_STEP_FACTOR) -> float:
+    """The longest tracer step (m) that keeps a TL field's phase error small, from how much the rays
+    bend (host-side): ``factor * R * (lambda / (2 pi L))^(1/4)``, at most ``L``.
+
+    ``R = c_min / max|dc/dz|`` is the smallest radius of curvature of a ray in the water column
+    (a ray turns by ``|dc/dz| cos(theta) / c`` per metre), ``lambda = c_min / f`` the shortest
+    wavelength and ``L = max_range_m`` the path length. RK4's travel-time error per step is
+    ``~ ds (ds / R)^4 / c``; summed over ``L / ds`` steps the phase error ``omega L (ds / R)^4 / c``
+    stays at a fixed small fraction of a radian for this step. Boundaries, sound-speed table nodes and
+    bathymetry vertices are located exactly whatever the step, and receivers are sampled by dense
+    output, so in an isovelocity ocean (``R`` infinite) one step may span the whole range.
+    """
+    import math
+
+    depth_max = float(np.max(np.asarray(env.bathymetry.depth_m, float)))
+    c_min, bend = (float(v) for v in _profile_bend(env.ssp, depth_max))
+    length = max(float(max_range_m), 1e-3)
+    if not bend > 0:
+        return length
+    radius = c_min / bend
+    lam = c_min / max(float(env.frequency_hz), 1e-12)
+    return min(length, factor * radius * (lam / (2.0 * math.pi * length)) ** 0.25)
+
+
 def _chunk_for(n_steps: int, n_rays: int) -> int:
     """Rays per tracing chunk: a power of two up to 512, knots of one chunk within ~2 M states."""
     c = 512
@@ -408,11 +474,12 @@ def pressure_field(env: Environment, source_depth_m, launch_angles_rad, depths_m
             if budget >= n_steps or int(unfinished) == 0:
                 break
             budget = min(4 * budget, n_steps)
-        t, lo, count, d_alpha = _prepared(env, settings, source_depth_m, launch, smp, depths_m, source_level_db)
-        plan = _plan(np.asarray(count), int(depths_m.shape[0]))
         z = np.asarray(depths_m, float)
         gaps = np.diff(z)
         uniform = z.size > 1 and bool(np.all(np.abs(gaps - gaps.mean()) <= 1e-6 * max(abs(gaps.mean()), 1e-300)))
+        t, lo, count, d_alpha = _prepared(env, source_depth_m, launch, smp, depths_m, source_level_db, settings=settings,
+                                          uniform=uniform)
+        plan = _plan(np.asarray(count), int(depths_m.shape[0]))
         return _summed(env, t, lo, count, d_alpha, depths_m, ranges_m, source_depth_m, settings=settings, plan=plan,
                        block_elems=block_elems, uniform=uniform)
     return _field_one_program(env, source_depth_m, launch, depths_m, ranges_m, ds_m, source_level_db, n_steps=n_steps,
@@ -424,7 +491,7 @@ def _field_one_program(env, source_depth_m, launch, depths_m, ranges_m, ds_m, so
                        n_wide, block_elems):
     smp, _ = _trace_samples(env, source_depth_m, launch, ranges_m, ds_m, n_steps, settings.min_boundary_amplitude,
                             settings.ray_chunk or _chunk_for(n_steps, launch.shape[0]), settings.order)
-    t, lo, count, d_alpha = _prepare(env, settings, source_depth_m, launch, smp, depths_m, source_level_db)
+    t, lo, count, d_alpha = _prepare(env, source_depth_m, launch, smp, depths_m, source_level_db, settings=settings)
     n_z = int(depths_m.shape[0])
     window = max(1, min(int(window), n_z))
     # static plan: every sample whose beam fits the window, then the n_wide first wider ones over every depth
