@@ -16,13 +16,15 @@ Cases (shared machines make timings noisy: each record carries the load average)
    RMSE / final error afterwards.
 
 5. ``mission_30min_rays_reuse``: one 30 min mission of ``configs/navigation_refracting.toml`` (table
-   SSP, the ray tracer for truth and filter) with ray reuse on (each ping's eigenrays Newton-started
-   from the last ping's, a fresh search every 15 pings or when a path is lost); warm median; the
-   real-time factor is in ``extra``; target >= 50.
+   SSP, the ray tracer for truth and filter) with ray reuse on (each ping's eigenrays carried from the
+   last ping's by a paraxial launch-angle prediction and early-exit Newton shooting,
+   :mod:`acoustix.navigation.shoot`; a fresh search every 15 pings or when a path is lost); warm
+   median; the real-time factor is in ``extra``; target >= 50.
 6. ``eigenrays_fresh_vs_warm``: one evaluation of the refracting delay model at a position 3 m from the
-   last: fresh search (181-ray fan, bracketing) vs warm start (Newton from the last launch angles,
-   the reuse step budget); ``extra`` has both times, the speed-up and the largest delay difference
-   against a fresh search refined by Newton.
+   last: the model's fresh search (181-ray fan over the whole budget, bracketing), the same refined by
+   Newton, the early-exit fresh search of :func:`acoustix.navigation.rayreuse.fresh_rays`, and the
+   carried step (:func:`~acoustix.navigation.rayreuse.carry_step`: the timed call); ``extra`` has the
+   times, the speed-ups and the largest delay difference against the fresh search refined by Newton.
 
 Usage: ``python experiments/bench_navigation.py [--out DIR] [--case NAME] [--list]``.
 """
@@ -166,8 +168,11 @@ def _rays_extra(state, out):
 
     e = out["filter_m"] - out["truth_m"]
     h = np.hypot(e[150:, 0], e[150:, 1])
-    return {"mission_s": state["mission_s"], "n_steps_reuse": state["reuse"].n_steps, "refresh_every": state["reuse"].refresh_every,
-            "fresh_fraction_truth": float(np.mean(out["fresh_truth"])), "fresh_fraction_filter": float(np.mean(out["fresh_filter"])),
+    sh = state["reuse"].shoot
+    return {"mission_s": state["mission_s"], "max_steps": sh.max_steps, "depth_tol_m": sh.depth_tol_m,
+            "refresh_every": state["reuse"].refresh_every, "fresh_fraction_truth": float(np.mean(out["fresh_truth"])),
+            "fresh_fraction_filter": float(np.mean(out["fresh_filter"])), "recentred_fraction_filter": float(np.mean(out["recentred_filter"])),
+            "truth_traces_per_ping_mean": float(np.mean(out["traces_truth"])), "truth_traces_per_ping_max": int(np.max(out["traces_truth"])),
             "horizontal_rmse_after_300s_m": float(np.sqrt(np.mean(h**2))), "depth_rmse_after_300s_m": float(np.sqrt(np.mean(e[150:, 2] ** 2))),
             "nees_mean_after_300s": float(np.mean(out["nees"][150:]))}
 
@@ -182,16 +187,17 @@ def _eval_setup():
     jax.config.update("jax_enable_x64", True)
     from acoustix.experiments.config import load_config
     from acoustix.experiments.jobs.navigate import _build
-    from acoustix.navigation.rayreuse import WarmEigenrayModel, fresh_launch_angles
+    from acoustix.navigation.rayreuse import carry_step, fresh_rays
 
     cfg = load_config(ROOT / "configs" / "navigation_refracting.toml")
     model, _, _, _, _, reuse = _build(cfg)
     r0, z0, r1, z1 = 150.0, 30.0, 152.8, 30.9
-    th, ok = jax.jit(lambda r, z: fresh_launch_angles(model, r, z, reuse.n_keep))(r0, z0)
+    rays = jax.jit(lambda r, z: fresh_rays(model, r, z, reuse))(r0, z0)
     fresh = jax.jit(lambda r, z: model(r, z))
     refined = dataclasses.replace(model, refine=True)
     fresh_newton = jax.jit(lambda r, z: refined(r, z))
-    warm = jax.jit(lambda th, ok, r, z: WarmEigenrayModel(model, th, ok, reuse.newton_iters, reuse.n_steps)(r, z))
+    shot = jax.jit(lambda r, z: fresh_rays(model, r, z, reuse).delays(r, z))
+    warm = jax.jit(lambda rays, r, z: carry_step(model, rays, r, z, 1, reuse)[0].delays(r, z))
 
     def timed(f, *a, n=5):
         jax.block_until_ready(f(*a))
@@ -202,12 +208,12 @@ def _eval_setup():
             t.append(time.perf_counter() - t0)
         return float(np.median(t))
 
-    dw, vw = warm(th, ok, r1, z1)
+    dw, vw = warm(rays, r1, z1)
     df, vf = fresh_newton(r1, z1)
     got, want = np.sort(np.asarray(dw)[np.asarray(vw)]), np.sort(np.asarray(df)[np.asarray(vf)])
     same = len(got) == len(want)
-    return {"fn": warm, "args": (th, ok, r1, z1), "fresh_s": timed(fresh, r1, z1), "fresh_newton_s": timed(fresh_newton, r1, z1),
-            "warm_s": timed(warm, th, ok, r1, z1), "paths": [len(got), len(want)],
+    return {"fn": warm, "args": (rays, r1, z1), "fresh_s": timed(fresh, r1, z1), "fresh_newton_s": timed(fresh_newton, r1, z1),
+            "fresh_shoot_s": timed(shot, r1, z1), "warm_s": timed(warm, rays, r1, z1), "paths": [len(got), len(want)],
             "max_delay_difference_s": float(np.max(np.abs(got - want))) if same else None}
 
 
@@ -218,7 +224,7 @@ def _eval_run(state):
 
 
 def _eval_extra(state, out):
-    return {k: state[k] for k in ("fresh_s", "fresh_newton_s", "warm_s", "paths", "max_delay_difference_s")} | {
+    return {k: state[k] for k in ("fresh_s", "fresh_newton_s", "fresh_shoot_s", "warm_s", "paths", "max_delay_difference_s")} | {
         "speedup_vs_fresh": state["fresh_s"] / state["warm_s"], "speedup_vs_fresh_newton": state["fresh_newton_s"] / state["warm_s"]}
 
 
@@ -233,7 +239,7 @@ CASES = [
                _pf_setup, _pf_run, accuracy=_pf_accuracy, params={"particles": 4000, "runs": 4}, n_warm=0),
     bench.Case("mission_30min_rays_reuse", "one 30 min refracting mission (900 pings) through the ray tracer, ray reuse on", _rays_setup, _rays_run,
                extra=_rays_extra, params={"pings": 900, "runs": 1}, n_warm=1),
-    bench.Case("eigenrays_fresh_vs_warm", "one refracting eigenray evaluation: fresh fan search vs Newton from the last ping's angles",
+    bench.Case("eigenrays_fresh_vs_warm", "one refracting eigenray evaluation: fresh fan search vs the carried step (paraxial prediction, early-exit shooting)",
                _eval_setup, _eval_run, extra=_eval_extra, params={"fan_rays": 181}, n_warm=5),
 ]
 

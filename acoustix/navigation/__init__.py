@@ -7,7 +7,9 @@ spurious peaks. The extended Kalman filter (:mod:`~acoustix.navigation.ekf`) fus
 vectors with the dead reckoning; a particle filter (:mod:`~acoustix.navigation.particle`) starts
 from an unknown bearing. Everything is pure JAX: a mission is one ``lax.scan`` over pings, Monte-Carlo
 runs are a ``vmap``. Through the ray tracer, :mod:`~acoustix.navigation.rayreuse` carries each
-ping's eigenrays to the next (Newton from the last launch angles, thesis 7.4).
+ping's eigenrays to the next (thesis 7.4): :mod:`~acoustix.navigation.shoot` predicts each launch
+angle paraxially and shoots it with an early-exit trace, and the filter uses the eigenrays' local
+travel-time field.
 """
 
 from acoustix.navigation.ekf import (
@@ -31,10 +33,12 @@ from acoustix.navigation.mission import (
     position_at,
     simulate,
 )
-from acoustix.navigation.rayreuse import ReuseSettings, WarmEigenrayModel, run_ekf_reuse
+from acoustix.navigation.rayreuse import LocalRayModel, ReuseSettings, reuse_settings, run_ekf_reuse
+from acoustix.navigation.shoot import ReceiverRays, ShootSettings, fresh_eigenrays, shoot, track_eigenrays
 
 __all__ = [
-    "ReuseSettings", "WarmEigenrayModel", "run_ekf_reuse",
+    "LocalRayModel", "ReceiverRays", "ReuseSettings", "ShootSettings", "fresh_eigenrays", "reuse_settings", "run_ekf_reuse", "shoot",
+    "track_eigenrays",
     "FilterSettings", "FilterTrack", "Measurements", "Mission", "PingModel", "SensorModel", "Truth",
     "ekf_step", "filter_settings", "initial_state", "make_mission", "nees", "nees_bounds", "path_length_m",
     "ping_times_s", "position_at", "rms_after", "run_ekf", "simulate",

@@ -21,7 +21,9 @@ def run_mission(truth_model, model, m: Mission, sensors: SensorModel, pings: Pin
 
     ``reuse``: a :class:`~acoustix.navigation.rayreuse.ReuseSettings` for eigenray delay models (both
     models are then ``EigenrayDelayModel``): truth and filter carry their eigenrays from ping to ping
-    (the result gains ``fresh_truth``, ``fresh_filter``: pings with a fresh fan search). Run such
+    (the result gains ``fresh_truth``, ``fresh_filter``: pings with a fresh fan search;
+    ``recentred_filter``: pings whose update was redone about the posterior; ``traces_truth``: the
+    truth's Newton traces per ping). Run such
     missions unbatched (:func:`run_single`).
     """
     extra = {}
@@ -32,11 +34,11 @@ def run_mission(truth_model, model, m: Mission, sensors: SensorModel, pings: Pin
     else:
         from acoustix.navigation.rayreuse import received_delays_reuse, run_ekf_reuse
 
-        d, v, fresh_truth = received_delays_reuse(truth_model, m, reuse)
+        d, v, fresh_truth, traces = received_delays_reuse(truth_model, m, reuse)
         truth, meas = simulate(truth_model, m, sensors, pings, key, true_delays=(d, v))
         x0, P0 = initial_state(meas.dr_start_m, sensors)
-        track, fresh_filter = run_ekf_reuse(model, st, meas, x0, P0, reuse)
-        extra = {"fresh_truth": fresh_truth, "fresh_filter": fresh_filter}
+        track, fresh_filter, recentred = run_ekf_reuse(model, st, meas, x0, P0, reuse)
+        extra = {"fresh_truth": fresh_truth, "fresh_filter": fresh_filter, "recentred_filter": recentred, "traces_truth": traces}
     err = track.position_m - truth.position_m
     return {
         "truth_m": truth.position_m, "filter_m": track.position_m, "dead_reckoning_m": meas.dead_reckoning_m(),

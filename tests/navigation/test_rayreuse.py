@@ -1,6 +1,8 @@
-"""Ray reuse between pings (thesis 7.4): eigenrays Newton-started from the previous ping's launch
-angles are the eigenrays of a fresh search (fan, bracketing, Newton), in refracting water; in
-isovelocity water both are the image method's; a lost path forces a fresh search."""
+"""Ray reuse between pings (thesis 7.4): eigenrays carried from ping to ping (paraxial launch-angle
+prediction, early-exit Newton shooting) are the eigenrays of a fresh search refined by Newton
+(acoustix.rays.eigenrays), in refracting water; in isovelocity water both they and their local
+travel-time field are the image method's; the dynamic-ray derivatives across the ray family equal
+forward-mode derivatives of the traced rays; a lost path forces a fresh search."""
 
 import dataclasses
 import math
@@ -12,59 +14,87 @@ import numpy as np
 from acoustix.environment import make_environment
 from acoustix.environment.ssp import tabulated
 from acoustix.localisation.models import EigenrayDelayModel, ImageDelayModel
-from acoustix.navigation.rayreuse import ReuseSettings, WarmEigenrayModel, fresh_launch_angles, reuse_step, reuse_step_budget
+from acoustix.navigation.rayreuse import LocalRayModel, carry_step, fresh_rays, reuse_settings
+from acoustix.navigation.shoot import range_derivatives, shoot
 from acoustix.rays.trace import steps_needed
 
 SPAN = math.radians(70)
 DEPTHS = [0.0, 20.0, 50.0, 100.0]
+REFRACTING = [1520.0, 1518.0, 1500.0, 1495.0]
 # a vehicle track: 3 m per ping, slowly climbing, 90..105 m from the beacon
 TRACK = [(90.0 + 3.0 * k, 40.0 - 0.4 * k) for k in range(6)]
-RS = ReuseSettings(n_keep=8, refresh_every=4, n_steps=reuse_step_budget(130.0, 100.0, 4.0, 2, 1520.0 / 1495.0, 2))
+RS = reuse_settings(130.0, 100.0, 4.0, 2, 1520.0 / 1495.0, 2, n_keep=8, refresh_every=4)
 
 
 def _model(speeds):
-    """The bracket model (refine=False, as the navigate job's) in a table profile (isovelocity: equal
-    speeds, so both environments share one set of compiled programs)."""
+    """The navigate job's kind of model (bracket-interpolated, slowness Jacobian) in a table profile
+    (isovelocity: equal speeds, so both environments share one set of compiled programs)."""
     env = make_environment(tabulated(jnp.asarray(DEPTHS), jnp.asarray(speeds, dtype=float)), 100.0)
     return EigenrayDelayModel(env, jnp.asarray(65.0), jnp.linspace(-SPAN, SPAN, 91), jnp.asarray(4.0),
                               n_steps=steps_needed(130.0, 4.0, SPAN, 100.0, c_ratio=1.02, ssp_depths_m=DEPTHS),
-                              n_max=12, max_bounces=2, refine=False)
+                              n_max=12, max_bounces=2, refine=False, jacobian="slowness")
 
 
-_fresh_angles = jax.jit(lambda base, r, z: fresh_launch_angles(base, r, z, RS.n_keep))
-_warm = jax.jit(lambda base, th, ok, r, z: WarmEigenrayModel(base, th, ok, RS.newton_iters, RS.n_steps).eigenrays(r, z))
-_fresh_newton = jax.jit(lambda base, r, z: dataclasses.replace(base, refine=True)(r, z))
-_step = jax.jit(lambda base, th, ok, r, z, k: reuse_step(base, th, ok, r, z, k, RS))
+_fresh = jax.jit(lambda base, r, z: fresh_rays(base, r, z, RS))
+_carry = jax.jit(lambda base, rays, r, z, k: carry_step(base, rays, r, z, k, RS))
+_reference = jax.jit(lambda base, r, z: dataclasses.replace(base, refine=True)(r, z))
 
 
-def _valid_delays(d, v):
+def _valid(d, v):
     d, v = np.asarray(d), np.asarray(v)
     return np.sort(d[v])
 
 
-def test_warm_start_equals_fresh_search_and_the_image_method():
+def test_carried_eigenrays_equal_a_fresh_search_and_the_image_method():
     image = ImageDelayModel(65.0, 100.0, 1500.0, max_bounces=2)
-    for speeds in ([1520.0, 1518.0, 1500.0, 1495.0], [1500.0] * 4):
+    for speeds in (REFRACTING, [1500.0] * 4):
         base = _model(speeds)
-        th, ok = _fresh_angles(base, *TRACK[0])
+        rays = _fresh(base, *TRACK[0])
         for r, z in TRACK[1:]:
-            e = _warm(base, th, ok, r, z)
-            th, ok = e.launch_angle_rad, e.valid
-            got, want = _valid_delays(e.delay_s, e.valid), _valid_delays(*_fresh_newton(base, r, z))
+            rays, fresh = _carry(base, rays, r, z, 1)
+            assert not bool(fresh)
+            assert int(rays.n_traces) <= 2  # the paraxial prediction lands within the Newton tolerance
+            got, want = _valid(rays.delay_s, rays.valid), _valid(*_reference(base, r, z))
             assert len(got) == 5 and len(want) == 5, (got, want)  # direct, S, B, SB, BS
-            np.testing.assert_allclose(got, want, atol=1e-11)
-            if speeds[0] == speeds[-1]:
-                np.testing.assert_allclose(got, np.sort(np.asarray(image(r, z)[0])), atol=1e-11)
+            np.testing.assert_allclose(got, want, rtol=0, atol=1e-11)
+        if speeds[0] == speeds[-1]:
+            np.testing.assert_allclose(got, np.sort(np.asarray(image(r, z)[0])), rtol=0, atol=1e-11)
+            # the local travel-time field 0.6 m away (value and gradient) is the image method's
+            model = LocalRayModel(rays)
+            d, v, jac = model.delays_and_jacobian(r + 0.5, z - 0.3)
+            want_d = np.asarray(image(r + 0.5, z - 0.3)[0])
+            want_j = np.asarray(jax.jacfwd(lambda x: image(x[0], x[1])[0])(jnp.asarray([r + 0.5, z - 0.3])))
+            order, ref = np.argsort(np.asarray(d)[np.asarray(v)]), np.argsort(want_d)
+            np.testing.assert_allclose(np.asarray(d)[np.asarray(v)][order], want_d[ref], rtol=0, atol=2e-9)
+            np.testing.assert_allclose(np.asarray(jac)[np.asarray(v)][order], want_j[ref], rtol=0, atol=1e-8)
+
+
+def test_dynamic_ray_derivatives_equal_forward_mode():
+    """dz/dtheta and dzeta/dtheta at constant range from q, p (refracting, after reflections) against
+    jax.jvp of the traced rays."""
+    env = _model(REFRACTING).env
+    th = jnp.asarray([0.05, -0.4, 0.6, 0.9])  # direct-ish, surface, bottom, several reflections
+
+    def end(t):
+        st, _ = shoot(env, 65.0, t, 97.0, 4.0, RS.shoot.max_steps)
+        return st.depth_m, st.zeta, st
+
+    (z, zeta, st), (dz, dzeta, _) = jax.jvp(end, (th,), (jnp.ones_like(th),))
+    assert bool(jnp.all(st.active)) and int(jnp.max(st.n_surface + st.n_bottom)) >= 2
+    got_dz, got_dzeta, _ = range_derivatives(env, 65.0, th, st)
+    np.testing.assert_allclose(got_dz, dz, rtol=1e-7)
+    np.testing.assert_allclose(got_dzeta, dzeta, rtol=1e-6, atol=1e-12)
 
 
 def test_lost_path_and_refresh_force_a_fresh_search():
-    base = _model([1520.0, 1518.0, 1500.0, 1495.0])
-    th, ok = _fresh_angles(base, *TRACK[0])
-    e, fresh = _step(base, th, ok, *TRACK[1], 1)
-    assert not bool(fresh) and int(e.valid.sum()) == 5
-    _, fresh = _step(base, th, ok, *TRACK[1], 4)  # the periodic refresh
+    base = _model(REFRACTING)
+    rays = _fresh(base, *TRACK[0])
+    good, fresh = _carry(base, rays, *TRACK[1], 1)
+    assert not bool(fresh) and int(good.valid.sum()) == 5
+    _, fresh = _carry(base, rays, *TRACK[1], 4)  # the periodic refresh
     assert bool(fresh)
-    bad = th.at[0].set(th[0] + 0.3)  # one carried angle far from its path: Newton cannot reach it
-    e2, fresh = _step(base, bad, ok, *TRACK[1], 1)
+    # one carried angle far from its path: its shot misses (or takes another signature)
+    bad = dataclasses.replace(rays, launch_rad=rays.launch_rad.at[0].add(0.3))
+    again, fresh = _carry(base, bad, *TRACK[1], 1)
     assert bool(fresh)
-    np.testing.assert_allclose(_valid_delays(e2.delay_s, e2.valid), _valid_delays(e.delay_s, e.valid), atol=1e-11)
+    np.testing.assert_allclose(_valid(again.delay_s, again.valid), _valid(good.delay_s, good.valid), rtol=0, atol=1e-11)

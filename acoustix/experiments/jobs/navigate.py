@@ -79,14 +79,15 @@ def _build(cfg):
                                            max_bounces=cfg.arrivals.max_bounces, source_range_m=cfg.source.range_m)
         n_starts, n_iter = 3, 2
         if nav.ray_reuse:
-            from acoustix.navigation.rayreuse import ReuseSettings, reuse_step_budget
-
             from acoustix.environment.environment import sound_speed_extremes
+            from acoustix.navigation.rayreuse import reuse_settings
 
             c_min, c_max = sound_speed_extremes(model.env)
             nodes = max(0, len(cfg.environment.ssp.depths_m) - 2)
-            budget = reuse_step_budget(reach, cfg.environment.water_depth_m, cfg.rays.ds_m, cfg.arrivals.max_bounces, c_max / c_min, nodes)
-            reuse = ReuseSettings(refresh_every=nav.ray_refresh_pings, n_steps=min(budget, model.n_steps))
+            reuse = reuse_settings(reach, cfg.environment.water_depth_m, cfg.rays.ds_m, cfg.arrivals.max_bounces, c_max / c_min, nodes,
+                                   refresh_every=nav.ray_refresh_pings)
+            # the update's model is the carried eigenrays' travel-time field: as cheap as the image method's
+            n_starts, n_iter = 15, 3
     sensors = SensorModel(
         dvl_noise_m_s=nav.dvl_noise_m_s, heading_bias_rad=np.radians(nav.heading_bias_deg), scale_factor=nav.scale_factor_error,
         random_walk_m_s_per_sqrt_s=nav.dvl_random_walk_m_s_per_sqrt_s, initial_position_sigma_m=nav.initial_position_sigma_m,
