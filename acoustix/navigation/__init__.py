@@ -34,11 +34,10 @@ from acoustix.navigation.mission import (
     simulate,
 )
 from acoustix.navigation.rayreuse import LocalRayModel, ReuseSettings, reuse_settings, run_ekf_reuse
-from acoustix.navigation.shoot import ReceiverRays, ShootSettings, fresh_eigenrays, shoot, track_eigenrays
+from acoustix.navigation.shoot import ReceiverRays, ShootSettings, carry_eigenrays, shoot_rays
 
 __all__ = [
-    "LocalRayModel", "ReceiverRays", "ReuseSettings", "ShootSettings", "fresh_eigenrays", "reuse_settings", "run_ekf_reuse", "shoot",
-    "track_eigenrays",
+    "LocalRayModel", "ReceiverRays", "ReuseSettings", "ShootSettings", "carry_eigenrays", "reuse_settings", "run_ekf_reuse", "shoot_rays",
     "FilterSettings", "FilterTrack", "Measurements", "Mission", "PingModel", "SensorModel", "Truth",
     "ekf_step", "filter_settings", "initial_state", "make_mission", "nees", "nees_bounds", "path_length_m",
     "ping_times_s", "position_at", "rms_after", "run_ekf", "simulate",

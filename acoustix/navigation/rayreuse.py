@@ -1,14 +1,14 @@
 """Ray reuse between pings (thesis 7.4): each ping's eigenrays start from the last ping's.
 
-The eigenrays of the last ping are moved to the new receiver by :func:`acoustix.navigation.shoot.track_eigenrays`
+The eigenrays of the last ping are moved to the new receiver by :func:`acoustix.navigation.shoot.carry_eigenrays`
 (a paraxial launch-angle prediction, then early-exit Newton shooting: usually one trace of the few
 kept paths per ping, instead of a fan of 181 rays over the whole step budget). They equal a fresh
 search followed by Newton refinement to ~1e-13 s (``tests/navigation/test_rayreuse.py``).
 
 A warm start cannot see a path that *appears* (a new bounce path entering as the geometry changes),
 and loses one that disappears or changes its signature; :func:`carry_step` therefore searches afresh
-(:func:`acoustix.navigation.shoot.fresh_eigenrays`) whenever a path was lost, and every
-``refresh_every`` pings in any case.
+(a fan, :func:`acoustix.navigation.shoot.fan_guesses`) whenever a path was lost, and every
+``refresh_every`` pings in any case (the first ping included).
 
 Truth and filter each carry their own eigenrays: the truth along the true track
 (:func:`received_delays_reuse`), the filter at its own predicted position (:func:`run_ekf_reuse`);
@@ -26,7 +26,7 @@ from dataclasses import dataclass
 import jax
 import jax.numpy as jnp
 
-from acoustix.navigation.shoot import ReceiverRays, ShootSettings, fresh_eigenrays, step_budget, track_eigenrays
+from acoustix.navigation.shoot import ReceiverRays, ShootSettings, carry_eigenrays, empty_rays, step_budget
 
 _static = dict(static=True)
 
@@ -89,33 +89,26 @@ class LocalRayModel:
         return d, v, self.rays.slowness(r, z)
 
 
-def _search(base, range_m, depth_m, rs: ReuseSettings) -> ReceiverRays:
-    return fresh_eigenrays(base.env, base.source_depth_m, base.launch_angles_rad, range_m - base.source_range_m, depth_m, base.ds_m,
-                           rs.n_keep, rs.shoot)
+def carry_step(base, prev: ReceiverRays, range_m, depth_m, count, rs: ReuseSettings):
+    """The eigenrays at a new absolute position with ``base``'s environment, source, fan and step (an
+    :class:`~acoustix.localisation.models.EigenrayDelayModel`): ``prev``'s moved there, or a fresh
+    search if a path was lost or ``count % rs.refresh_every == 0``
+    (:func:`~acoustix.navigation.shoot.carry_eigenrays`: unbatched, the fan is traced only then; under
+    ``vmap`` it is traced every time).
+
+    Returns:
+        (:class:`~acoustix.navigation.shoot.ReceiverRays` [n_keep], fresh [] bool).
+    """
+    sg = jax.lax.stop_gradient
+    b = jax.tree_util.tree_map(sg, base)
+    return carry_eigenrays(b.env, b.source_depth_m, b.launch_angles_rad, prev, sg(range_m) - b.source_range_m, sg(depth_m), b.ds_m,
+                           rs.n_keep, rs.shoot, count % rs.refresh_every == 0)
 
 
 def fresh_rays(base, range_m, depth_m, rs: ReuseSettings) -> ReceiverRays:
-    """A fresh search with ``base``'s fan (an :class:`~acoustix.localisation.models.EigenrayDelayModel`:
-    its environment, source, fan and step) at one absolute position: :class:`ReceiverRays` [n_keep]."""
-    sg = jax.lax.stop_gradient
-    return _search(jax.tree_util.tree_map(sg, base), sg(range_m), sg(depth_m), rs)
-
-
-def carry_step(base, prev: ReceiverRays, range_m, depth_m, count, rs: ReuseSettings):
-    """The eigenrays at a new absolute position: ``prev``'s moved there
-    (:func:`~acoustix.navigation.shoot.track_eigenrays`), or a fresh search if a path was lost or
-    ``count % rs.refresh_every == 0`` (a ``lax.cond``: unbatched, the search runs only then; under
-    ``vmap`` both branches run).
-
-    Returns:
-        (:class:`ReceiverRays` [n_keep], fresh [] bool).
-    """
-    sg = jax.lax.stop_gradient
-    base, r, z = jax.tree_util.tree_map(sg, base), sg(range_m), sg(depth_m)
-    warm = track_eigenrays(base.env, base.source_depth_m, prev, r - base.source_range_m, z, base.ds_m, rs.shoot)
-    lost = jnp.sum(warm.valid) < jnp.sum(prev.valid)
-    fresh = lost | (count % rs.refresh_every == 0)
-    return jax.lax.cond(fresh, lambda: _search(base, r, z, rs), lambda: warm), fresh
+    """A fresh search (:func:`carry_step` forced to search) at one absolute position."""
+    none = empty_rays(base.env, base.source_depth_m, rs.n_keep)
+    return carry_step(base, none, range_m, depth_m, 0, rs)[0]
 
 
 def slowness_delays(rays: ReceiverRays, velocity_m_s, p):
@@ -139,8 +132,6 @@ def received_delays_reuse(base, m, rs: ReuseSettings):
     from acoustix.navigation.mission import horizontal_range_m, ping_times_s, position_at, velocity_at
 
     t = ping_times_s(m)
-    p0 = position_at(m, t[0])
-    rays0 = fresh_rays(base, horizontal_range_m(p0), p0[2], rs)
 
     def step(rays, inp):
         k, tk = inp
@@ -149,7 +140,8 @@ def received_delays_reuse(base, m, rs: ReuseSettings):
         d, v = slowness_delays(rays, velocity_at(m, tk), p)
         return rays, (d, v, fresh, rays.n_traces)
 
-    _, (d, v, fresh, traces) = jax.lax.scan(step, rays0, (jnp.arange(m.n_pings) + 1, t))
+    # ping 0 searches (count 0)
+    _, (d, v, fresh, traces) = jax.lax.scan(step, empty_rays(base.env, base.source_depth_m, rs.n_keep), (jnp.arange(m.n_pings), t))
     return d, v, fresh, traces
 
 
@@ -166,7 +158,6 @@ def run_ekf_reuse(base, st, meas, x0, P0, rs: ReuseSettings):
     from acoustix.navigation.ekf import POS, FilterTrack, dvl_velocity, predict, resynchronise, update
     from acoustix.navigation.mission import horizontal_range_m
 
-    rays0 = fresh_rays(base, horizontal_range_m(x0[POS]), x0[2], rs)
     src = base.source_range_m
 
     def step(carry, inp):
@@ -175,21 +166,23 @@ def run_ekf_reuse(base, st, meas, x0, P0, rs: ReuseSettings):
         x_pred, P_pred = predict(x, P, inc, st)
         velocity = dvl_velocity(x_pred, vel)
         x_pred, P_pred = resynchronise(x_pred, P_pred, surf, st)
-        rays, fresh = carry_step(base, rays, horizontal_range_m(x_pred[POS]), x_pred[2], k, rs)
-        out = update(LocalRayModel(rays, src), x_pred, P_pred, velocity, obs, mask, st)
-        far = jnp.linalg.norm(out[0][POS] - x_pred[POS]) > rs.recentre_m
 
-        def recentre():
-            xp = out[0][POS]
-            r2, _ = carry_step(base, rays, horizontal_range_m(xp), xp[2], 1, rs)
-            return update(LocalRayModel(r2, src), x_pred, P_pred, velocity, obs, mask, st), r2
+        def one_pass(c):
+            # eigenrays at the centre (the prediction, then the posterior if it moved far), the update about them
+            i, centre, rays, _, fresh, _ = c
+            rays, f = carry_step(base, rays, horizontal_range_m(centre), centre[2], jnp.where(i == 0, k, 1), rs)
+            out = update(LocalRayModel(rays, src), x_pred, P_pred, velocity, obs, mask, st)
+            return i + 1, out[0][POS], rays, out, fresh | f, jnp.linalg.norm(out[0][POS] - centre) > rs.recentre_m
 
-        out, rays = jax.lax.cond(far, recentre, lambda: (out, rays))
+        out0 = (x_pred, P_pred, jnp.zeros((), jnp.sum(mask).dtype), jnp.zeros((), x_pred.dtype))
+        c0 = (jnp.asarray(0), x_pred[POS], rays, out0, jnp.asarray(False), jnp.asarray(False))
+        n, _, rays, out, fresh, _ = jax.lax.while_loop(lambda c: (c[0] == 0) | ((c[0] == 1) & c[5]), one_pass, c0)
         x, P, n_used, nis = out
-        return (x, P, rays, k + 1), (x, P, n_used, nis, fresh, far)
+        return (x, P, rays, k + 1), (x, P, n_used, nis, fresh, n > 1)
 
     inputs = (meas.dr_increment_m, meas.dvl_after_m_s, meas.delay_s, meas.mask, meas.surfaced)
-    _, (xs, Ps, n_used, nis, fresh, far) = jax.lax.scan(step, (x0, P0, rays0, jnp.asarray(1)), inputs)
+    rays0 = empty_rays(base.env, base.source_depth_m, rs.n_keep)  # ping 0 searches (count 0)
+    _, (xs, Ps, n_used, nis, fresh, far) = jax.lax.scan(step, (x0, P0, rays0, jnp.asarray(0)), inputs)
     return FilterTrack(state=xs, covariance=Ps, n_used=n_used, nis=nis), fresh, far
 
 

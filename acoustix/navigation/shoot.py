@@ -4,11 +4,11 @@ launch-angle update and the local travel-time field around the receiver.
 A vehicle moves a few metres between pings, so each eigenray's launch angle changes by a fraction of
 a degree, predictably. Three things make a ping cost about one trace of its few paths:
 
-* **Early-exit shooting** (:func:`shoot`): the rays are stepped by the tracer's own step
+* **Early-exit shooting** (:func:`shoot_rays`): the rays are stepped by the tracer's own step
   (:func:`acoustix.rays.trace._step_one`: exact events, RK4) in a ``lax.while_loop`` that stops once
   every ray has reached the receiver's range (or has more reflections than any kept path may have),
   so a trace costs its longest path's steps, not a static budget.
-* **Paraxial launch-angle prediction** (:func:`track_eigenrays`): the eigenray of the last ping ends
+* **Paraxial launch-angle prediction** (:func:`predicted_guesses`): the eigenray of the last ping ends
   at the old receiver with slope ``dz/dr = tan(alpha)`` along the ray and ``dz/dtheta`` across rays
   (the dynamic-ray ``q``), so the launch angle of the eigenray to the new receiver is
   ``theta + (dz - tan(alpha) dr) / (dz/dtheta)`` to first order in the move. One trace from it
@@ -21,9 +21,9 @@ a degree, predictably. Three things make a ping cost about one trace of its few 
   1 cm miss, ~1e-9 s a metre away at a few hundred metres' range.
 
 A warm start cannot see a path that *appears* (a new bounce path, a caustic pair), and loses one that
-disappears: :func:`fresh_eigenrays` (a fan, bracketing by :func:`acoustix.rays.eigenrays.candidate_brackets`,
-then the same Newton shooting) starts the set, and the callers redo it when a path is lost and
-periodically. Everything is for a range-independent environment (a depth-only sound speed over a flat
+disappears: a fresh search (:func:`fan_guesses`: a fan, bracketing by
+:func:`acoustix.rays.eigenrays.candidate_brackets`, then the same Newton shooting) starts the set, and
+:func:`carry_eigenrays` redoes it when a path is lost (and when its caller asks: periodically). Everything is for a range-independent environment (a depth-only sound speed over a flat
 bottom: the horizontal slowness of a ray is its launch value, ``cos(theta_0) / c_source``).
 """
 
@@ -128,7 +128,7 @@ class ReceiverRays:
         return jnp.arctan2(self.zeta, self.xi)
 
 
-def shoot(env, source_depth_m, launch_rad, stop_range_m, ds_m, max_steps: int, max_reflections: int | None = None,
+def shoot_rays(env, source_depth_m, launch_rad, stop_range_m, ds_m, max_steps: int, max_reflections: int | None = None,
           order: int = 4):
     """Trace rays from the source to ``stop_range_m``, stopping the loop once every ray is done.
 
@@ -212,7 +212,7 @@ def newton_shoot(env, source_depth_m, theta0, valid, range_m, depth_m, ds_m, set
                  signature):
     """Eigenrays to one receiver by Newton's method on shot rays, from ``theta0 [n]``.
 
-    Each iteration traces every ray once (:func:`shoot`) and moves the launch angle by
+    Each iteration traces every ray once (:func:`shoot_rays`) and moves the launch angle by
     ``-miss / (dz/dtheta)``, kept inside the shrinking bracket ``[lo, hi]`` (bisection otherwise);
     an iterate with another reflection signature than ``signature`` (n_surface, n_bottom) moves the
     bracket end on the far side of ``anchor`` (an angle known to have the signature). The loop ends
@@ -225,16 +225,12 @@ def newton_shoot(env, source_depth_m, theta0, valid, range_m, depth_m, ds_m, set
     s = settings
     sig = signature[0] * 4096 + signature[1]
 
-    def trace(th):
-        st, _ = shoot(env, source_depth_m, th, range_m, ds_m, s.max_steps, s.max_bounces + 2, s.order)
-        same = st.active & (st.n_surface * 4096 + st.n_bottom == sig)
-        return st, same, st.depth_m - depth_m
-
     def done(st, same, f):
         return ~valid | (same & (jnp.abs(f) <= s.depth_tol_m))
 
     def body(c):
         i, th, lo, hi, st, same, f = c
+        # from the second pass on, a Newton (or bisection) step from the last trace
         slope = range_derivatives(env, source_depth_m, th, st)[0]
         below = (f < 0) == (slope > 0)  # th is below the root
         lo = jnp.where(same & below, jnp.maximum(lo, th), lo)
@@ -243,13 +239,16 @@ def newton_shoot(env, source_depth_m, theta0, valid, range_m, depth_m, ds_m, set
         lo = jnp.where(~same & (th <= anchor), jnp.maximum(lo, th), lo)
         newton = th - f / jnp.where(slope != 0, slope, 1.0)
         inside = same & (slope != 0) & (newton > lo) & (newton < hi)
-        th = jnp.where(done(st, same, f), th, jnp.where(inside, newton, 0.5 * (lo + hi)))
-        st, same, f = trace(th)
-        return i + 1, th, lo, hi, st, same, f
+        th = jnp.where((i == 0) | done(st, same, f), th, jnp.where(inside, newton, 0.5 * (lo + hi)))
+        # the one trace of the loop (one compiled copy of the tracer's step)
+        st, _ = shoot_rays(env, source_depth_m, th, range_m, ds_m, s.max_steps, s.max_bounces + 2, s.order)
+        same = st.active & (st.n_surface * 4096 + st.n_bottom == sig)
+        return i + 1, th, lo, hi, st, same, st.depth_m - depth_m
 
-    st, same, f = trace(theta0)
-    c0 = (jnp.asarray(1), theta0, lo, hi, st, same, f)
-    n, th, _, _, st, same, f = jax.lax.while_loop(lambda c: (c[0] < s.max_iter) & ~jnp.all(done(*c[4:])), body, c0)
+    theta0 = jnp.asarray(theta0)
+    st0 = initial_state(env, source_depth_m, theta0)
+    c0 = (jnp.asarray(0), theta0, lo, hi, st0, jnp.zeros(theta0.shape, bool), jnp.zeros_like(theta0))
+    n, th, _, _, st, same, f = jax.lax.while_loop(lambda c: (c[0] == 0) | ((c[0] < s.max_iter) & ~jnp.all(done(*c[4:]))), body, c0)
     ok = valid & same & (jnp.abs(f) <= s.accept_m)
     return receiver_rays(env, source_depth_m, th, st, range_m, depth_m, ok, n)
 
@@ -271,45 +270,88 @@ def sort_slots(rr: ReceiverRays, n_keep: int) -> ReceiverRays:
     return jax.tree_util.tree_map(lambda a: a[order] if a.ndim == 1 else a, rr)
 
 
-def track_eigenrays(env, source_depth_m, prev: ReceiverRays, range_m, depth_m, ds_m, settings: ShootSettings) -> ReceiverRays:
-    """``prev``'s eigenrays moved to a new receiver (range from the source, depth): each launch angle
-    predicted paraxially, ``theta + (dz - tan(alpha) dr) / (dz/dtheta)``, then :func:`newton_shoot`
-    (usually one trace) with the bracket ``+-settings.bracket_rad`` about the prediction. A path that
-    loses its signature, misses, or merges with another is invalid (callers search afresh)."""
+def _pad(a, n: int, fill):
+    return jnp.concatenate([a, jnp.full((n - a.shape[0],), fill, a.dtype)]) if n > a.shape[0] else a
+
+
+def predicted_guesses(prev: ReceiverRays, range_m, depth_m, bracket_rad: float, n: int):
+    """Newton's start for ``prev``'s eigenrays at a new receiver: each launch angle predicted
+    paraxially, ``theta + (dz - tan(alpha) dr) / (dz/dtheta)``, bracket ``+-bracket_rad`` about it,
+    anchor the old angle, the old signature; padded (invalid) to ``n`` slots.
+
+    Returns:
+        theta [n], valid [n], (lo [n], hi [n]), anchor [n], (n_surface [n], n_bottom [n]).
+    """
     dr, dz = range_m - prev.range_m, depth_m - prev.depth_m
     ok = prev.valid & (prev.dz_dtheta != 0) & (prev.xi != 0)
     pred = prev.launch_rad + jnp.where(ok, (dz - prev.zeta / jnp.where(ok, prev.xi, 1.0) * dr) / jnp.where(ok, prev.dz_dtheta, 1.0), 0.0)
-    w = settings.bracket_rad
-    rr = newton_shoot(env, source_depth_m, pred, prev.valid, range_m, depth_m, ds_m, settings, lo=pred - w, hi=pred + w,
-                      anchor=prev.launch_rad, signature=(prev.n_surface, prev.n_bottom))
-    return dedupe_slots(rr)
+    p = lambda a, fill=0: _pad(a, n, fill)  # noqa: E731
+    return (p(pred), p(prev.valid, False), (p(pred - bracket_rad), p(pred + bracket_rad)), p(prev.launch_rad),
+            (p(prev.n_surface), p(prev.n_bottom)))
 
 
-def fresh_eigenrays(env, source_depth_m, fan_rad, range_m, depth_m, ds_m, n_keep: int, settings: ShootSettings,
-                    seed_grazing: bool = True) -> ReceiverRays:
-    """A fresh eigenray search at one receiver: the fan ``fan_rad`` (plus rays clustered about the
-    grazing angles, :func:`acoustix.rays.eigenrays.seeded_fan`) shot to the receiver's range, every
-    bracket (:func:`acoustix.rays.eigenrays.candidate_brackets`: same-signature pairs and mirrored
-    pairs), the Hermite root of each, then :func:`newton_shoot` of the ``2 n_keep`` earliest
-    candidates with at most ``settings.max_bounces`` reflections. Returns the ``n_keep`` earliest
-    distinct eigenrays, sorted by delay."""
+def fan_guesses(env, source_depth_m, fan_rad, range_m, depth_m, ds_m, n: int, settings: ShootSettings, seed_grazing: bool = True):
+    """Newton's start for a fresh search at one receiver: the fan ``fan_rad`` (plus rays clustered
+    about the grazing angles, :func:`acoustix.rays.eigenrays.seeded_fan`) shot to the receiver's
+    range, every bracket (:func:`acoustix.rays.eigenrays.candidate_brackets`: same-signature pairs
+    and mirrored pairs) and its Hermite root; the ``n`` earliest with at most
+    ``settings.max_bounces`` reflections (as :func:`predicted_guesses`)."""
     from acoustix.rays.eigenrays import candidate_brackets, interpolate_brackets, isovelocity_flat, seeded_fan
 
     s = settings
     th = jnp.asarray(fan_rad)
     if seed_grazing and not isovelocity_flat(env):
         th = seeded_fan(env, source_depth_m, th)
-    st, _ = shoot(env, source_depth_m, th, range_m, ds_m, s.max_steps, s.max_bounces + 1, s.order)
+    st, _ = shoot_rays(env, source_depth_m, th, range_m, ds_m, s.max_steps, s.max_bounces + 1, s.order)
     (a, b), (lo, hi), ok, good_lo = candidate_brackets(env, st, th)
     straddle = ((a.depth_m >= depth_m) != (b.depth_m >= depth_m)) & ok & (a.n_surface + a.n_bottom <= s.max_bounces)
     pre = interpolate_brackets(env, source_depth_m, (lo, hi), a, b, depth_m, straddle)
-    n_sel = min(2 * n_keep, lo.shape[0])
-    idx = jnp.argsort(jnp.where(straddle, pre.delay_s, jnp.inf))[:n_sel]
+    idx = jnp.argsort(jnp.where(straddle, pre.delay_s, jnp.inf))[:n]
+    if n > idx.shape[0]:
+        idx = _pad(idx, n, 0)
     take = lambda x: x[idx]  # noqa: E731
-    rr = newton_shoot(env, source_depth_m, take(pre.launch_angle_rad), take(straddle), range_m, depth_m, ds_m, s,
-                      lo=take(lo), hi=take(hi), anchor=jnp.where(take(good_lo), take(lo), take(hi)),
-                      signature=(take(a.n_surface), take(a.n_bottom)))
-    return sort_slots(dedupe_slots(rr), n_keep)
+    valid = take(straddle) & (jnp.arange(n) < lo.shape[0])
+    return (take(pre.launch_angle_rad), valid, (take(lo), take(hi)), jnp.where(take(good_lo), take(lo), take(hi)),
+            (take(a.n_surface), take(a.n_bottom)))
+
+
+def carry_eigenrays(env, source_depth_m, fan_rad, prev: ReceiverRays, range_m, depth_m, ds_m, n_keep: int, settings: ShootSettings,
+                    search):
+    """The eigenrays at a receiver (range from the source, depth): ``prev``'s moved there
+    (:func:`predicted_guesses`, usually one trace), or a fresh search (:func:`fan_guesses`) when
+    ``search`` is true or when a carried path was lost (its shot missed, took another signature, or
+    merged with another path). One :func:`newton_shoot` of ``2 n_keep`` slots serves both (a
+    ``while_loop`` of at most two attempts, the fan in a ``lax.cond``), so the tracer's step is
+    compiled twice, not once per branch.
+
+    Returns:
+        (:class:`ReceiverRays` [n_keep], the n_keep earliest distinct eigenrays sorted by delay;
+        fresh [] bool: a fan search was made).
+    """
+    n = 2 * n_keep
+    n_prev = jnp.sum(prev.valid)
+
+    def attempt(c):
+        k, use_fan, _ = c
+        guess = jax.lax.cond(use_fan, lambda: fan_guesses(env, source_depth_m, fan_rad, range_m, depth_m, ds_m, n, settings),
+                             lambda: predicted_guesses(prev, range_m, depth_m, settings.bracket_rad, n))
+        th, valid, (lo, hi), anchor, sig = guess
+        rr = sort_slots(dedupe_slots(newton_shoot(env, source_depth_m, th, valid, range_m, depth_m, ds_m, settings, lo=lo, hi=hi,
+                                                  anchor=anchor, signature=sig)), n_keep)
+        again = ~use_fan & (jnp.sum(rr.valid) < n_prev)
+        return k + 1, use_fan | again, rr
+
+    rr0 = receiver_rays(env, source_depth_m, jnp.zeros(n_keep), initial_state(env, source_depth_m, jnp.zeros(n_keep)), range_m, depth_m,
+                        jnp.zeros(n_keep, bool), 0)
+    _, fresh, rr = jax.lax.while_loop(lambda c: (c[0] == 0) | ((c[0] == 1) & c[1] & ~search), attempt,
+                                      (jnp.asarray(0), jnp.asarray(search), rr0))
+    return rr, fresh
+
+
+def empty_rays(env, source_depth_m, n_keep: int) -> ReceiverRays:
+    """:class:`ReceiverRays` [n_keep] with no valid path (a start that makes the next step search)."""
+    z = jnp.zeros(n_keep)
+    return receiver_rays(env, source_depth_m, z, initial_state(env, source_depth_m, z), 0.0, 0.0, jnp.zeros(n_keep, bool), 0)
 
 
 def step_budget(max_range_m: float, water_depth_m: float, ds_m: float, max_bounces: int, c_ratio: float = 1.0,
@@ -323,5 +365,5 @@ def step_budget(max_range_m: float, water_depth_m: float, ds_m: float, max_bounc
     return int(math.ceil(path / ds_m + (max_bounces + 1) * (1 + 2 * n_ssp_nodes) + 2))
 
 
-__all__ = ["ReceiverRays", "ShootSettings", "dedupe_slots", "fresh_eigenrays", "newton_shoot", "range_derivatives", "receiver_rays",
-           "shoot", "sort_slots", "step_budget", "track_eigenrays"]
+__all__ = ["ReceiverRays", "ShootSettings", "carry_eigenrays", "dedupe_slots", "empty_rays", "fan_guesses", "newton_shoot",
+           "predicted_guesses", "range_derivatives", "receiver_rays", "shoot_rays", "sort_slots", "step_budget"]

@@ -1,8 +1,8 @@
 """Ray reuse between pings (thesis 7.4): eigenrays carried from ping to ping (paraxial launch-angle
 prediction, early-exit Newton shooting) are the eigenrays of a fresh search refined by Newton
 (acoustix.rays.eigenrays), in refracting water; in isovelocity water both they and their local
-travel-time field are the image method's; the dynamic-ray derivatives across the ray family equal
-forward-mode derivatives of the traced rays; a lost path forces a fresh search."""
+travel-time field are the image method's; in refracting water the field is a fresh search's 0.6 m
+away; a lost path forces a fresh search."""
 
 import dataclasses
 import math
@@ -14,8 +14,8 @@ import numpy as np
 from acoustix.environment import make_environment
 from acoustix.environment.ssp import tabulated
 from acoustix.localisation.models import EigenrayDelayModel, ImageDelayModel
-from acoustix.navigation.rayreuse import LocalRayModel, carry_step, fresh_rays, reuse_settings
-from acoustix.navigation.shoot import range_derivatives, shoot
+from acoustix.navigation.rayreuse import LocalRayModel, carry_step, reuse_settings
+from acoustix.navigation.shoot import empty_rays
 from acoustix.rays.trace import steps_needed
 
 SPAN = math.radians(70)
@@ -35,8 +35,12 @@ def _model(speeds):
                               n_max=12, max_bounces=2, refine=False, jacobian="slowness")
 
 
-_fresh = jax.jit(lambda base, r, z: fresh_rays(base, r, z, RS))
 _carry = jax.jit(lambda base, rays, r, z, k: carry_step(base, rays, r, z, k, RS))
+
+
+def _fresh(base, r, z):
+    """A fresh search: the carried step from no paths (one compiled program for both)."""
+    return _carry(base, empty_rays(base.env, base.source_depth_m, RS.n_keep), r, z, 0)[0]
 _reference = jax.jit(lambda base, r, z: dataclasses.replace(base, refine=True)(r, z))
 
 
@@ -69,21 +73,17 @@ def test_carried_eigenrays_equal_a_fresh_search_and_the_image_method():
             np.testing.assert_allclose(np.asarray(jac)[np.asarray(v)][order], want_j[ref], rtol=0, atol=1e-8)
 
 
-def test_dynamic_ray_derivatives_equal_forward_mode():
-    """dz/dtheta and dzeta/dtheta at constant range from q, p (refracting, after reflections) against
-    jax.jvp of the traced rays."""
-    env = _model(REFRACTING).env
-    th = jnp.asarray([0.05, -0.4, 0.6, 0.9])  # direct-ish, surface, bottom, several reflections
-
-    def end(t):
-        st, _ = shoot(env, 65.0, t, 97.0, 4.0, RS.shoot.max_steps)
-        return st.depth_m, st.zeta, st
-
-    (z, zeta, st), (dz, dzeta, _) = jax.jvp(end, (th,), (jnp.ones_like(th),))
-    assert bool(jnp.all(st.active)) and int(jnp.max(st.n_surface + st.n_bottom)) >= 2
-    got_dz, got_dzeta, _ = range_derivatives(env, 65.0, th, st)
-    np.testing.assert_allclose(got_dz, dz, rtol=1e-7)
-    np.testing.assert_allclose(got_dzeta, dzeta, rtol=1e-6, atol=1e-12)
+def test_local_travel_time_field_in_refracting_water():
+    """The carried eigenrays' second-order field 0.6 m from their receiver (its Hessian from the
+    dynamic-ray q and p, sound-speed gradient terms included: without them it is off by 1e-8 s here)
+    against a fresh refined search there."""
+    base = _model(REFRACTING)
+    r, z = TRACK[1]
+    rays = _fresh(base, r, z)
+    got = _valid(*LocalRayModel(rays)(r + 0.5, z - 0.3))
+    want = _valid(*_reference(base, r + 0.5, z - 0.3))
+    assert len(got) == 5 and len(want) == 5, (got, want)
+    np.testing.assert_allclose(got, want, rtol=0, atol=2e-9)
 
 
 def test_lost_path_and_refresh_force_a_fresh_search():
