@@ -259,7 +259,7 @@ class NavigationConfig:
     speed_m_s: float = setting(1.5, unit="m/s", gt=0, doc="Vehicle speed along the path")
     duration_s: float | None = setting(None, unit="s", gt=0, doc="Mission length (default: the whole path at speed_m_s)")
     ping_interval_s: float = setting(2.0, unit="s", gt=0, doc="Time between beacon pings")
-    delay_sigma_s: float = setting(10e-6, unit="s", ge=0, doc="Gaussian noise of each measured delay (the filter assumes max(this, 1 us))")
+    delay_sigma_s: float = setting(10e-6, unit="s", ge=0, doc="Gaussian noise of each measured delay (the filter assumes max(this, 1 us); with measurement = \"waveform\" only the filter's assumption)")
     synchronised: bool = setting(True, doc="Receiver and beacon clocks agree; false: an unknown offset drifting clock_drift_ppm, re-synchronised at the surface")
     clock_drift_ppm: float = setting(1.0, unit="ppm", ge=0, doc="Receiver clock drift (unsynchronised; random sign per run)")
     clock_offset_sigma_s: float = setting(1e-3, unit="s", ge=0, doc="Initial receiver clock offset, 1 sigma (unsynchronised)")
@@ -278,6 +278,11 @@ class NavigationConfig:
     fix_runs: int = setting(1, ge=0, doc="Monte-Carlo runs whose every ping is also fixed independently (gradient localiser) for comparison")
     ray_reuse: bool = setting(True, doc="Ray tracer: each ping's eigenrays start from the last ping's launch angles (Newton), truth and filter (thesis 7.4)")
     ray_refresh_pings: int = setting(15, ge=1, doc="Ray reuse: a fresh eigenray search every this many pings (and whenever a path is lost)")
+    measurement: Literal["delays", "waveform"] = setting("delays", doc="Each ping measured as noisy delays (delay_sigma_s), or through the waveform chain: the [signal] code through the channel with each path's Doppler at the vehicle's speed, matched filter, peaks ([signal] detector settings)")
+    waveform_sample_rate_hz: float = setting(101562.0, unit="Hz", gt=0, doc="Waveform measurements: the recording's sample rate (default the thesis's SR-1 hydrophone)")
+    waveform_snr_db: float = setting(20.0, unit="dB", doc="Waveform measurements: per-sample SNR of each ping's strongest arrival")
+    waveform_doppler_compensation: bool = setting(True, doc="Waveform measurements: the receiver time-scales its template by its own Doppler estimate (DVL velocity toward the beacon)")
+    waveform_relative_threshold_db: float = setting(15.0, unit="dB", ge=0, doc="Waveform measurements: peaks more than this below the ping's strongest are dropped (code sidelobes)")
 
 
 @dataclass(frozen=True)

@@ -269,7 +269,8 @@ def received_delays(model, m: Mission, t_emit_s, n_iter: int):
     return d, v
 
 
-def simulate(model, m: Mission, sensors: SensorModel, pings: PingModel, key, true_delays=None) -> tuple[Truth, Measurements]:
+def simulate(model, m: Mission, sensors: SensorModel, pings: PingModel, key, true_delays=None, waveform=None,
+             paths=None) -> tuple[Truth, Measurements]:
     """One run of the mission: the truth and what the vehicle measures. Pure; jit/vmap over ``key``.
 
     Args:
@@ -277,6 +278,12 @@ def simulate(model, m: Mission, sensors: SensorModel, pings: PingModel, key, tru
         true_delays: optional ``(delay_s, valid) [n_pings, n_paths]``, the true arrivals computed
             elsewhere (the ray-reuse scan, :func:`acoustix.navigation.rayreuse.received_delays_reuse`);
             ``model`` is then unused.
+        waveform: optional :class:`~acoustix.navigation.waveform.WaveformSettings`: each heard ping is
+            measured through the signal chain (:mod:`acoustix.navigation.waveform`: channel with each
+            path's Doppler, matched filter, peaks) instead of as noisy delays (``delay_sigma_s`` is
+            then unused; ``n_obs = max_peaks + n_spurious``).
+        paths: with ``waveform``: ``(amplitude [n_pings, n_paths] complex, slowness_s_per_m
+            [n_pings, n_paths, 3])`` of the true paths (each path's Doppler is ``-slowness . v``).
     """
     k_bias, k_scale, k_dvl, k_rw, k_start, k_clk0, k_sign, k_resync, k_noise, k_loss, k_spur = jax.random.split(key, 11)
     dt = m.ping_interval_s / m.n_sub
@@ -322,8 +329,24 @@ def simulate(model, m: Mission, sensors: SensorModel, pings: PingModel, key, tru
     else:
         delay, valid = true_delays
     heard = ~surfaced & ~jax.random.bernoulli(k_loss, pings.ping_loss, (m.n_pings,))
-    obs = delay + offset[:, None] + drift * delay + pings.delay_sigma_s * jax.random.normal(k_noise, delay.shape)
-    obs_mask = valid & heard[:, None]
+    if waveform is None:
+        obs = delay + offset[:, None] + drift * delay + pings.delay_sigma_s * jax.random.normal(k_noise, delay.shape)
+        obs_mask = valid & heard[:, None]
+    else:
+        from acoustix.navigation.waveform import doppler_estimate, measure, path_doppler, received_signal
+
+        amp, slow = paths
+        dr_pos = dr_start + jnp.cumsum(dr_inc, axis=0)  # the receiver's own position estimate (dead reckoning)
+
+        def ping(inp):
+            d, v, a, g, vel, kk, p_dr, v_dr = inp
+            y = received_signal(waveform, d, a, path_doppler(g, vel), v, kk)
+            return measure(waveform, y, doppler_estimate(waveform, p_dr, v_dr))
+
+        arrive = delay + offset[:, None] + drift * delay
+        v_true_ping = velocity_at(m, t_ping)
+        obs, obs_mask = jax.lax.map(ping, (arrive, valid, amp, slow, v_true_ping, jax.random.split(k_noise, m.n_pings), dr_pos, dvl_after))
+        obs_mask = obs_mask & heard[:, None]
     if pings.n_spurious:
         lo = jnp.min(jnp.where(valid, delay, jnp.inf), axis=1) - pings.spurious_window_s
         hi = jnp.max(jnp.where(valid, delay, -jnp.inf), axis=1) + pings.spurious_window_s

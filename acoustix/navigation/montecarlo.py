@@ -11,7 +11,8 @@ from acoustix.navigation.metrics import nees
 from acoustix.navigation.mission import Mission, PingModel, SensorModel, simulate
 
 
-def run_mission(truth_model, model, m: Mission, sensors: SensorModel, pings: PingModel, st: FilterSettings, key, reuse=None) -> dict:
+def run_mission(truth_model, model, m: Mission, sensors: SensorModel, pings: PingModel, st: FilterSettings, key, reuse=None,
+                waveform=None) -> dict:
     """Simulate one run with ``truth_model`` and filter it with ``model``.
 
     Returns a dict of arrays over the pings ``[n_pings, ...]``: ``truth_m``, ``filter_m``,
@@ -28,14 +29,19 @@ def run_mission(truth_model, model, m: Mission, sensors: SensorModel, pings: Pin
     """
     extra = {}
     if reuse is None:
-        truth, meas = simulate(truth_model, m, sensors, pings, key)
+        paths = None
+        if waveform is not None:
+            from acoustix.navigation.waveform import model_paths
+
+            paths = model_paths(truth_model, waveform.env, m)
+        truth, meas = simulate(truth_model, m, sensors, pings, key, waveform=waveform, paths=paths)
         x0, P0 = initial_state(meas.dr_start_m, sensors)
         track = run_ekf(model, st, meas, x0, P0)
     else:
         from acoustix.navigation.rayreuse import received_delays_reuse, run_ekf_reuse
 
-        d, v, fresh_truth, traces = received_delays_reuse(truth_model, m, reuse)
-        truth, meas = simulate(truth_model, m, sensors, pings, key, true_delays=(d, v))
+        d, v, amp, slow, fresh_truth, traces = received_delays_reuse(truth_model, m, reuse)
+        truth, meas = simulate(truth_model, m, sensors, pings, key, true_delays=(d, v), waveform=waveform, paths=(amp, slow))
         x0, P0 = initial_state(meas.dr_start_m, sensors)
         track, fresh_filter, recentred = run_ekf_reuse(model, st, meas, x0, P0, reuse)
         extra = {"fresh_truth": fresh_truth, "fresh_filter": fresh_filter, "recentred_filter": recentred, "traces_truth": traces}
@@ -49,16 +55,17 @@ def run_mission(truth_model, model, m: Mission, sensors: SensorModel, pings: Pin
 
 
 @jax.jit
-def run_batch(truth_model, model, m: Mission, sensors: SensorModel, pings: PingModel, st: FilterSettings, keys) -> dict:
+def run_batch(truth_model, model, m: Mission, sensors: SensorModel, pings: PingModel, st: FilterSettings, keys, waveform=None) -> dict:
     """:func:`run_mission` vmapped over ``keys [n_runs, 2]``: every array gains a leading run axis."""
-    return jax.vmap(lambda k: run_mission(truth_model, model, m, sensors, pings, st, k))(keys)
+    return jax.vmap(lambda k: run_mission(truth_model, model, m, sensors, pings, st, k, waveform=waveform))(keys)
 
 
 @jax.jit
-def run_single(truth_model, model, m: Mission, sensors: SensorModel, pings: PingModel, st: FilterSettings, key, reuse=None) -> dict:
+def run_single(truth_model, model, m: Mission, sensors: SensorModel, pings: PingModel, st: FilterSettings, key, reuse=None,
+               waveform=None) -> dict:
     """:func:`run_mission` of one key, jitted (the ray-reuse missions: their fresh searches are a
     ``lax.cond`` that a ``vmap`` would turn into a search at every ping)."""
-    return run_mission(truth_model, model, m, sensors, pings, st, key, reuse)
+    return run_mission(truth_model, model, m, sensors, pings, st, key, reuse, waveform)
 
 
 def run_keys(seed: int, runs) -> jnp.ndarray:

@@ -111,13 +111,18 @@ def fresh_rays(base, range_m, depth_m, rs: ReuseSettings) -> ReceiverRays:
     return carry_step(base, none, range_m, depth_m, 0, rs)[0]
 
 
-def slowness_delays(rays: ReceiverRays, velocity_m_s, p):
-    """Received delays [n] of eigenrays traced to ``p [3]`` with the first-order motion correction
-    ``tau / (1 - grad tau . v)`` (grad: the slowness), and their validity."""
+def slowness_3d(rays: ReceiverRays, p):
+    """The eigenrays' slowness vectors [n, 3] at ``p [3]`` (the delays' 3-D gradient, s/m)."""
     from acoustix.navigation.mission import horizontal_range_m
 
     r = horizontal_range_m(p)
-    g = jnp.stack([rays.xi * p[0] / r, rays.xi * p[1] / r, rays.zeta], axis=-1)
+    return jnp.stack([rays.xi * p[0] / r, rays.xi * p[1] / r, rays.zeta], axis=-1)
+
+
+def slowness_delays(rays: ReceiverRays, velocity_m_s, p):
+    """Received delays [n] of eigenrays traced to ``p [3]`` with the first-order motion correction
+    ``tau / (1 - grad tau . v)`` (grad: the slowness), and their validity."""
+    g = slowness_3d(rays, p)
     return jnp.where(rays.valid, rays.delay_s / (1.0 - g @ velocity_m_s), 0.0), rays.valid
 
 
@@ -127,7 +132,8 @@ def received_delays_reuse(base, m, rs: ReuseSettings):
     each ping's eigenrays carried from the last ping's (:func:`carry_step`; one ``lax.scan``).
 
     Returns:
-        delay_s [n_pings, n_keep], valid [n_pings, n_keep], fresh [n_pings] bool, traces [n_pings] int.
+        delay_s [n_pings, n_keep], valid [n_pings, n_keep], amplitude [n_pings, n_keep] complex,
+        slowness_s_per_m [n_pings, n_keep, 3], fresh [n_pings] bool, traces [n_pings] int.
     """
     from acoustix.navigation.mission import horizontal_range_m, ping_times_s, position_at, velocity_at
 
@@ -138,11 +144,12 @@ def received_delays_reuse(base, m, rs: ReuseSettings):
         p = position_at(m, tk)
         rays, fresh = carry_step(base, rays, horizontal_range_m(p), p[2], k, rs)
         d, v = slowness_delays(rays, velocity_at(m, tk), p)
-        return rays, (d, v, fresh, rays.n_traces)
+        amp = jnp.where(v, rays.amplitude * jnp.exp(1j * rays.phase_rad), 0.0)
+        return rays, (d, v, amp, slowness_3d(rays, p), fresh, rays.n_traces)
 
     # ping 0 searches (count 0)
-    _, (d, v, fresh, traces) = jax.lax.scan(step, empty_rays(base.env, base.source_depth_m, rs.n_keep), (jnp.arange(m.n_pings), t))
-    return d, v, fresh, traces
+    _, out = jax.lax.scan(step, empty_rays(base.env, base.source_depth_m, rs.n_keep), (jnp.arange(m.n_pings), t))
+    return out
 
 
 def run_ekf_reuse(base, st, meas, x0, P0, rs: ReuseSettings):
@@ -187,4 +194,4 @@ def run_ekf_reuse(base, st, meas, x0, P0, rs: ReuseSettings):
 
 
 __all__ = ["LocalRayModel", "ReuseSettings", "carry_step", "fresh_rays", "received_delays_reuse", "reuse_settings", "run_ekf_reuse",
-           "slowness_delays"]
+           "slowness_3d", "slowness_delays"]

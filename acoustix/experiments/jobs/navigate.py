@@ -18,6 +18,11 @@ carry their eigenrays from ping to ping (:mod:`acoustix.navigation.rayreuse`) an
 not vmapped (a fresh search is a ``lax.cond``); ``navigation.ray_reuse.fresh_search_fraction`` says how
 often the filter searched afresh.
 
+With ``measurement = "waveform"`` every ping goes through the signal chain
+(:mod:`acoustix.navigation.waveform`: the ``[signal]`` code through the channel with each path's own
+Doppler at the vehicle's velocity, the matched filter time-scaled by the receiver's DVL Doppler
+estimate, peaks); ``delay_sigma_s`` is then only what the filter assumes.
+
 This module is the only place that reads ``[navigation]`` (the core never sees a Config).
 """
 
@@ -47,6 +52,9 @@ def _check(cfg) -> None:
             raise ConfigError(f"expected [x, y, depth] (3 numbers), got {list(row)}", key=key)
         if not 0 <= row[2] < depth:
             raise ConfigError(f"expected a depth in 0..{depth:g} m (environment.water_depth_m), got {row[2]:g} m", key=key)
+    if nav.measurement == "waveform" and not _use_image(cfg) and not nav.ray_reuse:
+        raise ConfigError("waveform measurements take the image method's paths or the ray tracer's carried eigenrays; set "
+                          "navigation.ray_reuse = true or use the image method", key="navigation.measurement")
     if nav.ping_interval_s * nav.speed_m_s > 50.0:
         raise ConfigError(f"the vehicle moves {nav.ping_interval_s * nav.speed_m_s:g} m between pings; expected <= 50 m",
                           key="navigation.ping_interval_s")
@@ -105,6 +113,41 @@ def _build(cfg):
     return model, mission, sensors, pings, st, reuse
 
 
+def _waveform(cfg, mission):
+    """The waveform measurement chain of ``cfg`` (``navigation.measurement = "waveform"``), else None:
+    the ``[signal]`` code modulated at ``navigation.waveform_sample_rate_hz``, a recording long enough
+    for the latest path of up to ``arrivals.max_bounces`` reflections anywhere on the mission (plus
+    the clock's offset and drift and the code's length)."""
+    nav = cfg.navigation
+    if nav.measurement != "waveform":
+        return None
+    import dataclasses
+    import math
+
+    from acoustix.environment.environment import sound_speed_extremes
+    from acoustix.experiments import build
+    from acoustix.experiments.jobs.signal_study import chips_for, template_for
+    from acoustix.navigation.waveform import WaveformSettings, template_table
+
+    fs = float(nav.waveform_sample_rate_hz)
+    sig = dataclasses.replace(cfg.signal, sample_rate_hz=fs)
+    x = jnp.asarray(template_for(sig, chips_for(sig.code), sig.modulation), dtype=float)
+    env = build.environment(cfg)
+    c_min, _ = sound_speed_extremes(env)
+    wp = np.asarray(nav.waypoints_m, dtype=float)
+    reach = float(np.max(np.hypot(wp[:, 0], wp[:, 1]))) + 20.0
+    longest = math.hypot(reach, (cfg.arrivals.max_bounces + 1) * cfg.environment.water_depth_m) / c_min
+    clock = 0.0 if nav.synchronised else 5.0 * nav.clock_offset_sigma_s + nav.clock_drift_ppm * 1e-6 * mission.n_pings * nav.ping_interval_s
+    n_out = int(math.ceil(((longest + clock) * 1.05 + 2e-3) * fs)) + x.shape[0]
+    n_out = 1024 * -(-n_out // 1024)
+    return WaveformSettings(
+        template=x, table=template_table(x, fs), snr_db=jnp.asarray(nav.waveform_snr_db, dtype=float),
+        sound_speed_m_s=jnp.asarray(cfg.environment.sound_speed_m_s, dtype=float), env=env, sample_rate_hz=fs, n_out=n_out,
+        detector=sig.detector, threshold_db=float(sig.threshold_db), min_separation=max(1, int(round(sig.min_separation_s * fs))),
+        max_peaks=int(sig.max_peaks), relative_threshold_db=float(nav.waveform_relative_threshold_db),
+        compensate=bool(nav.waveform_doppler_compensation))
+
+
 def _n_items(cfg) -> int:
     _check(cfg)
     return cfg.navigation.monte_carlo
@@ -130,18 +173,19 @@ def _compute(cfg, idx: np.ndarray) -> dict[str, np.ndarray]:
     from acoustix.navigation.montecarlo import run_batch, run_keys
 
     model, mission, sensors, pings, st, reuse = _build(cfg)
+    wave = _waveform(cfg, mission)
     keys = run_keys(cfg.navigation.seed, idx)
     t0 = time.perf_counter()
     if reuse is None:
-        compiled = run_batch.lower(model, model, mission, sensors, pings, st, keys).compile()
+        compiled = run_batch.lower(model, model, mission, sensors, pings, st, keys, wave).compile()
         t1 = time.perf_counter()
-        out = jax.block_until_ready(compiled(model, model, mission, sensors, pings, st, keys))
+        out = jax.block_until_ready(compiled(model, model, mission, sensors, pings, st, keys, wave))
     else:  # one run at a time: a vmap would make every ping's (conditional) fresh eigenray search
         from acoustix.navigation.montecarlo import run_single
 
-        compiled = run_single.lower(model, model, mission, sensors, pings, st, keys[0], reuse).compile()
+        compiled = run_single.lower(model, model, mission, sensors, pings, st, keys[0], reuse, wave).compile()
         t1 = time.perf_counter()
-        runs = [jax.block_until_ready(compiled(model, model, mission, sensors, pings, st, k, reuse)) for k in keys]
+        runs = [jax.block_until_ready(compiled(model, model, mission, sensors, pings, st, k, reuse, wave)) for k in keys]
         out = jax.tree_util.tree_map(lambda *a: np.stack([np.asarray(v) for v in a]), *runs)
     t2 = time.perf_counter()
     out = {k: np.asarray(v) for k, v in out.items()}
