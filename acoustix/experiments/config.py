@@ -276,7 +276,7 @@ class NavigationConfig:
     delay_model: Literal["auto", "image", "eigenrays"] = setting("auto", doc="Delay model of truth and filter: image method, ray tracer, or auto (image when it applies)")
     gate_sigmas: float = setting(4.0, gt=0, doc="Filter: an observed delay within this many innovation sigmas of its path is used")
     fix_runs: int = setting(1, ge=0, doc="Monte-Carlo runs whose every ping is also fixed independently (gradient localiser) for comparison")
-    ray_reuse: bool = setting(True, doc="Ray tracer: each ping's eigenrays start from the last ping's launch angles (Newton), truth and filter (thesis 7.4)")
+    ray_reuse: bool = setting(True, doc="Ray tracer: each ping's eigenrays carried from the last ping's (paraxial launch-angle prediction, early-exit Newton shooting), truth and filter each their own (thesis 7.4)")
     ray_refresh_pings: int = setting(15, ge=1, doc="Ray reuse: a fresh eigenray search every this many pings (and whenever a path is lost)")
     measurement: Literal["delays", "waveform"] = setting("delays", doc="Each ping measured as noisy delays (delay_sigma_s), or through the waveform chain: the [signal] code through the channel with each path's Doppler at the vehicle's speed, matched filter, peaks ([signal] detector settings)")
     waveform_sample_rate_hz: float = setting(101562.0, unit="Hz", gt=0, doc="Waveform measurements: the recording's sample rate (default the thesis's SR-1 hydrophone)")
