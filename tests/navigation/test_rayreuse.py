@@ -1,8 +1,9 @@
 """Ray reuse between pings (thesis 7.4): eigenrays carried from ping to ping (paraxial launch-angle
-prediction, early-exit Newton shooting) are the eigenrays of a fresh search refined by Newton
-(acoustix.rays.eigenrays), in refracting water; in isovelocity water both they and their local
-travel-time field are the image method's; in refracting water the field is a fresh search's 0.6 m
-away; a lost path forces a fresh search."""
+prediction, early-exit Newton shooting) are those of a fresh search at each position (a fan,
+bracketing, Newton), in refracting water; in isovelocity water both they and their local travel-time
+field are the image method's; in refracting water the field 0.6 m away is a fresh search's there; a
+lost path forces a fresh search. One compiled program (the carried step; a fresh search is the
+step from no paths)."""
 
 import dataclasses
 import math
@@ -41,7 +42,6 @@ _carry = jax.jit(lambda base, rays, r, z, k: carry_step(base, rays, r, z, k, RS)
 def _fresh(base, r, z):
     """A fresh search: the carried step from no paths (one compiled program for both)."""
     return _carry(base, empty_rays(base.env, base.source_depth_m, RS.n_keep), r, z, 0)[0]
-_reference = jax.jit(lambda base, r, z: dataclasses.replace(base, refine=True)(r, z))
 
 
 def _valid(d, v):
@@ -58,7 +58,8 @@ def test_carried_eigenrays_equal_a_fresh_search_and_the_image_method():
             rays, fresh = _carry(base, rays, r, z, 1)
             assert not bool(fresh)
             assert int(rays.n_traces) <= 2  # the paraxial prediction lands within the Newton tolerance
-            got, want = _valid(rays.delay_s, rays.valid), _valid(*_reference(base, r, z))
+            fresh_there = _fresh(base, r, z)
+            got, want = _valid(rays.delay_s, rays.valid), _valid(fresh_there.delay_s, fresh_there.valid)
             assert len(got) == 5 and len(want) == 5, (got, want)  # direct, S, B, SB, BS
             np.testing.assert_allclose(got, want, rtol=0, atol=1e-11)
         if speeds[0] == speeds[-1]:
@@ -76,12 +77,13 @@ def test_carried_eigenrays_equal_a_fresh_search_and_the_image_method():
 def test_local_travel_time_field_in_refracting_water():
     """The carried eigenrays' second-order field 0.6 m from their receiver (its Hessian from the
     dynamic-ray q and p, sound-speed gradient terms included: without them it is off by 1e-8 s here)
-    against a fresh refined search there."""
+    against a fresh search traced there."""
     base = _model(REFRACTING)
     r, z = TRACK[1]
     rays = _fresh(base, r, z)
     got = _valid(*LocalRayModel(rays)(r + 0.5, z - 0.3))
-    want = _valid(*_reference(base, r + 0.5, z - 0.3))
+    there = _fresh(base, r + 0.5, z - 0.3)
+    want = _valid(there.delay_s, there.valid)
     assert len(got) == 5 and len(want) == 5, (got, want)
     np.testing.assert_allclose(got, want, rtol=0, atol=2e-9)
 
