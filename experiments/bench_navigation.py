@@ -26,6 +26,12 @@ Cases (shared machines make timings noisy: each record carries the load average)
    carried step (:func:`~acoustix.navigation.rayreuse.carry_step`: the timed call); ``extra`` has the
    times, the speed-ups and the largest delay difference against the fresh search refined by Newton.
 
+7. ``mission_30min_waveform``: one 30 min mission of ``configs/navigation_waveform.toml`` (image
+   model; every ping through the waveform chain: a 127-chip Gold code through the channel with each
+   path's Doppler at 1.5 m/s, 101.6 kHz recording at 20 dB SNR, matched filter time-scaled by the DVL
+   Doppler estimate, peaks), simulate + EKF; warm median (the real-time factor is ``mission_s`` over
+   it); ``extra`` has the filter's RMSEs and NEES after 5 min and the peaks per heard ping.
+
 Usage: ``python experiments/bench_navigation.py [--out DIR] [--case NAME] [--list]``.
 """
 
@@ -228,6 +234,35 @@ def _eval_extra(state, out):
         "speedup_vs_fresh": state["fresh_s"] / state["warm_s"], "speedup_vs_fresh_newton": state["fresh_newton_s"] / state["warm_s"]}
 
 
+def _wave_setup():
+    import jax
+
+    jax.config.update("jax_enable_x64", True)
+    from acoustix.experiments.config import load_config
+    from acoustix.experiments.jobs.navigate import _build, _waveform
+    from acoustix.navigation.montecarlo import run_batch, run_keys
+
+    cfg = load_config(ROOT / "configs" / "navigation_waveform.toml")
+    model, mission, sensors, pings, st, _ = _build(cfg)
+    wave = _waveform(cfg, mission)
+    keys = run_keys(0, [0])
+    fn = run_batch.lower(model, model, mission, sensors, pings, st, keys, wave).compile()
+    return {"fn": fn, "args": (model, model, mission, sensors, pings, st, keys, wave), "n_runs": 1,
+            "mission_s": float(mission.n_pings * cfg.navigation.ping_interval_s)}
+
+
+def _wave_extra(state, out):
+    import numpy as np
+
+    e = out["filter_m"][0] - out["truth_m"][0]
+    h = np.hypot(e[150:, 0], e[150:, 1])
+    obs, mask = np.asarray(out["observed_s"][0]), np.asarray(out["observed_mask"][0])
+    return {"mission_s": state["mission_s"],
+            "horizontal_rmse_after_300s_m": float(np.sqrt(np.mean(h**2))), "depth_rmse_after_300s_m": float(np.sqrt(np.mean(e[150:, 2] ** 2))),
+            "nees_mean_after_300s": float(np.mean(out["nees"][0][150:])), "peaks_per_heard_ping": float(mask.sum(1)[mask.any(1)].mean()),
+            "pings_used_fraction": float(np.mean(np.asarray(out["n_used"][0]) > 0))}
+
+
 CASES = [
     bench.Case("mission_30min_image", "one 30 min mission (900 pings), simulate + EKF scan, image model", _setup(1), _run,
                extra=_mission_extra, params={"pings": 900, "runs": 1}, n_warm=5),
@@ -239,6 +274,8 @@ CASES = [
                _pf_setup, _pf_run, accuracy=_pf_accuracy, params={"particles": 4000, "runs": 4}, n_warm=0),
     bench.Case("mission_30min_rays_reuse", "one 30 min refracting mission (900 pings) through the ray tracer, ray reuse on", _rays_setup, _rays_run,
                extra=_rays_extra, params={"pings": 900, "runs": 1}, n_warm=1),
+    bench.Case("mission_30min_waveform", "one 30 min mission (900 pings) measured through the waveform chain (channel with Doppler, "
+               "matched filter, peaks), image model", _wave_setup, _rays_run, extra=_wave_extra, params={"pings": 900, "runs": 1}, n_warm=3),
     bench.Case("eigenrays_fresh_vs_warm", "one refracting eigenray evaluation: fresh fan search vs the carried step (paraxial prediction, early-exit shooting)",
                _eval_setup, _eval_run, extra=_eval_extra, params={"fan_rays": 181}, n_warm=5),
 ]
