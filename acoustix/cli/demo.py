@@ -74,11 +74,9 @@ def _full_chain(cfg, run_dir: Path, receiver=(150.0, 30.0), stages: dict | None 
     """Receiver -> eigenrays -> Gold/BPSK -> channel at 101,562 Hz + noise -> peaks -> both localisers."""
     import numpy as np
 
-    from acoustix.experiments.build import step_budget
     from acoustix.experiments.demo_chain import mismatch_surface, run_chain
     from acoustix.experiments.io import atomic_write_json
     from acoustix.plotting import chain as plots
-    from acoustix.rays import trace_fan
 
     r, z = receiver
     # degree-7 Gold (127 chips, one period): see acoustix.experiments.demo_chain for why not degree 5
@@ -114,15 +112,9 @@ def _full_chain(cfg, run_dir: Path, receiver=(150.0, 30.0), stages: dict | None 
     fig_stage = stage("full chain: tracing the eigenray paths and drawing four figures", record=stages, key="chain_figures_s")
     fig_stage.__enter__()
     env = cfg.environment
-    launch = np.asarray(out["launch_angle_rad"])
-    ds = 0.5  # a fine step: the figure draws the trajectories' points
-    n_steps = step_budget(out["env"], cfg.source.depth_m, ds, float(np.max(np.abs(launch), initial=0.0)), max_range_m=r)
-    fan = trace_fan(out["env"], cfg.source.depth_m, launch, ds, n_steps, mode="trajectories", stop_range_m=r)
-    tr = fan.trajectories
-    paths = []
-    for k, e in enumerate(s["eigenrays"]):
-        act = np.asarray(tr.active[k]) | (np.arange(tr.active.shape[1]) == 0)
-        paths.append((np.asarray(tr.range_m[k])[act], np.asarray(tr.depth_m[k])[act], f"{e['n_surface']}S{e['n_bottom']}B"))
+    paths = [(r_k, z_k, f"{e['n_surface']}S{e['n_bottom']}B")
+             for (r_k, z_k), e in zip(_eigenray_paths(out["env"], cfg.source.depth_m, out["launch_angle_rad"], out["fan"], r,
+                                                      cfg.localise.exhaustive_ds_m), s["eigenrays"])]
     figs = [plots.plot_eigenrays(paths, (cfg.source.range_m, cfg.source.depth_m), receiver, env.water_depth_m, run_dir / "chain_eigenrays.png"),
             plots.plot_received(out["received"], out["sample_rate_hz"], out["true_delays_s"], run_dir / "chain_received.png"),
             plots.plot_correlation(out["detector"], out["sample_rate_hz"], out["peaks_s"], out["true_delays_s"], run_dir / "chain_correlation.png")]
@@ -134,6 +126,44 @@ def _full_chain(cfg, run_dir: Path, receiver=(150.0, 30.0), stages: dict | None 
     fig_stage.__exit__(None, None, None)
     atomic_write_json(run_dir / "chain.json", s)
     print("  figures: " + ", ".join(Path(f).name for f in figs) + f"; chain.json in {run_dir}")
+
+
+def _eigenray_paths(env, source_depth_m: float, launch_angle_rad, fan, receiver_range_m: float, ds_m: float) -> list:
+    """(range_m, depth_m) of each eigenray's trajectory from the source to ``receiver_range_m``, traced
+    by the exhaustive localiser's compiled fan program (``fan`` gives its shape: the eigenray launch
+    angles padded to its ray count, the same step and budget), so the figure compiles no tracer of its
+    own; the last step is cut at the receiver range by linear interpolation."""
+    import jax.numpy as jnp
+    import numpy as np
+
+    from acoustix.localisation.exhaustive import fan_table
+
+    launch = np.asarray(launch_angle_rad, float)
+    n_rays, n_points = fan.range_m.shape
+    if len(launch) > n_rays:
+        raise ValueError(f"{len(launch)} eigenrays exceed the fan's {n_rays} rays")
+    ang = np.zeros(n_rays)
+    ang[:len(launch)] = launch
+    valid = np.arange(n_rays) < len(launch)
+    # a fan table holds the source point and the n_steps + 1 points of the trajectories
+    tr = fan_table(env, jnp.asarray(source_depth_m, dtype=float), jnp.asarray(ang), jnp.asarray(ds_m, dtype=float), n_points - 2,
+                   jnp.asarray(valid))
+    if tr.range_m.shape != fan.range_m.shape:
+        raise AssertionError(f"fan table shape {tr.range_m.shape} != {fan.range_m.shape}")
+    paths = []
+    for k in range(len(launch)):
+        rk, zk = np.asarray(tr.range_m[k]), np.asarray(tr.depth_m[k])
+        act = np.asarray(tr.active[k])
+        n = int(np.argmax(~act)) if not act.all() else len(act)  # the ray's points up to where it ended
+        rk, zk = rk[:n], zk[:n]
+        past = np.nonzero(rk >= receiver_range_m)[0]
+        if len(past) and past[0] > 0:
+            i = past[0]
+            u = (receiver_range_m - rk[i - 1]) / (rk[i] - rk[i - 1])
+            rk = np.append(rk[:i], receiver_range_m)
+            zk = np.append(zk[:i], zk[i - 1] + u * (zk[i] - zk[i - 1]))
+        paths.append((rk, zk))
+    return paths
 
 
 def _print_example(cfg) -> None:

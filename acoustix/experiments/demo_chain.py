@@ -17,6 +17,7 @@ from __future__ import annotations
 import dataclasses
 import math
 import time
+from concurrent.futures import ThreadPoolExecutor
 
 import numpy as np
 
@@ -35,13 +36,12 @@ def run_chain(cfg, receiver_range_m: float, receiver_depth_m: float, *, snr_db: 
     import jax.numpy as jnp
 
     from acoustix.experiments import build
-    from acoustix.experiments.fix import compile_and_run
+    from acoustix.experiments.fix import compile_and_run, stored_program
     from acoustix.experiments.jobs.localise import max_delay_s
     from acoustix.experiments.jobs.signal_study import chips_for, template_for
     from acoustix.localisation import exhaustive as ex
     from acoustix.localisation import gradient as gr
     from acoustix.rays.image import image_arrivals
-    from acoustix.signals import channel, receiver
 
     env_cfg = cfg.environment
     env = build.environment(cfg)
@@ -51,9 +51,16 @@ def run_chain(cfg, receiver_range_m: float, receiver_depth_m: float, *, snr_db: 
 
     # 1. eigenrays (ray tracer: the localisers' eigenray search, refined by re-tracing), kept to
     # max_bounces reflections like the localisers' model
+    # The exhaustive localiser's fan depends on the config alone: it compiles in a second thread while
+    # the eigenray search compiles here (XLA compiles without the GIL; two cores, two programs).
+    one = dataclasses.replace(cfg, receivers=dataclasses.replace(cfg.receivers, ranges_m=None, depths_m=None,
+                                                                  positions_m=((receiver_range_m, receiver_depth_m),)))
+    pool = ThreadPoolExecutor(max_workers=1)
+    lcfg_fan = _localiser_config(cfg, sample_rate_hz)
+    pending_fan = pool.submit(build.exhaustive_fan, lcfg_fan, max_delay_s(one), env=env)
     t0 = time.perf_counter()
     search = build.eigenray_delay_model(env, zs, r, cfg.rays.ds_m, max_bounces=cfg.arrivals.max_bounces)
-    e = dataclasses.replace(search, refine=True).eigenrays(r, z)
+    e = stored_program(_eigenrays_at)(dataclasses.replace(search, refine=True), jnp.asarray(r, float), jnp.asarray(z, float))
     keep = np.asarray(e.valid) & (np.asarray(e.n_surface) + np.asarray(e.n_bottom) <= cfg.arrivals.max_bounces)
     delay_true = np.asarray(e.delay_s)[keep]
     amp = np.asarray(e.complex_amplitude)[keep]
@@ -68,9 +75,9 @@ def run_chain(cfg, receiver_range_m: float, receiver_depth_m: float, *, snr_db: 
     chips = chips_for(sig.code)
     x = template_for(sig, chips, sig.modulation)
     n_out = int(math.ceil((delay_true.max() + len(x) / sample_rate_hz + 5e-3) * sample_rate_hz))
-    y = channel.synthesize(jnp.asarray(x), sample_rate_hz, jnp.asarray(delay_true), jnp.asarray(amp.real), n_out=n_out, method="fft")
-    power = channel.reference_power(jnp.asarray(x), jnp.asarray(np.abs(amp)))
-    y = np.asarray(channel.add_noise(jax.random.PRNGKey(seed), y, snr_db, power))
+    y = np.asarray(stored_program(_received, ("sample_rate_hz", "n_out"))(
+        jnp.asarray(x), jnp.asarray(delay_true), jnp.asarray(amp.real), jnp.asarray(np.abs(amp)), jax.random.PRNGKey(seed),
+        jnp.asarray(snr_db, float), sample_rate_hz=float(sample_rate_hz), n_out=n_out))
     times["channel_s"] = time.perf_counter() - t0
 
     # 3. matched filter and peaks, with the template at the hydrophone rate
@@ -78,9 +85,10 @@ def run_chain(cfg, receiver_range_m: float, receiver_depth_m: float, *, snr_db: 
     template = x
     yn = jnp.asarray(y / np.max(np.abs(y)))
     sep = int(round(sig.min_separation_s * sample_rate_hz))
-    peaks = receiver.detect(yn, jnp.asarray(template), detector=sig.detector, threshold_db=sig.threshold_db,
-                            min_separation=sep, max_peaks=sig.max_peaks)
-    det = np.asarray(receiver.detector_output(yn, jnp.asarray(template), sig.detector))
+    peaks, det = stored_program(_detect, ("detector", "threshold_db", "min_separation", "max_peaks"))(
+        yn, jnp.asarray(template), detector=sig.detector, threshold_db=float(sig.threshold_db), min_separation=sep,
+        max_peaks=int(sig.max_peaks))
+    det = np.asarray(det)
     amp_pk = np.asarray(peaks.amplitude)
     valid = np.asarray(peaks.valid)
     valid = valid & (amp_pk >= amp_pk[valid].max() * 10.0 ** (-relative_threshold_db / 20.0))
@@ -89,14 +97,13 @@ def run_chain(cfg, receiver_range_m: float, receiver_depth_m: float, *, snr_db: 
 
     # 4. both localisers; sigma from the sampling: a peak refined to ~1/10 sample
     t0 = time.perf_counter()
-    sigma = max(cfg.localise.sigma_s, 0.1 / sample_rate_hz)
-    lcfg = dataclasses.replace(cfg, localise=dataclasses.replace(cfg.localise, sigma_s=sigma, scenario="exact", unsynchronised=False))
+    lcfg = lcfg_fan
+    sigma = lcfg.localise.sigma_s
     model, box, st = build.delay_model(lcfg), build.search_box(lcfg), build.gradient_settings(lcfg)
     obs, mask = jnp.asarray(observed), jnp.ones(observed.shape, bool)
     compile_g, run_g, gfix = compile_and_run(gr.localise_one_jit, model, box, st, obs, mask)
-    one = dataclasses.replace(lcfg, receivers=dataclasses.replace(cfg.receivers, ranges_m=None, depths_m=None,
-                                                                   positions_m=((r + cfg.source.range_m, z),)))
-    fan, xst = build.exhaustive_fan(lcfg, max_delay_s(one))
+    fan, xst = pending_fan.result()
+    pool.shutdown()
     compile_x, run_x, xfix = compile_and_run(ex.localise_one_jit, fan, xst, obs, mask)
     times["localisers_s"] = time.perf_counter() - t0
     cov = np.asarray(gfix.covariance_m2[0])
@@ -129,7 +136,36 @@ def run_chain(cfg, receiver_range_m: float, receiver_depth_m: float, *, snr_db: 
     }
     return {"summary": summary, "received": y, "sample_rate_hz": sample_rate_hz, "detector": det, "peaks_s": observed,
             "true_delays_s": delay_true, "launch_angle_rad": rays["launch_angle_rad"], "env": env,
-            "model": model, "settings": st, "observed": obs}
+            "model": model, "settings": st, "observed": obs, "fan": fan}
+
+
+def _localiser_config(cfg, sample_rate_hz: float):
+    """``cfg`` with the localisers' settings of the chain: exact scenario, synchronised, and sigma no
+    finer than a tenth of a sample (a peak is refined to about that)."""
+    sigma = max(cfg.localise.sigma_s, 0.1 / sample_rate_hz)
+    return dataclasses.replace(cfg, localise=dataclasses.replace(cfg.localise, sigma_s=sigma, scenario="exact", unsynchronised=False))
+
+
+def _eigenrays_at(model, range_m, depth_m):
+    """The model's full eigenray search at one position (one stored program: :func:`stored_program`)."""
+    return model.eigenrays(range_m, depth_m)
+
+
+def _received(x, delay_s, amplitude, abs_amplitude, key, snr_db, *, sample_rate_hz: float, n_out: int):
+    """The eq. 6.1 channel output of ``x`` plus white noise at ``snr_db`` re the strongest copy (one
+    compiled program)."""
+    from acoustix.signals import channel
+
+    y = channel.synthesize(x, sample_rate_hz, delay_s, amplitude, n_out=n_out, method="fft")
+    return channel.add_noise(key, y, snr_db, channel.reference_power(x, abs_amplitude))
+
+
+def _detect(received, template, *, detector: str, threshold_db: float, min_separation: int, max_peaks: int):
+    """(peaks, detector output) of the matched filter (one compiled program)."""
+    from acoustix.signals import receiver
+
+    out = receiver.detector_output(received, template, detector)
+    return receiver.pick_peaks(out, threshold_db=threshold_db, max_peaks=max_peaks, min_separation=min_separation), out
 
 
 def mismatch_surface(model, observed_s, ranges_m, depths_m, cap_s: float = float("inf")):
@@ -140,6 +176,18 @@ def mismatch_surface(model, observed_s, ranges_m, depths_m, cap_s: float = float
 
     Returns: mismatch_s [n_z, n_r].
     """
+    import jax.numpy as jnp
+
+    from acoustix.experiments.fix import stored_program
+
+    zz, rr = np.meshgrid(depths_m, ranges_m, indexing="ij")
+    out = stored_program(_mismatch)(model, jnp.asarray(observed_s), jnp.asarray(rr.ravel()), jnp.asarray(zz.ravel()),
+                                    jnp.asarray(cap_s, dtype=jnp.asarray(observed_s).dtype))
+    return np.asarray(out).reshape(zz.shape)
+
+
+def _mismatch(model, observed_s, ranges_m, depths_m, cap_s):
+    """:func:`mismatch_surface` at the points ``(ranges_m[i], depths_m[i])`` (one compiled program)."""
     import jax
     import jax.numpy as jnp
 
@@ -150,5 +198,4 @@ def mismatch_surface(model, observed_s, ranges_m, depths_m, cap_s: float = float
         _, res = associate(observed_s, pred, valid)
         return jnp.sum(jnp.minimum(jnp.abs(res), cap_s))
 
-    zz, rr = np.meshgrid(depths_m, ranges_m, indexing="ij")
-    return np.asarray(jax.jit(jax.vmap(one))(jnp.asarray(rr.ravel()), jnp.asarray(zz.ravel()))).reshape(zz.shape)
+    return jax.vmap(one)(ranges_m, depths_m)
