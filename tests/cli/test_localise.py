@@ -123,8 +123,9 @@ def test_wav_recording_to_position(tmp_path, cli):
     assert len(data["peaks"]) >= 3
 
 
-# Bellhop 2-D .env: 100 m of isovelocity water, source at 65 m, receivers 100-150 m x 20-80 m (the
-# search box), STEP 0 (Bellhop's default, depth / 10).
+# Bellhop 2-D .env: 100 m of isovelocity water, source at 65 m, receivers 100-150 m x 20-80 m, RBOX
+# 0.2 km (the search box: the water column out to RBOX), STEP 0 (Bellhop's default, depth / 10). Both
+# .env tests search the same box, so the second one loads the first one's compiled programs.
 ISO_ENV = """'localise iso'
 25000.0
 1
@@ -142,7 +143,7 @@ ISO_ENV = """'localise iso'
 'A'
 181
 -80.0 80.0 /
-0.0  110.0  0.21
+0.0  110.0  0.2
 """
 
 
@@ -170,7 +171,7 @@ def test_bellhop_env_gradient_fix_to_centimetres(tmp_path, cli):
 
 # One receiver at (100 m, 40 m): the search box must still be the whole water column out to RBOX
 # (0.2 km), not that single receiver.
-ONE_RECEIVER_ENV = ISO_ENV.replace("3\n20.0 80.0 /\n3\n0.1 0.15 /", "1\n40.0 /\n1\n0.1 /").replace("0.0  110.0  0.21", "0.0  110.0  0.2")
+ONE_RECEIVER_ENV = ISO_ENV.replace("3\n20.0 80.0 /\n3\n0.1 0.15 /", "1\n40.0 /\n1\n0.1 /")
 
 
 def test_bellhop_env_search_box_is_the_water_column_to_rbox(tmp_path, cli):
