@@ -378,15 +378,10 @@ def receiver_arrivals(env: Environment, source_depth_m, receiver_range_m, receiv
     n_entries = max(n_entries, 1)
     eig, m, br = _column_entries(env, source_depth_m, launch, s, depths, a, start, total, pair, n_entries=n_entries)
     if refine and not plain:
-        suspect = np.asarray(br["suspect"])
+        if refine != "suspect":
+            br = {**br, "suspect": np.asarray(eig.valid)}  # every eigenray, in one batch (one compiled program)
         eig, failed = _refine_suspects(env, source_depth_m, cols, eig, br, ds_m, budget, order, newton_iters=4)
         if refine != "suspect":
-            # the rest from their Hermite roots, usually close: one Newton step on a real ray, then the ray at
-            # the corrected angle (its delay that ray's own; the depth left over after a Newton step from a
-            # close guess is second order)
-            rest = np.asarray(eig.valid) & ~suspect
-            eig, failed_rest = _refine_suspects(env, source_depth_m, cols, eig, {**br, "suspect": rest}, ds_m, budget, order, newton_iters=1)
-            failed = failed | failed_rest
             if failed.any():
                 # where z(theta) turns fast between the two rays (near a caustic) the Hermite root can be far off:
                 # safeguarded Newton (bisection inside the fan pair) with more iterations; an entry that still
