@@ -28,7 +28,6 @@ back toward the source (``xi <= 0``).
 from __future__ import annotations
 
 import dataclasses
-import functools
 import math
 from dataclasses import dataclass
 from functools import partial
