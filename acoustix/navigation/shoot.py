@@ -170,7 +170,8 @@ def range_derivatives(env, source_depth_m, launch_rad, st: RayState):
     gives ``dz/dtheta = q_t / cos(alpha)`` and
     ``dzeta/dtheta = p_t cos(alpha) - (c_z q_t / c^2) (sin(alpha) cos(alpha) + tan(alpha))``
     (the slowness' tangential change ``-grad c . dx / c^2`` and its change along the ray,
-    ``dzeta/ds = -c_z / c^2``); ``dxi/dtheta = -sin(theta_0) / c_source`` (Snell).
+    ``dzeta/ds = -c_z / c^2``); ``dxi/dtheta = -sin(theta_0) / c_source`` (Snell). The ray-centred
+    perturbations ``q``, ``p`` are those of Cerveny (2001), *Seismic Ray Theory*, sec. 4.1.
 
     Returns:
         dz_dtheta, dzeta_dtheta, dxi_dtheta (shapes of ``st``).
