@@ -331,6 +331,7 @@ def carry_eigenrays(env, source_depth_m, fan_rad, prev: ReceiverRays, range_m, d
     """
     n = 2 * n_keep
     n_prev = jnp.sum(prev.valid)
+    search = jnp.asarray(search, bool)
 
     def attempt(c):
         k, use_fan, _ = c
@@ -345,7 +346,7 @@ def carry_eigenrays(env, source_depth_m, fan_rad, prev: ReceiverRays, range_m, d
     rr0 = receiver_rays(env, source_depth_m, jnp.zeros(n_keep), initial_state(env, source_depth_m, jnp.zeros(n_keep)), range_m, depth_m,
                         jnp.zeros(n_keep, bool), 0)
     _, fresh, rr = jax.lax.while_loop(lambda c: (c[0] == 0) | ((c[0] == 1) & c[1] & ~search), attempt,
-                                      (jnp.asarray(0), jnp.asarray(search), rr0))
+                                      (jnp.asarray(0), search, rr0))
     return rr, fresh
 
 
