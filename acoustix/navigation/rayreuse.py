@@ -42,14 +42,17 @@ class ReuseSettings:
             searches forced by a lost path.
         shoot: :class:`~acoustix.navigation.shoot.ShootSettings` (step budget, Newton tolerance).
         recentre_m: the filter's update is redone about its posterior, with eigenrays traced there,
-            when the posterior is further than this from the prediction (the local travel-time field
-            is exact to ~1e-9 s within a metre, ~1e-7 s at 3 m).
+            when the posterior is further than this from the centre of the last pass (the local
+            travel-time field is exact to ~1e-9 s within a metre, ~1e-7 s at 3 m).
+        max_passes: the filter's passes per ping at most (the first about the prediction; the
+            others re-centred: while the state is metres off, at the start).
     """
 
     n_keep: int = dataclasses.field(default=8, metadata=_static)
     refresh_every: int = dataclasses.field(default=15, metadata=_static)
     shoot: ShootSettings = dataclasses.field(default_factory=ShootSettings, metadata=_static)
     recentre_m: float = dataclasses.field(default=1.0, metadata=_static)
+    max_passes: int = dataclasses.field(default=4, metadata=_static)
 
 
 def reuse_settings(max_range_m: float, water_depth_m: float, ds_m: float, max_bounces: int, c_ratio: float = 1.0,
@@ -156,7 +159,8 @@ def run_ekf_reuse(base, st, meas, x0, P0, rs: ReuseSettings):
     """:func:`~acoustix.navigation.ekf.run_ekf` through the ray tracer with ray reuse: at each ping the
     carried eigenrays are moved to the predicted position (:func:`carry_step`) and the update uses
     their travel-time field (:class:`LocalRayModel`); a posterior further than ``rs.recentre_m`` from
-    the prediction gets eigenrays traced there and the update redone about them. Run it unbatched (a
+    the centre gets eigenrays traced there and the update redone about them (up to ``rs.max_passes``
+    passes). Run it unbatched (a
     loop over Monte-Carlo runs), so the fresh searches and re-centrings happen only when needed.
 
     Returns:
@@ -166,6 +170,9 @@ def run_ekf_reuse(base, st, meas, x0, P0, rs: ReuseSettings):
     from acoustix.navigation.mission import horizontal_range_m
 
     src = base.source_range_m
+    # eigenrays are traced to a centre inside the water column (an estimate above the surface, as a
+    # wrong start can be, has none); the update's field extrapolates from there
+    lo_m, hi_m = 0.5, jax.lax.stop_gradient(jnp.min(base.env.bathymetry.depth_m)) - 0.5
 
     def step(carry, inp):
         x, P, rays, k = carry
@@ -177,13 +184,14 @@ def run_ekf_reuse(base, st, meas, x0, P0, rs: ReuseSettings):
         def one_pass(c):
             # eigenrays at the centre (the prediction, then the posterior if it moved far), the update about them
             i, centre, rays, _, fresh, _ = c
+            centre = centre.at[2].set(jnp.clip(centre[2], lo_m, hi_m))
             rays, f = carry_step(base, rays, horizontal_range_m(centre), centre[2], jnp.where(i == 0, k, 1), rs)
             out = update(LocalRayModel(rays, src), x_pred, P_pred, velocity, obs, mask, st)
             return i + 1, out[0][POS], rays, out, fresh | f, jnp.linalg.norm(out[0][POS] - centre) > rs.recentre_m
 
         out0 = (x_pred, P_pred, jnp.zeros((), jnp.sum(mask).dtype), jnp.zeros((), x_pred.dtype))
         c0 = (jnp.asarray(0), x_pred[POS], rays, out0, jnp.asarray(False), jnp.asarray(False))
-        n, _, rays, out, fresh, _ = jax.lax.while_loop(lambda c: (c[0] == 0) | ((c[0] == 1) & c[5]), one_pass, c0)
+        n, _, rays, out, fresh, _ = jax.lax.while_loop(lambda c: (c[0] == 0) | ((c[0] < rs.max_passes) & c[5]), one_pass, c0)
         x, P, n_used, nis = out
         return (x, P, rays, k + 1), (x, P, n_used, nis, fresh, n > 1)
 
