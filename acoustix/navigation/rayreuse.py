@@ -42,14 +42,17 @@ class ReuseSettings:
             searches forced by a lost path.
         shoot: :class:`~acoustix.navigation.shoot.ShootSettings` (step budget, Newton tolerance).
         recentre_m: the filter's update is redone about its posterior, with eigenrays traced there,
-            when the posterior is further than this from the prediction (the local travel-time field
-            is exact to ~1e-9 s within a metre, ~1e-7 s at 3 m).
+            when the posterior is further than this from the centre of the last pass (the local
+            travel-time field is exact to ~1e-9 s within a metre, ~1e-7 s at 3 m).
+        max_passes: the filter's passes per ping at most (the first about the prediction; the
+            others re-centred: while the state is metres off, at the start).
     """
 
     n_keep: int = dataclasses.field(default=8, metadata=_static)
     refresh_every: int = dataclasses.field(default=15, metadata=_static)
     shoot: ShootSettings = dataclasses.field(default_factory=ShootSettings, metadata=_static)
     recentre_m: float = dataclasses.field(default=1.0, metadata=_static)
+    max_passes: int = dataclasses.field(default=4, metadata=_static)
 
 
 def reuse_settings(max_range_m: float, water_depth_m: float, ds_m: float, max_bounces: int, c_ratio: float = 1.0,
@@ -126,10 +129,15 @@ def slowness_delays(rays: ReceiverRays, velocity_m_s, p):
     return jnp.where(rays.valid, rays.delay_s / (1.0 - g @ velocity_m_s), 0.0), rays.valid
 
 
-def received_delays_reuse(base, m, rs: ReuseSettings):
-    """The true delays of every ping (first-order motion during flight, as
-    :func:`~acoustix.navigation.mission.received_delays` with ``n_iter = 0``) along the true track,
-    each ping's eigenrays carried from the last ping's (:func:`carry_step`; one ``lax.scan``).
+def received_delays_reuse(base, m, rs: ReuseSettings, n_iter: int = 2):
+    """The true delays of every ping along the true track, each ping's eigenrays carried from the last
+    ping's (:func:`carry_step`; one ``lax.scan``), with the vehicle's motion during the flight solved
+    as :func:`~acoustix.navigation.mission.received_delays` does: the fixed point
+    ``tau_i <- tau_i(p(t + tau_i))`` (``n_iter`` iterations, each path's delay at its own arrival
+    position by the eigenrays' travel-time field about the emission position: the vehicle moves
+    ~0.2 m, where the field is exact to ~1e-12 s), or the first order ``tau / (1 - grad tau . v)``
+    with ``n_iter = 0`` (the true instantaneous velocity: at a turn that is not the motion during
+    the flight, and the filter's NEES rises from 3.2 to 4.4 on configs/navigation.toml).
 
     Returns:
         delay_s [n_pings, n_keep], valid [n_pings, n_keep], amplitude [n_pings, n_keep] complex,
@@ -143,7 +151,13 @@ def received_delays_reuse(base, m, rs: ReuseSettings):
         k, tk = inp
         p = position_at(m, tk)
         rays, fresh = carry_step(base, rays, horizontal_range_m(p), p[2], k, rs)
-        d, v = slowness_delays(rays, velocity_at(m, tk), p)
+        if n_iter == 0:
+            d, v = slowness_delays(rays, velocity_at(m, tk), p)
+        else:
+            d, v = rays.delay_s, rays.valid
+            for _ in range(n_iter):
+                q = position_at(m, tk + d)  # [n_keep, 3]: each path's arrival position
+                d = rays.delays(horizontal_range_m(q) - base.source_range_m, q[:, 2])[0]
         amp = jnp.where(v, rays.amplitude * jnp.exp(1j * rays.phase_rad), 0.0)
         return rays, (d, v, amp, slowness_3d(rays, p), fresh, rays.n_traces)
 
@@ -156,7 +170,8 @@ def run_ekf_reuse(base, st, meas, x0, P0, rs: ReuseSettings):
     """:func:`~acoustix.navigation.ekf.run_ekf` through the ray tracer with ray reuse: at each ping the
     carried eigenrays are moved to the predicted position (:func:`carry_step`) and the update uses
     their travel-time field (:class:`LocalRayModel`); a posterior further than ``rs.recentre_m`` from
-    the prediction gets eigenrays traced there and the update redone about them. Run it unbatched (a
+    the centre gets eigenrays traced there and the update redone about them (up to ``rs.max_passes``
+    passes). Run it unbatched (a
     loop over Monte-Carlo runs), so the fresh searches and re-centrings happen only when needed.
 
     Returns:
@@ -166,6 +181,9 @@ def run_ekf_reuse(base, st, meas, x0, P0, rs: ReuseSettings):
     from acoustix.navigation.mission import horizontal_range_m
 
     src = base.source_range_m
+    # eigenrays are traced to a centre inside the water column (an estimate above the surface, as a
+    # wrong start can be, has none); the update's field extrapolates from there
+    lo_m, hi_m = 0.5, jax.lax.stop_gradient(jnp.min(base.env.bathymetry.depth_m)) - 0.5
 
     def step(carry, inp):
         x, P, rays, k = carry
@@ -177,13 +195,14 @@ def run_ekf_reuse(base, st, meas, x0, P0, rs: ReuseSettings):
         def one_pass(c):
             # eigenrays at the centre (the prediction, then the posterior if it moved far), the update about them
             i, centre, rays, _, fresh, _ = c
+            centre = centre.at[2].set(jnp.clip(centre[2], lo_m, hi_m))
             rays, f = carry_step(base, rays, horizontal_range_m(centre), centre[2], jnp.where(i == 0, k, 1), rs)
             out = update(LocalRayModel(rays, src), x_pred, P_pred, velocity, obs, mask, st)
             return i + 1, out[0][POS], rays, out, fresh | f, jnp.linalg.norm(out[0][POS] - centre) > rs.recentre_m
 
         out0 = (x_pred, P_pred, jnp.zeros((), jnp.sum(mask).dtype), jnp.zeros((), x_pred.dtype))
         c0 = (jnp.asarray(0), x_pred[POS], rays, out0, jnp.asarray(False), jnp.asarray(False))
-        n, _, rays, out, fresh, _ = jax.lax.while_loop(lambda c: (c[0] == 0) | ((c[0] == 1) & c[5]), one_pass, c0)
+        n, _, rays, out, fresh, _ = jax.lax.while_loop(lambda c: (c[0] == 0) | ((c[0] < rs.max_passes) & c[5]), one_pass, c0)
         x, P, n_used, nis = out
         return (x, P, rays, k + 1), (x, P, n_used, nis, fresh, n > 1)
 

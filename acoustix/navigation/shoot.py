@@ -170,7 +170,8 @@ def range_derivatives(env, source_depth_m, launch_rad, st: RayState):
     gives ``dz/dtheta = q_t / cos(alpha)`` and
     ``dzeta/dtheta = p_t cos(alpha) - (c_z q_t / c^2) (sin(alpha) cos(alpha) + tan(alpha))``
     (the slowness' tangential change ``-grad c . dx / c^2`` and its change along the ray,
-    ``dzeta/ds = -c_z / c^2``); ``dxi/dtheta = -sin(theta_0) / c_source`` (Snell).
+    ``dzeta/ds = -c_z / c^2``); ``dxi/dtheta = -sin(theta_0) / c_source`` (Snell). The ray-centred
+    perturbations ``q``, ``p`` are those of Cerveny (2001), *Seismic Ray Theory*, sec. 4.1.
 
     Returns:
         dz_dtheta, dzeta_dtheta, dxi_dtheta (shapes of ``st``).
@@ -330,6 +331,7 @@ def carry_eigenrays(env, source_depth_m, fan_rad, prev: ReceiverRays, range_m, d
     """
     n = 2 * n_keep
     n_prev = jnp.sum(prev.valid)
+    search = jnp.asarray(search, bool)
 
     def attempt(c):
         k, use_fan, _ = c
@@ -344,7 +346,7 @@ def carry_eigenrays(env, source_depth_m, fan_rad, prev: ReceiverRays, range_m, d
     rr0 = receiver_rays(env, source_depth_m, jnp.zeros(n_keep), initial_state(env, source_depth_m, jnp.zeros(n_keep)), range_m, depth_m,
                         jnp.zeros(n_keep, bool), 0)
     _, fresh, rr = jax.lax.while_loop(lambda c: (c[0] == 0) | ((c[0] == 1) & c[1] & ~search), attempt,
-                                      (jnp.asarray(0), jnp.asarray(search), rr0))
+                                      (jnp.asarray(0), search, rr0))
     return rr, fresh
 
 
