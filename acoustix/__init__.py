@@ -26,7 +26,8 @@ _LAZY = {
     "sound_speed": "acoustix.environment.ssp", "piecewise_linear": "acoustix.environment.bathymetry",
     "boundary": "acoustix.environment.boundaries",
     # rays
-    "trace_fan": "acoustix.rays.trace", "steps_for": "acoustix.rays.trace", "eigenrays": "acoustix.rays.eigenrays",
+    "trace_fan": "acoustix.rays.trace", "trace_trajectories": "acoustix.rays.trace", "trace_final": "acoustix.rays.trace",
+    "trace_sampled": "acoustix.rays.trace", "steps_for": "acoustix.rays.trace", "eigenrays": "acoustix.rays.eigenrays",
     "grid_arrivals": "acoustix.rays.arrivals", "receiver_arrivals": "acoustix.rays.arrivals", "image_arrivals": "acoustix.rays.image",
     # localisation
     "ImageDelayModel": "acoustix.localisation.models", "EigenrayDelayModel": "acoustix.localisation.models",

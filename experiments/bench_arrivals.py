@@ -149,10 +149,10 @@ def _munk_ray_steps(state, out):
     # the steps the rays actually took (each boundary hit and sound-speed node counts one)
     import jax.numpy as jnp
 
-    from acoustix.rays.trace import trace_fan
+    from acoustix.rays.trace import trace_sampled
 
-    fan = trace_fan(state["env"], 1000.0, state["fan"], state["ds"], state["n_steps"], mode="carry", stop_range_m=100e3,
-                    sample_ranges_m=jnp.asarray([100e3]), min_boundary_amplitude=0.005, ray_chunk=1024)
+    fan = trace_sampled(state["env"], 1000.0, state["fan"], state["ds"], state["n_steps"], jnp.asarray([100e3]), stop_range_m=100e3,
+                        min_boundary_amplitude=0.005, ray_chunk=1024)
     return int(np.sum(np.asarray(fan.steps_taken)))
 
 

@@ -101,7 +101,7 @@ def _trace_rays(case, zs: float, angles_rad, stop_range_m):
     import jax.numpy as jnp
     import numpy as np
 
-    from acoustix.rays.trace import steps_for, trace_fan
+    from acoustix.rays.trace import steps_for, trace_trajectories
 
     angles = np.atleast_1d(np.asarray(angles_rad, float))
     if angles.size == 0:
@@ -109,8 +109,8 @@ def _trace_rays(case, zs: float, angles_rad, stop_range_m):
     stop = np.broadcast_to(np.asarray(stop_range_m, float), angles.shape)
     n_steps = steps_for(case.environment, zs, float(stop.max()), case.step_m, float(np.max(np.abs(angles))))
     n_steps = min(n_steps, 100000)  # Bellhop's MaxN
-    out = trace_fan(case.environment, zs, jnp.asarray(angles), case.step_m, n_steps, mode="trajectories",
-                    stop_range_m=jnp.asarray(stop), min_boundary_amplitude=0.005)
+    out = trace_trajectories(case.environment, zs, jnp.asarray(angles), case.step_m, n_steps, stop_range_m=jnp.asarray(stop),
+                             min_boundary_amplitude=0.005)
     tr = out.trajectories
     r, z = np.asarray(tr.range_m), np.asarray(tr.depth_m)
     ns, nb = np.asarray(tr.n_surface), np.asarray(tr.n_bottom)

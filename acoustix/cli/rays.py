@@ -22,7 +22,7 @@ def _main(args) -> int:
     from acoustix.cli.arrivals import load_case
     from acoustix.experiments.build import step_budget
     from acoustix.plotting.rays import plot_rays
-    from acoustix.rays.trace import trace_fan
+    from acoustix.rays.trace import trace_trajectories
 
     from acoustix.experiments.guards import check_memory, fan_bytes
     from acoustix.validation import check_count, check_finite_number, check_output_file
@@ -43,7 +43,7 @@ def _main(args) -> int:
     from acoustix.progress import stage
 
     with stage(f"tracing {n} rays to {max_r:g} m"):
-        out = jax.block_until_ready(trace_fan(env, case["source_depth_m"], jnp.asarray(fan), tracer.ds_m, n_steps, mode="trajectories",
+        out = jax.block_until_ready(trace_trajectories(env, case["source_depth_m"], jnp.asarray(fan), tracer.ds_m, n_steps,
                                               stop_range_m=max_r, min_boundary_amplitude=0.005))
     with stage(f"plotting {args.plot}"):
         plot_rays(out.trajectories, env, case["source_depth_m"], max_r, args.plot, title=str(args.input.name))

@@ -37,7 +37,7 @@ import jax.numpy as jnp
 import numpy as np
 from acoustix.environment.ssp import sound_speed
 from acoustix.localisation.batching import map_in_batches
-from acoustix.rays import trace_fan
+from acoustix.rays.trace import trace_trajectories
 from acoustix.rays.trace import initial_state
 
 _static = dict(static=True)
@@ -68,7 +68,7 @@ class FanTable:
 def fan_steps(max_delay_s: float, ds_m: float, sound_speed_max_m_s: float, water_depth_m: float,
               max_angle_rad: float) -> int:
     """Static step count so every ray reaches ``max_delay_s`` of travel time (boundary hits each use
-    one extra step of :func:`acoustix.rays.trace_fan`)."""
+    one extra step of :func:`acoustix.rays.trace_trajectories`)."""
     path = max_delay_s * sound_speed_max_m_s
     bounces = path * math.sin(min(max_angle_rad, math.pi / 2)) / water_depth_m + 2
     return int(math.ceil(path / ds_m + bounces + 2))
@@ -76,7 +76,7 @@ def fan_steps(max_delay_s: float, ds_m: float, sound_speed_max_m_s: float, water
 
 @partial(jax.jit, static_argnames=("n_steps",))
 def fan_table(env, source_depth_m, launch_angles_rad, ds_m, n_steps: int, ray_valid=None) -> FanTable:
-    """Trace the fan once with :func:`acoustix.rays.trace_fan` (exact boundary hits) and keep what the
+    """Trace the fan once with :func:`acoustix.rays.trace_trajectories` (exact boundary hits) and keep what the
     exhaustive search reads (one compiled call per shape).
 
     Args:
@@ -90,7 +90,7 @@ def fan_table(env, source_depth_m, launch_angles_rad, ds_m, n_steps: int, ray_va
         :class:`FanTable` with ``n_points = n_steps + 1``.
     """
 
-    fan = trace_fan(env, source_depth_m, launch_angles_rad, ds_m, n_steps, mode="trajectories")
+    fan = trace_trajectories(env, source_depth_m, launch_angles_rad, ds_m, n_steps)
     tr = fan.trajectories
     first = jax.tree_util.tree_map(lambda a: a[:, None], _initial(env, source_depth_m, launch_angles_rad))
     cat = lambda a, b: jnp.concatenate([a, b], axis=1)  # noqa: E731

@@ -1,7 +1,7 @@
 """Arrivals for many receivers in one batched call: one fan, sampled exactly at every receiver range.
 
 :func:`receiver_arrivals` traces a single fan and samples every ray exactly at the receivers'
-distinct ranges (dense output between the tracer's steps, :func:`~acoustix.rays.trace.trace_fan`).
+distinct ranges (dense output between the tracer's steps, :func:`~acoustix.rays.trace.trace_sampled`).
 Receivers are grouped by range into columns: in each column, every adjacent ray pair with one bounce
 signature covers the receiver depths between its two rays' depths (a binary search in the column's
 sorted depths, so the cost grows with rays x columns, not rays x receivers), and each covered
@@ -28,7 +28,7 @@ from acoustix.environment.environment import Environment
 from acoustix.errors import AcoustixError
 from acoustix.rays.eigenrays import (Eigenrays, depth_slope, interpolate_brackets, isovelocity_flat, mirror_pairs, mirror_test,
                                      pair_signature, refine_eigenrays, seeded_fan)
-from acoustix.rays.trace import RayState, count_sorted, trace_fan
+from acoustix.rays.trace import RayState, count_sorted, trace_sampled
 
 
 def _split(s: RayState):
@@ -125,9 +125,8 @@ def _fan_columns(env, source_depth_m, launch, ds_m, column_ranges, column_depths
     ran out, the most mirrored pairs of a column: above ``n_mirror_slots`` some were not listed),
     C = n_rays - 1 + 2 ``n_mirror_slots``.
     """
-    fan = trace_fan(env, source_depth_m, launch, ds_m, n_steps, mode="carry", stop_range_m=column_ranges[-1],
-                    sample_ranges_m=column_ranges, order=order, min_boundary_amplitude=min_boundary_amplitude,
-                    ray_chunk=ray_chunk, devices=devices)
+    fan = trace_sampled(env, source_depth_m, launch, ds_m, n_steps, column_ranges, stop_range_m=column_ranges[-1],
+                        order=order, min_boundary_amplitude=min_boundary_amplitude, ray_chunk=ray_chunk, devices=devices)
     s = fan.samples
     z0, z1, sig, pair, n_mirror = _candidates(env, s, n_mirror_slots)  # [C, J]
     lo, hi = jnp.minimum(z0, z1), jnp.maximum(z0, z1)
@@ -308,7 +307,7 @@ def receiver_arrivals(env: Environment, source_depth_m, receiver_range_m, receiv
         min_boundary_amplitude: rays whose product of |R| falls below this stop (Bellhop uses 0.005).
         sample_ranges_m: optional fixed, increasing set of ranges containing every receiver range (keeps
             the compiled shape the same across chunks of receivers).
-        ray_chunk: rays traced per loop (see :func:`~acoustix.rays.trace.trace_fan`); lowered (to a
+        ray_chunk: rays traced per loop (see :func:`~acoustix.rays.trace.trace_sampled`); lowered (to a
             power of two) where the chunk's knot buffers would exceed ``memory_budget_bytes``.
         devices: local devices the ray chunks are split over (default all; see :mod:`acoustix.parallel`).
         seed_grazing: add rays clustered around the surface- and bottom-grazing launch angles

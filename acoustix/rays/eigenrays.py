@@ -38,7 +38,7 @@ import numpy as np
 from acoustix.environment import bathymetry as _bathy
 from acoustix.environment import ssp as _ssp
 from acoustix.environment.environment import Environment
-from acoustix.rays.trace import RayState, trace_fan
+from acoustix.rays.trace import RayState, trace_final
 
 
 @jax.tree_util.register_dataclass
@@ -258,8 +258,8 @@ def _shoot(env, source_depth_m, receiver_range_m, theta, ds_m, n_steps: int, ord
     """Rays at launch angles ``theta`` [n] traced to exactly ``receiver_range_m`` (a checkpointed scan, so
     reverse mode works; ``early_exit``: a loop that ends when every ray is there, for undifferentiated
     iterations)."""
-    return trace_fan(env, source_depth_m, theta, ds_m, n_steps, mode="carry", stop_range_m=receiver_range_m, order=order,
-                     early_exit=early_exit).final
+    return trace_final(env, source_depth_m, theta, ds_m, n_steps, stop_range_m=receiver_range_m, order=order,
+                       early_exit=early_exit).final
 
 
 def _float_leaf(a) -> bool:
@@ -435,8 +435,8 @@ def eigenrays(env: Environment, source_depth_m, receiver_range_m, receiver_depth
     th = jnp.asarray(launch_angles_rad)
     if seed_grazing and not isovelocity_flat(env):
         th = seeded_fan(env, source_depth_m, th)
-    fan = trace_fan(env, source_depth_m, th, ds_m, n_steps, mode="carry", stop_range_m=receiver_range_m,
-                    order=order, min_boundary_amplitude=min_boundary_amplitude)
+    fan = trace_final(env, source_depth_m, th, ds_m, n_steps, stop_range_m=receiver_range_m, order=order,
+                      min_boundary_amplitude=min_boundary_amplitude)
     st = jax.tree_util.tree_map(sg, fan.final) if refine else fan.final
     reached = st.active | (jnp.abs(st.range_m - receiver_range_m) < 1e-9 * (1.0 + receiver_range_m))
     st = RayState(**{**{k: getattr(st, k) for k in RayState.__dataclass_fields__}, "active": reached})
@@ -467,7 +467,7 @@ def receive_radius_eigenrays(fan_trajectories: RayState, launch_angles_rad, rece
                              n_max: int = 16):
     """Thesis ch. 6: rays whose trajectory passes within ``radius_m`` of the receiver are eigenrays.
 
-    Args: trajectories [n_rays, n_steps+1] (``trace_fan(..., mode='trajectories')``), launch angles
+    Args: trajectories [n_rays, n_steps+1] (:func:`~acoustix.rays.trace.trace_trajectories`), launch angles
     [n_rays], one receiver. For each ray the closest stored point inside the radius is taken (the
     thesis stops the ray there). Returns dict of [n_max] arrays: delay_s, launch_angle_rad,
     n_surface, n_bottom, distance_m, valid (in launch-angle order; duplicates possible, as in the thesis).

@@ -464,11 +464,159 @@ def _sample_knots(env: Environment, knots: RayState, zeta_end, p_end, n_rows, sa
     return RayState(**out)
 
 
+def _start(env: Environment, source_depth_m, launch_angles_rad, ds_m, stop_range_m, min_boundary_amplitude, order):
+    """What every tracing mode starts from: the launch state [n_rays], the stop range of each ray [n_rays]
+    and the step (``(state, target) -> (state, zeta_end, p_end)``, elementwise over rays, so it runs on
+    the whole batch with batch-level ``lax.cond`` inside)."""
+    if order not in (2, 4):
+        raise ValueError(f"order must be 2 or 4, got {order}")
+    state = initial_state(env, source_depth_m, launch_angles_rad)
+    dt = state.range_m.dtype
+    n_rays = state.range_m.shape[0]
+    ds = jnp.asarray(ds_m, dtype=dt)
+    stop = jnp.broadcast_to(jnp.asarray(jnp.inf if stop_range_m is None else stop_range_m, dtype=dt), (n_rays,))
+
+    def step3(st, tg):
+        return _step_one(env, ds, order, min_boundary_amplitude, tg, st)
+
+    return state, stop, step3
+
+
+def _moving(st: RayState, target):
+    return jnp.any(st.active & (st.range_m < target))
+
+
+def _finish(launch_angles_rad, final: RayState, stop, traj=None, samples=None, steps_taken=None) -> RayFan:
+    # rays that reached the stop range are finished
+    final = dataclasses.replace(final, active=final.active & (final.range_m < stop))
+    return RayFan(jnp.asarray(launch_angles_rad), final, traj, samples, steps_taken)
+
+
+@partial(jax.jit, static_argnames=("n_steps", "order", "min_boundary_amplitude"))
+def trace_trajectories(env: Environment, source_depth_m, launch_angles_rad, ds_m, n_steps: int, *, stop_range_m=None,
+                       min_boundary_amplitude: float = 0.0, order: int = 4) -> RayFan:
+    """A fan of rays with the state after every step: ``RayFan.trajectories`` [n_rays, n_steps + 1]
+    (column 0 the launch state), for plotting rays (``.ray`` files) and the thesis's exhaustive search.
+
+    A checkpointed ``lax.scan`` of ``n_steps`` steps: reverse-mode differentiable, memory
+    ``n_rays x n_steps``. Arguments as :func:`trace_fan`.
+    """
+    state, stop, step3 = _start(env, source_depth_m, launch_angles_rad, ds_m, stop_range_m, min_boundary_amplitude, order)
+
+    def body(st, _):
+        st = step3(st, stop)[0]
+        return st, st
+
+    # checkpointed: reverse mode keeps only the carry of each step and recomputes the step
+    final, traj = jax.lax.scan(jax.checkpoint(body, prevent_cse=False), state, None, length=n_steps)
+    traj = jax.tree_util.tree_map(lambda a0, a: jnp.concatenate([a0[:, None], jnp.swapaxes(a, 0, 1)], axis=1), state, traj)
+    return _finish(launch_angles_rad, final, stop, traj=traj)
+
+
+@partial(jax.jit, static_argnames=("n_steps", "order", "min_boundary_amplitude", "early_exit"))
+def trace_final(env: Environment, source_depth_m, launch_angles_rad, ds_m, n_steps: int, *, stop_range_m=None,
+                min_boundary_amplitude: float = 0.0, order: int = 4, early_exit: bool = False) -> RayFan:
+    """A fan of rays, final state only (``RayFan.final`` [n_rays]): each ray at its stop range, or where it
+    ended. Memory independent of ``n_steps``.
+
+    ``early_exit`` (static): a ``while_loop`` that stops once every ray has ended (its cost is the
+    longest ray's steps, ``RayFan.steps_taken`` counts each ray's; forward-mode differentiable only).
+    Otherwise a checkpointed ``scan`` of ``n_steps`` steps (reverse-mode differentiable). Other
+    arguments as :func:`trace_fan`.
+    """
+    state, stop, step3 = _start(env, source_depth_m, launch_angles_rad, ds_m, stop_range_m, min_boundary_amplitude, order)
+    if early_exit:
+        def cond(c):
+            return (c[0] < n_steps) & _moving(c[1], stop)
+
+        def wbody(c):
+            return c[0] + 1, step3(c[1], stop)[0], c[2] + (c[1].active & (c[1].range_m < stop))
+
+        n_rays = state.range_m.shape[0]
+        _, final, steps_taken = jax.lax.while_loop(cond, wbody, (jnp.asarray(0), state, jnp.zeros((n_rays,), jnp.int32)))
+        return _finish(launch_angles_rad, final, stop, steps_taken=steps_taken)
+
+    def body(st, _):
+        return step3(st, stop)[0], None
+
+    final, _ = jax.lax.scan(jax.checkpoint(body, prevent_cse=False), state, None, length=n_steps)
+    return _finish(launch_angles_rad, final, stop)
+
+
+@partial(jax.jit, static_argnames=("n_steps", "order", "min_boundary_amplitude", "ray_chunk", "devices"))
+def trace_sampled(env: Environment, source_depth_m, launch_angles_rad, ds_m, n_steps: int, sample_ranges_m, *, stop_range_m=None,
+                  min_boundary_amplitude: float = 0.0, order: int = 4, ray_chunk: int | None = None,
+                  devices: int | None = None) -> RayFan:
+    """A fan of rays recorded exactly at ``sample_ranges_m`` (increasing [n_ranges]): ``RayFan.samples``
+    [n_rays, n_ranges] (``active`` marks the samples a ray reached), with the final state and each
+    ray's step count. Sample ranges cost no steps: dense output between the steps
+    (:func:`_sample_knots`).
+
+    Each chunk of rays is a ``while_loop`` that ends once its rays are done (forward-mode
+    differentiable only).
+
+    Args:
+        ray_chunk: static; trace the fan in chunks of this many adjacent rays one after another, each
+            with its own loop (short-lived steep rays then cost little) and knot memory
+            ``(n_steps + 1) x ray_chunk``. None: one chunk.
+        devices: static; several chunks are split over this many local devices
+            (:mod:`acoustix.parallel`; default all, 1 = single-device).
+        others: as :func:`trace_fan`.
+    """
+    state, stop, step3 = _start(env, source_depth_m, launch_angles_rad, ds_m, stop_range_m, min_boundary_amplitude, order)
+    n_rays = state.range_m.shape[0]
+    sr = jnp.asarray(sample_ranges_m, dtype=state.range_m.dtype)
+    rows = n_steps + 1
+
+    def run_chunk(args):
+        st0, tg = args
+        # row 0 holds the start, the rest zeros (ranges +inf); built with where over an iota, not
+        # full(...).at[0].set(...), which XLA folds into a [rows, rays] constant baked into the
+        # executable (24 MB for the thesis fan: slow to store and to load)
+        first = jnp.arange(rows) == 0
+        put = lambda a, fill: jnp.where(first.reshape((rows,) + (1,) * a.ndim), a[None], jnp.asarray(fill, a.dtype))  # noqa: E731
+        knots = jax.tree_util.tree_map(lambda a: put(a, 0), st0)
+        knots = dataclasses.replace(knots, range_m=put(st0.range_m, jnp.inf))
+        zend = put(st0.zeta, 0)
+        pend = put(st0.p, 0)
+
+        def cond(c):
+            return (c[0] < n_steps) & _moving(c[1], tg)
+
+        def body(c):
+            i, st, kn, ze, pe, taken = c
+            taken = taken + (st.active & (st.range_m < tg))
+            st, z1, p1 = step3(st, tg)
+            kn = jax.tree_util.tree_map(lambda buf, v: buf.at[i + 1].set(v), kn, st)
+            return i + 1, st, kn, ze.at[i + 1].set(z1), pe.at[i + 1].set(p1), taken
+
+        taken0 = jnp.zeros(st0.range_m.shape, jnp.int32)
+        i, fin, kn, ze, pe, taken = jax.lax.while_loop(cond, body, (jnp.asarray(0), st0, knots, zend, pend, taken0))
+        return fin, _sample_knots(env, kn, ze, pe, i + 1, sr), taken
+
+    chunk = n_rays if ray_chunk is None else max(1, min(int(ray_chunk), n_rays))
+    n_chunks = -(-n_rays // chunk)
+    n_dev = _parallel.devices_for(n_chunks, devices)
+    n_chunks = n_dev * -(-n_chunks // n_dev)
+    pad = n_chunks * chunk - n_rays
+    if n_chunks == 1:
+        final, samples, steps_taken = run_chunk((state, stop))
+    else:
+        split = lambda a: jnp.concatenate([a, jnp.repeat(a[-1:], pad, axis=0)]).reshape((n_chunks, chunk) + a.shape[1:])  # noqa: E731
+        fin_c, smp_c, tk_c = _parallel.map_over_devices(run_chunk, jax.tree_util.tree_map(split, (state, stop)), n_dev)
+        join = lambda a: a.reshape((n_chunks * chunk,) + a.shape[2:])[:n_rays]  # noqa: E731
+        final, samples, steps_taken = jax.tree_util.tree_map(join, (fin_c, smp_c, tk_c))
+    return _finish(launch_angles_rad, final, stop, samples=samples, steps_taken=steps_taken)
+
+
 @partial(jax.jit, static_argnames=("n_steps", "mode", "order", "min_boundary_amplitude", "early_exit", "ray_chunk", "devices"))
 def trace_fan(env: Environment, source_depth_m, launch_angles_rad, ds_m, n_steps: int, *, mode: str = "trajectories",
               stop_range_m=None, sample_ranges_m=None, min_boundary_amplitude: float = 0.0, order: int = 4,
               early_exit: bool = False, ray_chunk: int | None = None, devices: int | None = None) -> RayFan:
-    """Trace a fan of rays from a point source at range 0 and depth ``source_depth_m``.
+    """Trace a fan of rays from a point source at range 0 and depth ``source_depth_m``: one call for
+    the three tracing modes, each its own function -- :func:`trace_trajectories` (every step),
+    :func:`trace_final` (final state only) and :func:`trace_sampled` (the state at given ranges).
+    An option of another mode is refused, never ignored.
 
     Args:
         env: the :class:`~acoustix.environment.Environment`.
@@ -477,31 +625,21 @@ def trace_fan(env: Environment, source_depth_m, launch_angles_rad, ds_m, n_steps
         ds_m: arc-length step (m), as in the thesis (eqs. 6.2-6.4).
         n_steps: static step budget (each boundary hit, sound-speed node, bathymetry vertex and the stop range uses
             one step); with ``sample_ranges_m`` or ``early_exit`` it caps each ``while_loop``.
-        mode: 'trajectories' (also return every step, [n_rays, n_steps+1]) or 'carry' (final state only).
+        mode: 'trajectories' (:func:`trace_trajectories`) or 'carry' (:func:`trace_final`, or
+            :func:`trace_sampled` with ``sample_ranges_m``).
         stop_range_m: scalar or [n_rays]; each ray stops exactly at this range (default: never).
-        sample_ranges_m: optional increasing [n_ranges]; the state exactly at each range is recorded in
-            ``samples``, by dense output between the steps (:func:`_sample_knots`), so sample ranges
-            cost no steps. Traced with a ``while_loop`` that ends once every ray is done, so forward-
-            mode differentiable only.
+        sample_ranges_m: optional increasing [n_ranges], with mode 'carry': see :func:`trace_sampled`.
         min_boundary_amplitude: static; a ray ends when its product of |R| drops below this (0: never).
         order: static, 4 (RK4, default) or 2 (midpoint).
-        early_exit: static; in 'carry' mode stop the loop once every ray has ended (a ``while_loop``:
-            forward-mode differentiable only). Otherwise a ``scan`` (reverse-mode differentiable).
-        ray_chunk: static; with ``sample_ranges_m``, trace the fan in chunks of this many adjacent rays
-            one after another, each with its own loop that ends when its rays are done (short-lived
-            steep rays then cost little), and with knot memory ``n_steps x ray_chunk``. None: one chunk.
-        devices: static; with ``sample_ranges_m`` and several chunks, the chunks are split over this many
-            local devices (:mod:`acoustix.parallel`; default all, 1 = single-device).
+        early_exit: static; mode 'carry' without samples: see :func:`trace_final`.
+        ray_chunk, devices: static; with ``sample_ranges_m``: see :func:`trace_sampled`.
 
     Returns:
         :class:`RayFan`. Differentiable w.r.t. ``env`` array leaves, source depth, launch angles and
-        stop/sample ranges. Pure; jit-compiled (recompiles only per shape and static setting).
+        stop/sample ranges. Pure; jit-able (recompiles only per shape and static setting).
     """
     if mode not in MODES:
         raise ValueError(f"mode must be one of {MODES}, got {mode!r}")
-    if order not in (2, 4):
-        raise ValueError(f"order must be 2 or 4, got {order}")
-    # options that only apply to some modes are refused elsewhere, never silently ignored
     sampled = sample_ranges_m is not None
     if sampled and mode == "trajectories":
         raise ValueError("sample_ranges_m records samples, not trajectories: use mode='carry' with it")
@@ -509,83 +647,13 @@ def trace_fan(env: Environment, source_depth_m, launch_angles_rad, ds_m, n_steps
         raise ValueError("early_exit applies to mode='carry' without sample_ranges_m (a sampled fan always stops when its rays are done)")
     if not sampled and (ray_chunk is not None or devices is not None):
         raise ValueError("ray_chunk and devices split a sampled fan: they need sample_ranges_m")
-    state = initial_state(env, source_depth_m, launch_angles_rad)
-    dt = state.range_m.dtype
-    n_rays = state.range_m.shape[0]
-    ds = jnp.asarray(ds_m, dtype=dt)
-    stop = jnp.broadcast_to(jnp.asarray(jnp.inf if stop_range_m is None else stop_range_m, dtype=dt), (n_rays,))
-    # _step_one is elementwise over rays, so it runs on the whole batch (batch-level lax.cond inside)
-    step3 = lambda st, tg: _step_one(env, ds, order, min_boundary_amplitude, tg, st)  # noqa: E731
-    step = lambda st, tg: step3(st, tg)[0]  # noqa: E731
-
-    def moving(st, tg):
-        return jnp.any(st.active & (st.range_m < tg))
-
-    traj = None
-    samples = None
-    steps_taken = None
-    if sample_ranges_m is not None:
-        sr = jnp.asarray(sample_ranges_m, dtype=dt)
-        rows = n_steps + 1
-
-        def run_chunk(args):
-            st0, tg = args
-            # row 0 holds the start, the rest zeros (ranges +inf); built with where over an iota, not
-            # full(...).at[0].set(...), which XLA folds into a [rows, rays] constant baked into the
-            # executable (24 MB for the thesis fan: slow to store and to load)
-            first = jnp.arange(rows) == 0
-            put = lambda a, fill: jnp.where(first.reshape((rows,) + (1,) * a.ndim), a[None], jnp.asarray(fill, a.dtype))  # noqa: E731
-            knots = jax.tree_util.tree_map(lambda a: put(a, 0), st0)
-            knots = dataclasses.replace(knots, range_m=put(st0.range_m, jnp.inf))
-            zend = put(st0.zeta, 0)
-            pend = put(st0.p, 0)
-
-            def cond(c):
-                return (c[0] < n_steps) & moving(c[1], tg)
-
-            def body(c):
-                i, st, kn, ze, pe, taken = c
-                taken = taken + (st.active & (st.range_m < tg))
-                st, z1, p1 = step3(st, tg)
-                kn = jax.tree_util.tree_map(lambda buf, v: buf.at[i + 1].set(v), kn, st)
-                return i + 1, st, kn, ze.at[i + 1].set(z1), pe.at[i + 1].set(p1), taken
-
-            taken0 = jnp.zeros(st0.range_m.shape, jnp.int32)
-            i, fin, kn, ze, pe, taken = jax.lax.while_loop(cond, body, (jnp.asarray(0), st0, knots, zend, pend, taken0))
-            return fin, _sample_knots(env, kn, ze, pe, i + 1, sr), taken
-
-        chunk = n_rays if ray_chunk is None else max(1, min(int(ray_chunk), n_rays))
-        n_chunks = -(-n_rays // chunk)
-        n_dev = _parallel.devices_for(n_chunks, devices)
-        n_chunks = n_dev * -(-n_chunks // n_dev)
-        pad = n_chunks * chunk - n_rays
-        if n_chunks == 1:
-            final, samples, steps_taken = run_chunk((state, stop))
-        else:
-            split = lambda a: jnp.concatenate([a, jnp.repeat(a[-1:], pad, axis=0)]).reshape((n_chunks, chunk) + a.shape[1:])  # noqa: E731
-            fin_c, smp_c, tk_c = _parallel.map_over_devices(run_chunk, jax.tree_util.tree_map(split, (state, stop)), n_dev)
-            join = lambda a: a.reshape((n_chunks * chunk,) + a.shape[2:])[:n_rays]  # noqa: E731
-            final, samples, steps_taken = jax.tree_util.tree_map(join, (fin_c, smp_c, tk_c))
-    elif early_exit and mode == "carry":
-        def cond(c):
-            return (c[0] < n_steps) & moving(c[1], stop)
-
-        def wbody(c):
-            return c[0] + 1, step(c[1], stop), c[2] + (c[1].active & (c[1].range_m < stop))
-
-        _, final, steps_taken = jax.lax.while_loop(cond, wbody, (jnp.asarray(0), state, jnp.zeros((n_rays,), jnp.int32)))
-    else:
-        def body(st, _):
-            st = step(st, stop)
-            return st, (st if mode == "trajectories" else None)
-
-        # checkpointed: reverse mode keeps only the carry of each step and recomputes the step
-        final, traj = jax.lax.scan(jax.checkpoint(body, prevent_cse=False), state, None, length=n_steps)
-        if mode == "trajectories":
-            traj = jax.tree_util.tree_map(lambda a0, a: jnp.concatenate([a0[:, None], jnp.swapaxes(a, 0, 1)], axis=1), state, traj)
-    # rays that reached the stop range are finished
-    final = dataclasses.replace(final, active=final.active & (final.range_m < stop))
-    return RayFan(jnp.asarray(launch_angles_rad), final, traj, samples, steps_taken)
+    common = dict(stop_range_m=stop_range_m, min_boundary_amplitude=min_boundary_amplitude, order=order)
+    if sampled:
+        return trace_sampled(env, source_depth_m, launch_angles_rad, ds_m, n_steps, sample_ranges_m, ray_chunk=ray_chunk,
+                             devices=devices, **common)
+    if mode == "carry":
+        return trace_final(env, source_depth_m, launch_angles_rad, ds_m, n_steps, early_exit=early_exit, **common)
+    return trace_trajectories(env, source_depth_m, launch_angles_rad, ds_m, n_steps, **common)
 
 
 def steps_needed(max_range_m: float, ds_m: float, max_angle_rad: float, water_depth_m: float, c_ratio: float = 1.0,

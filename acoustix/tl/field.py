@@ -39,7 +39,7 @@ import numpy as np
 from acoustix.cache import persistent_jit
 from acoustix.environment import ssp as _ssp
 from acoustix.environment.environment import Environment
-from acoustix.rays.trace import RayState, trace_fan
+from acoustix.rays.trace import RayState, trace_sampled
 
 BEAMS = ("hat", "gaussian")
 COHERENCE = ("coherent", "incoherent", "semicoherent")
@@ -204,9 +204,8 @@ def _trace_samples(env, source_depth_m, launch, ranges_m, ds_m, n_steps, min_bou
     pos = ranges_m > 0
     tiny = 1e-6 * jnp.maximum(jnp.max(ranges_m), 1.0)
     sample_r = jnp.where(pos, ranges_m, tiny)
-    fan = trace_fan(env, source_depth_m, launch, ds_m, n_steps, mode="carry", stop_range_m=jnp.max(sample_r),
-                    sample_ranges_m=sample_r, min_boundary_amplitude=min_boundary_amplitude, order=order,
-                    ray_chunk=ray_chunk, devices=1)
+    fan = trace_sampled(env, source_depth_m, launch, ds_m, n_steps, sample_r, stop_range_m=jnp.max(sample_r),
+                        min_boundary_amplitude=min_boundary_amplitude, order=order, ray_chunk=ray_chunk, devices=1)
     s = fan.samples
     # samples a ray never reached hold arbitrary numbers: make them harmless (their amplitude is zeroed)
     ok = s.active & pos[None, :]
