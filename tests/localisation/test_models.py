@@ -32,7 +32,8 @@ def test_eigenray_model_delays_and_jacobian_match_image_model():
     m = EigenrayDelayModel(env, jnp.asarray(65.0), jnp.linspace(-math.radians(80), math.radians(80), 181), jnp.asarray(2.0),
                            n_steps=steps_needed(200.0, 2.0, math.radians(80), 100.0), n_max=12, max_bounces=2)
     d, valid, J = jax.jit(lambda r, z: delay_jacobian(m, r, z))(120.0, 40.0)
-    d0, _, J0 = delay_jacobian(ImageDelayModel(jnp.asarray(65.0), jnp.asarray(100.0), jnp.asarray(1500.0)), 120.0, 40.0)
+    img = ImageDelayModel(jnp.asarray(65.0), jnp.asarray(100.0), jnp.asarray(1500.0))
+    d0, _, J0 = jax.jit(lambda r, z: delay_jacobian(img, r, z))(120.0, 40.0)  # one program, not ~50 eager ones
     v = np.asarray(valid)
     assert v.sum() == 5
     o, o0 = np.argsort(np.asarray(d)[v]), np.argsort(np.asarray(d0))
@@ -54,19 +55,20 @@ def test_slowness_model_and_batched_grid_match_image_model():
                            jacobian="slowness")
     img = ImageDelayModel(jnp.asarray(65.0), jnp.asarray(100.0), jnp.asarray(1500.0))
     d, valid, J = jax.jit(lambda r, z: delay_jacobian(m, r, z))(120.0, 40.0)
-    d0, _, J0 = delay_jacobian(img, 120.0, 40.0)
+    d0, _, J0 = jax.jit(lambda r, z: delay_jacobian(img, r, z))(120.0, 40.0)
     v = np.asarray(valid)
     assert v.sum() == 5
     o, o0 = np.argsort(np.asarray(d)[v]), np.argsort(np.asarray(d0))
     np.testing.assert_allclose(np.asarray(d)[v][o], np.asarray(d0)[o0], atol=5e-8)
     np.testing.assert_allclose(np.asarray(J)[v][o], np.asarray(J0)[o0], atol=1e-9)
     # jacfwd through the model's value gives the same slowness
-    Jf = jax.jacfwd(lambda x: m(x[0], x[1])[0])(jnp.asarray([120.0, 40.0]))
+    Jf = jax.jit(jax.jacfwd(lambda x: m(x[0], x[1])[0]))(jnp.asarray([120.0, 40.0]))
     np.testing.assert_allclose(np.asarray(Jf)[v], np.asarray(J)[v], rtol=1e-12)
     # (away from the boundaries: a fan bracket next to a reflection at a steep angle can be missed)
     ranges, depths = np.array([80.0, 120.0, 170.0]), np.array([30.0, 50.0, 70.0])
     gd, gv = m.grid_delays(ranges, depths)
     zz, rr = np.meshgrid(depths, ranges, indexing="ij")
-    for k, (r, z) in enumerate(zip(rr.ravel(), zz.ravel())):
+    expect = np.asarray(jax.jit(jax.vmap(lambda r, z: img(r, z)[0]))(jnp.asarray(rr.ravel()), jnp.asarray(zz.ravel())))
+    for k in range(rr.size):
         got = np.sort(np.asarray(gd[k])[np.asarray(gv[k])])
-        np.testing.assert_allclose(got, np.sort(np.asarray(img(r, z)[0])), atol=5e-8)
+        np.testing.assert_allclose(got, np.sort(expect[k]), atol=5e-8)
