@@ -16,6 +16,11 @@ import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
 _TEST_CACHE_ENV = "ACOUSTIX_TEST_CACHE_DIR"
+# ACOUSTIX_TEST_XLA_OPT=N compiles the suite's programs with XLA's LLVM backend at -ON (0..3; unset:
+# XLA's default): the suite compiles many tracer programs and runs each briefly, and at -O0 a tracer
+# program compiles about 40 % faster and runs about 3.5x slower.
+_TEST_XLA_OPT_ENV = "ACOUSTIX_TEST_XLA_OPT"
+_XLA_OPT_FLAG = "--xla_backend_optimization_level"
 _OWNED_CACHE = "_acoustix_owned_cache_dir"
 
 
@@ -37,7 +42,21 @@ def pytest_configure(config):
         # the machine's load: off for the suite, so output checks are deterministic; the tests of the
         # feedback itself set ACOUSTIX_PROGRESS explicitly
         os.environ.setdefault("ACOUSTIX_PROGRESS", "0")
+        _xla_opt_level(os.environ.get(_TEST_XLA_OPT_ENV, "").strip())
     enable_compilation_cache(os.environ[CACHE_DIR_ENV])
+
+
+def _xla_opt_level(value: str) -> None:
+    """Add ``--xla_backend_optimization_level=value`` to ``$XLA_FLAGS`` (inherited by the xdist workers
+    and the CLI subprocesses; read when JAX starts its backend, which has not happened yet here). An
+    explicit level already in ``$XLA_FLAGS`` wins."""
+    if not value:
+        return
+    if value not in ("0", "1", "2", "3"):
+        raise pytest.UsageError(f"${_TEST_XLA_OPT_ENV}: expected an XLA backend optimisation level 0..3, got {value!r}")
+    flags = os.environ.get("XLA_FLAGS", "")
+    if _XLA_OPT_FLAG not in flags:
+        os.environ["XLA_FLAGS"] = f"{flags} {_XLA_OPT_FLAG}={value}".strip()
 
 
 def pytest_unconfigure(config):
