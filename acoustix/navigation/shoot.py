@@ -44,34 +44,6 @@ _static = dict(static=True)
 
 @jax.tree_util.register_dataclass
 @dataclass(frozen=True)
-class ShootSettings:
-    """How eigenrays are shot (all static).
-
-    Attributes:
-        max_steps: the step budget of one trace (:func:`acoustix.navigation.rayreuse.reuse_step_budget`);
-            a ray that has not reached the receiver's range within it is no eigenray.
-        max_bounces: paths with at most this many reflections are kept; a traced ray is stopped once it
-            has two more (no kept path's Newton iterate or bracketing neighbour gets there).
-        depth_tol_m: Newton re-traces while a valid ray misses the receiver depth by more than this;
-            the rest is closed by the local travel-time field (error ~ (miss)^3, 1e-13 s at 5 cm).
-        accept_m: a ray that still misses by more than this after ``max_iter`` traces is lost.
-        max_iter: traces per evaluation at most (the first one included).
-        bracket_rad: Newton iterates of a carried ray stay within this of its predicted angle
-            (bisection beyond).
-        order: the tracer's Runge-Kutta order (4 or 2).
-    """
-
-    max_steps: int = dataclasses.field(default=400, metadata=_static)
-    max_bounces: int = dataclasses.field(default=2, metadata=_static)
-    depth_tol_m: float = dataclasses.field(default=0.05, metadata=_static)
-    accept_m: float = dataclasses.field(default=0.5, metadata=_static)
-    max_iter: int = dataclasses.field(default=6, metadata=_static)
-    bracket_rad: float = dataclasses.field(default=0.05, metadata=_static)
-    order: int = dataclasses.field(default=4, metadata=_static)
-
-
-@jax.tree_util.register_dataclass
-@dataclass(frozen=True)
 class ReceiverRays:
     """Eigenrays at one receiver with their local travel-time field; fields ``[n]`` unless noted.
 
@@ -126,6 +98,34 @@ class ReceiverRays:
     def arrival_angle_rad(self):
         """Direction of travel at the receiver (from the horizontal, positive down)."""
         return jnp.arctan2(self.zeta, self.xi)
+
+
+@jax.tree_util.register_dataclass
+@dataclass(frozen=True)
+class ShootSettings:
+    """How eigenrays are shot (all static).
+
+    Attributes:
+        max_steps: the step budget of one trace (:func:`acoustix.navigation.rayreuse.reuse_step_budget`);
+            a ray that has not reached the receiver's range within it is no eigenray.
+        max_bounces: paths with at most this many reflections are kept; a traced ray is stopped once it
+            has two more (no kept path's Newton iterate or bracketing neighbour gets there).
+        depth_tol_m: Newton re-traces while a valid ray misses the receiver depth by more than this;
+            the rest is closed by the local travel-time field (error ~ (miss)^3, 1e-13 s at 5 cm).
+        accept_m: a ray that still misses by more than this after ``max_iter`` traces is lost.
+        max_iter: traces per evaluation at most (the first one included).
+        bracket_rad: Newton iterates of a carried ray stay within this of its predicted angle
+            (bisection beyond).
+        order: the tracer's Runge-Kutta order (4 or 2).
+    """
+
+    max_steps: int = dataclasses.field(default=400, metadata=_static)
+    max_bounces: int = dataclasses.field(default=2, metadata=_static)
+    depth_tol_m: float = dataclasses.field(default=0.05, metadata=_static)
+    accept_m: float = dataclasses.field(default=0.5, metadata=_static)
+    max_iter: int = dataclasses.field(default=6, metadata=_static)
+    bracket_rad: float = dataclasses.field(default=0.05, metadata=_static)
+    order: int = dataclasses.field(default=4, metadata=_static)
 
 
 def shoot_rays(env, source_depth_m, launch_rad, stop_range_m, ds_m, max_steps: int, max_reflections: int | None = None,
