@@ -609,7 +609,6 @@ def trace_sampled(env: Environment, source_depth_m, launch_angles_rad, ds_m, n_s
     return _finish(launch_angles_rad, final, stop, samples=samples, steps_taken=steps_taken)
 
 
-@partial(jax.jit, static_argnames=("n_steps", "mode", "order", "min_boundary_amplitude", "early_exit", "ray_chunk", "devices"))
 def trace_fan(env: Environment, source_depth_m, launch_angles_rad, ds_m, n_steps: int, *, mode: str = "trajectories",
               stop_range_m=None, sample_ranges_m=None, min_boundary_amplitude: float = 0.0, order: int = 4,
               early_exit: bool = False, ray_chunk: int | None = None, devices: int | None = None) -> RayFan:
@@ -636,7 +635,8 @@ def trace_fan(env: Environment, source_depth_m, launch_angles_rad, ds_m, n_steps
 
     Returns:
         :class:`RayFan`. Differentiable w.r.t. ``env`` array leaves, source depth, launch angles and
-        stop/sample ranges. Pure; jit-able (recompiles only per shape and static setting).
+        stop/sample ranges. Pure; a plain function that calls one of the three jitted ones (they
+        recompile only per shape and static setting), so it may itself be called inside ``jit``.
     """
     if mode not in MODES:
         raise ValueError(f"mode must be one of {MODES}, got {mode!r}")

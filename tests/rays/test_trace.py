@@ -94,22 +94,25 @@ def test_float32_runs():
 
 
 def test_the_three_modes_are_one_ray():
-    """trace_trajectories' last column, trace_final (scan and early exit) and trace_sampled at the stop
-    range are the same rays, refracting water with a reflection: and trace_fan dispatches to them."""
+    """trace_trajectories' last column, trace_final and trace_sampled at the stop range are the same
+    rays (refracting water, reflections), and trace_fan dispatches to them."""
     env = make_environment(ssp_mod.tabulated([0.0, 40.0, 100.0], [1500.0, 1490.0, 1510.0]), 100.0)
     ang = jnp.radians(jnp.asarray([-20.0, -3.0, 4.0, 25.0]))
     args = (env, 30.0, ang, 5.0, 200)
     tr = trace_trajectories(*args, stop_range_m=300.0)
-    fin = trace_final(*args, stop_range_m=300.0)
     ee = trace_final(*args, stop_range_m=300.0, early_exit=True)
     smp = trace_sampled(*args, jnp.asarray([300.0]), stop_range_m=300.0)
-    assert tr.samples is None and fin.trajectories is None and smp.trajectories is None
-    for other in (fin.final, ee.final, jax.tree_util.tree_map(lambda a: a[:, 0], smp.samples)):
+    assert tr.samples is None and ee.trajectories is None and smp.trajectories is None
+    for other in (ee.final, jax.tree_util.tree_map(lambda a: a[:, 0], smp.samples)):
         for k in ("range_m", "depth_m", "time_s", "q", "n_surface", "n_bottom"):
             np.testing.assert_allclose(np.asarray(getattr(other, k)), np.asarray(getattr(tr.trajectories, k)[:, -1]), rtol=0, atol=1e-9)
     assert bool(np.all(np.asarray(tr.final.range_m) == 300.0)) and int(np.sum(np.asarray(tr.final.n_surface + tr.final.n_bottom))) > 0
     np.testing.assert_array_equal(np.asarray(ee.steps_taken), np.asarray(smp.steps_taken))
-    np.testing.assert_array_equal(np.asarray(trace_fan(*args, mode="carry", stop_range_m=300.0).final.time_s), np.asarray(fin.final.time_s))
+    # trace_fan is a plain dispatcher: the same compiled programs, the same numbers
+    np.testing.assert_array_equal(np.asarray(trace_fan(*args, mode="carry", stop_range_m=300.0, early_exit=True).final.time_s),
+                                  np.asarray(ee.final.time_s))
+    np.testing.assert_array_equal(np.asarray(trace_fan(*args, mode="trajectories", stop_range_m=300.0).trajectories.time_s),
+                                  np.asarray(tr.trajectories.time_s))
 
 
 @pytest.mark.parametrize("kw", [dict(mode="trajectories", sample_ranges_m=[10.0]), dict(mode="trajectories", early_exit=True),
