@@ -109,7 +109,8 @@ def _cli_setup(name):
     return setup
 
 
-def _cli_run(state):
+def _bellhop_process(state):
+    """``acoustix bellhop ROOT`` as a fresh process in the case's folder (its own compilation cache)."""
     import subprocess
     import sys
 
@@ -117,6 +118,10 @@ def _cli_run(state):
                          text=True, timeout=1200, cwd=state["tmp"])
     if res.returncode != 0:
         raise RuntimeError(f"acoustix bellhop exited {res.returncode}: {res.stderr.strip()[-500:]}")
+
+
+def _cli_run(state):
+    _bellhop_process(state)
     from acoustix.io.shd import read_shd
 
     return read_shd(state["root"] + ".shd")
@@ -170,13 +175,7 @@ def _heldout_setup(name):
 
 
 def _heldout_run(state):
-    import subprocess
-    import sys
-
-    res = subprocess.run([sys.executable, "-m", "acoustix", "bellhop", state["root"]], env=state["env"], capture_output=True,
-                         text=True, timeout=1200, cwd=state["tmp"])
-    if res.returncode != 0:
-        raise RuntimeError(f"acoustix bellhop exited {res.returncode}: {res.stderr.strip()[-500:]}")
+    _bellhop_process(state)
     if state["run_type"] == "A":
         from acoustix.io.bellhop_out import read_arr_any
 
