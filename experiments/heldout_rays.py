@@ -74,46 +74,6 @@ def _read(env_path: Path):
     return np.array(z), np.array(c), sd, fan
 
 
-def _at_range(ea, prof, zs, rng, depths, lo, hi, n_fan, max_ref=3):
-    from scipy.optimize import brentq
-
-    fan = np.unique(np.concatenate([np.linspace(lo, hi, n_fan), [a for a in ea._critical(prof, zs) if lo < a < hi]]))
-    shot = [ea.shoot(prof, zs, th, rng) for th in fan]
-    pts = [(fan[0], shot[0])]
-    for i in range(len(fan) - 1):
-        a, b, sa, sb = fan[i], fan[i + 1], shot[i], shot[i + 1]
-        if sa[2:] != sb[2:] and min(sa[2] + sa[3], sb[2] + sb[3]) <= max_ref:
-            lo_, hi_, slo, shi = a, b, sa, sb
-            while hi_ - lo_ > 1e-15 * max(1.0, abs(lo_)):
-                mid = 0.5 * (lo_ + hi_)
-                if mid in (lo_, hi_):
-                    break
-                sm = ea.shoot(prof, zs, mid, rng)
-                if sm[2:] == slo[2:]:
-                    lo_, slo = mid, sm
-                else:
-                    hi_, shi = mid, sm
-            pts += [(lo_, slo), (hi_, shi)]
-        pts.append((b, sb))
-    out = {}
-    for zr in depths:
-        res = []
-        for (a, sa), (b, sb) in zip(pts[:-1], pts[1:]):
-            if sa[2:] != sb[2:] or sa[2] + sa[3] > max_ref or b <= a:
-                continue
-            fa, fb = sa[0] - zr, sb[0] - zr
-            if fa == 0.0:
-                th = a
-            elif fa * fb < 0:
-                th = brentq(lambda x: ea.shoot(prof, zs, x, rng)[0] - zr, a, b, xtol=1e-15, rtol=1e-15, maxiter=200)
-            else:
-                continue
-            st = ea.shoot(prof, zs, th, rng)
-            res.append(dict(theta=th, delay_s=st[1], n_surface=st[2], n_bottom=st[3]))
-        out[zr] = res
-    return out
-
-
 def compare(env_path: Path, json_path: Path, n_fan: int = 1201) -> dict:
     sys.path.insert(0, str(ROOT))
     from tests.rays import exact_arcs as ea
@@ -130,9 +90,8 @@ def compare(env_path: Path, json_path: Path, n_fan: int = 1201) -> dict:
         bound = math.acos(min(1.0, math.cos(math.atan(4 * prof.depth / rng)) * cs / cmax)) + 1e-3
         lim = min(math.radians(fan_deg), bound)
         t0 = time.time()
-        ref = _at_range(ea, prof, zs, rng, [r["depth_m"] for r in rs], -lim, lim, n_fan)
-        for r in rs:
-            want = ref[r["depth_m"]]
+        ref = ea.eigenrays_at_range(prof, zs, rng, [r["depth_m"] for r in rs], -lim, lim, n_fan=n_fan)
+        for r, want in zip(rs, ref):
             n_ref += len(want)
             got = [(a["delay_s"], a["n_surface"], a["n_bottom"]) for a in r["arrivals"] if a["n_surface"] + a["n_bottom"] <= 3]
             used = set()
@@ -154,7 +113,8 @@ def compare(env_path: Path, json_path: Path, n_fan: int = 1201) -> dict:
         print(f"range {rng:g} m: reference to +-{math.degrees(lim):.2f} deg, {len(rs)} receivers, {time.time() - t0:.1f} s", flush=True)
     e = np.abs(np.asarray(errs))
     out = {"reference_eigenrays": n_ref, "missing": int(stats[0]), "duplicate": int(stats[1]), "spurious": int(stats[2]),
-           "median_delay_error_ns": float(np.median(e) * 1e9), "max_delay_error_ns": float(e.max() * 1e9)}
+           "median_delay_error_ns": float(np.median(e) * 1e9) if e.size else None,
+           "max_delay_error_ns": float(e.max() * 1e9) if e.size else None}
     print(json.dumps(out))
     return out
 
