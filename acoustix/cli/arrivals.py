@@ -79,7 +79,7 @@ def _main(args) -> int:
 
     import jax
 
-    from acoustix.io.bellhop import arrivals_to_records, write_arr, write_arrivals_json
+    from acoustix.io.bellhop import arrivals_json_lines, arrivals_to_records, write_arr, write_arrivals_json
     from acoustix.progress import stage
     from acoustix.validation import check_output_file
 
@@ -114,14 +114,13 @@ def _main(args) -> int:
     warnings = cut_warnings(n_found, n_max, "--max-arrivals" if args.input.suffix.lower() == ".env" else "--max-arrivals or rays.max_arrivals")
     with stage(f"writing {args.json}" + (f" and {args.arr}" if args.arr else "")):
         d, r = np.meshgrid(case["depths_m"], case["ranges_m"], indexing="ij")
-        recs = arrivals_to_records(eig, r.ravel(), d.ravel())
-        for rec, k in zip(recs, n_found.tolist()):
-            rec["n_found"] = int(k)
-        write_arrivals_json(args.json, case["frequency_hz"], case["source_depth_m"], recs, warnings=warnings)
+        lines = arrivals_json_lines(eig, r.ravel(), d.ravel(), n_found)
+        write_arrivals_json(args.json, case["frequency_hz"], case["source_depth_m"], lines, warnings=warnings)
         if args.arr:
+            recs = arrivals_to_records(eig, r.ravel(), d.ravel())
             write_arr(args.arr, case["frequency_hz"], case["source_depth_m"], case["depths_m"], case["ranges_m"], recs)
-    n = sum(len(x["arrivals"]) for x in recs)
-    print(f"{len(recs)} receivers, {n} arrivals -> {args.json}" + (f", {args.arr}" if args.arr else ""))
+    n = int(np.sum(np.asarray(eig.valid)))
+    print(f"{len(lines)} receivers, {n} arrivals -> {args.json}" + (f", {args.arr}" if args.arr else ""))
     for w in warnings:
         logging.getLogger(__name__).warning("%s", w)
     return 0

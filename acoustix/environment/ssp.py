@@ -26,6 +26,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from acoustix.cache import persistent_jit
 from acoustix.errors import AcoustixError
 from acoustix.validation import MAX_SSP_LOOKUP_CELLS as _MAX_LOOKUP_CELLS
 
@@ -183,7 +184,7 @@ def _spline_slopes(h, delta):
     return jnp.linalg.solve(a, rhs)
 
 
-@partial(jax.jit, static_argnames="kind")
+@partial(persistent_jit, static_argnames="kind")
 def _table_coefficients(depth_m, sound_speed_m_s, kind: str):
     """(node depths [n], cubic coefficients [n-1, 4]) of a table, in the precision of JAX's floats.
     One compiled program per table size and kind: run eagerly, each operation would compile (and, in
@@ -228,7 +229,8 @@ def tabulated(depth_m, sound_speed_m_s, kind: str = "c-linear") -> SoundSpeedPro
     n_cells = int(np.ceil(cells)) + 2
     starts = z_np[0] + cell * np.arange(n_cells)
     lookup = np.clip(np.searchsorted(z_np, starts, side="right") - 1, 0, z_np.size - 2)
-    return SoundSpeedProfile(z, coef, jnp.asarray(lookup, dtype=jnp.int32), jnp.asarray(np.zeros(4, z.dtype)), kind, cell, float(z_np[0]))
+    # (host arrays by device_put: no compiled conversion program each)
+    return SoundSpeedProfile(z, coef, jax.device_put(lookup.astype(np.int32)), jax.device_put(np.zeros(4, z.dtype)), kind, cell, float(z_np[0]))
 
 
 def munk(axis_depth_m=1300.0, scale_depth_m=1300.0, c_axis_m_s=1500.0, epsilon=0.00737) -> SoundSpeedProfile:

@@ -9,6 +9,7 @@ naming the file, the line and the option.
 from __future__ import annotations
 
 import json
+import math
 import shlex
 from dataclasses import dataclass
 from pathlib import Path
@@ -356,37 +357,75 @@ def read_env(path) -> BellhopCase:
     return case
 
 
-def arrivals_to_records(eig, ranges_m, depths_m) -> list[dict]:
-    """[{range_m, depth_m, arrivals: [...]}] (the JSON layout of ``acoustix arrivals``), sorted by delay."""
+def _arrival_columns(eig):
+    """(valid count [n], per field a list over receivers of Python numbers, each receiver's valid slots
+    first in delay order): every field converted in one call (not one NumPy scalar per value)."""
     d = {k: np.asarray(getattr(eig, k)) for k in ("delay_s", "amplitude", "phase_rad", "launch_angle_rad", "arrival_angle_rad",
                                                   "n_surface", "n_bottom", "valid")}
     valid = d["valid"]
-    # each receiver's valid slots in delay order, then every field as Python numbers in one
-    # conversion per field (not one NumPy scalar per value: the same numbers, many times faster)
     order = np.argsort(np.where(valid, d["delay_s"], np.inf), axis=1, kind="stable")
     count = valid.sum(axis=1).tolist()
-    take = lambda a: np.take_along_axis(a, order, axis=1).tolist()  # noqa: E731
-    cols = (take(d["delay_s"]), take(d["amplitude"]), take(d["phase_rad"]), take(np.degrees(d["launch_angle_rad"])),
-            take(np.degrees(d["arrival_angle_rad"])), take(d["n_surface"].astype(np.int64)), take(d["n_bottom"].astype(np.int64)))
+    fields = (d["delay_s"], d["amplitude"], d["phase_rad"], np.degrees(d["launch_angle_rad"]), np.degrees(d["arrival_angle_rad"]),
+              d["n_surface"].astype(np.int64), d["n_bottom"].astype(np.int64))
+    sel = np.take_along_axis(valid, order, axis=1)
+    finite = all(bool(np.isfinite(np.take_along_axis(f, order, axis=1)[sel]).all()) for f in fields[:5])
+    return count, [np.take_along_axis(f, order, axis=1).tolist() for f in fields], finite
+
+
+_ARRIVAL_KEYS = ("delay_s", "amplitude", "phase_rad", "launch_angle_deg", "arrival_angle_deg", "n_surface", "n_bottom")
+
+
+def arrivals_to_records(eig, ranges_m, depths_m) -> list[dict]:
+    """[{range_m, depth_m, arrivals: [...]}] (the JSON layout of ``acoustix arrivals``), sorted by delay."""
+    count, cols, _ = _arrival_columns(eig)
     out = []
     for i, (r, z) in enumerate(zip(np.asarray(ranges_m, float).tolist(), np.asarray(depths_m, float).tolist())):
-        delay, amp, phase, launch, arrival, n_s, n_b = (c[i] for c in cols)
-        arr = [dict(delay_s=delay[j], amplitude=amp[j], phase_rad=phase[j], launch_angle_deg=launch[j], arrival_angle_deg=arrival[j],
-                    n_surface=n_s[j], n_bottom=n_b[j]) for j in range(count[i])]
-        out.append(dict(range_m=r, depth_m=z, arrivals=arr))
+        per = [c[i][:count[i]] for c in cols]
+        out.append(dict(range_m=r, depth_m=z, arrivals=[dict(zip(_ARRIVAL_KEYS, a)) for a in zip(*per)]))
     return out
 
 
-def write_arrivals_json(path, frequency_hz: float, source_depth_m: float, receivers: list[dict], warnings: list[str] | None = None) -> None:
+# One arrival as json.dumps writes it (float repr, ", " and ": " separators), for finite numbers only.
+_ARRIVAL_JSON = ", ".join(f'"{k}": %r' for k in _ARRIVAL_KEYS[:5]) + ", " + ", ".join(f'"{k}": %d' for k in _ARRIVAL_KEYS[5:])
+_ARRIVAL_JSON = "{" + _ARRIVAL_JSON + "}"
+
+
+def arrivals_json_lines(eig, ranges_m, depths_m, n_found=None) -> list[str]:
+    """The receivers of :func:`arrivals_to_records` (plus ``n_found`` of each, if given) as the compact JSON
+    text :func:`write_arrivals_json` writes, one string per receiver, byte for byte what ``json.dumps``
+    writes for the records; formatted straight from the arrays (several times faster on a grid of
+    thousands of receivers than building the dicts and encoding them)."""
+    count, cols, finite = _arrival_columns(eig)
+    ranges, depths = np.asarray(ranges_m, float).tolist(), np.asarray(depths_m, float).tolist()
+    found = None if n_found is None else np.asarray(n_found).ravel().tolist()
+    if not (finite and all(map(math.isfinite, ranges)) and all(map(math.isfinite, depths))):
+        # json's NaN/Infinity spelling: the general encoder
+        recs = arrivals_to_records(eig, ranges, depths)
+        if found is not None:
+            for rec, k in zip(recs, found):
+                rec["n_found"] = int(k)
+        return [json.dumps(r) for r in recs]
+    fmt = _ARRIVAL_JSON.__mod__
+    lines = []
+    for i, (r, z) in enumerate(zip(ranges, depths)):
+        k = count[i]
+        inner = ", ".join(map(fmt, zip(*(c[i][:k] for c in cols))))
+        tail = "" if found is None else ', "n_found": %d' % found[i]
+        lines.append('{"range_m": %r, "depth_m": %r, "arrivals": [%s]%s}' % (r, z, inner, tail))
+    return lines
+
+
+def write_arrivals_json(path, frequency_hz: float, source_depth_m: float, receivers: list, warnings: list[str] | None = None) -> None:
     """Write ``{frequency_hz, source_depth_m, [warnings,] receivers: [{range_m, depth_m, arrivals: [...]}]}``,
     one receiver per line (each line compact JSON: Python's C encoder, where ``indent`` would use the
-    pure-Python one, several times slower on a grid of thousands of receivers). ``warnings`` (e.g.
-    eigenrays cut by too few slots) is written only when given."""
+    pure-Python one, several times slower on a grid of thousands of receivers). ``receivers``: record
+    dicts, or their lines already encoded (:func:`arrivals_json_lines`). ``warnings`` (e.g. eigenrays cut
+    by too few slots) is written only when given."""
     top = dict(frequency_hz=float(frequency_hz), source_depth_m=float(source_depth_m))
     if warnings is not None:
         top["warnings"] = list(warnings)
     head = json.dumps(top)[:-1]
-    body = ",\n".join(map(json.dumps, receivers))
+    body = ",\n".join(r if isinstance(r, str) else json.dumps(r) for r in receivers)
     Path(path).write_text(f'{head}, "receivers": [\n{body}\n]}}\n')
 
 

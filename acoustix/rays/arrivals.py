@@ -28,7 +28,7 @@ from acoustix.environment.environment import Environment
 from acoustix.errors import AcoustixError
 from acoustix.rays.eigenrays import (Eigenrays, depth_slope, interpolate_brackets, isovelocity_flat, mirror_pairs, mirror_test,
                                      pair_signature, refine_eigenrays, seeded_fan)
-from acoustix.rays.trace import RayState, count_sorted, trace_sampled
+from acoustix.rays.trace import RayState, count_sorted, steps_needed, trace_sampled
 
 
 def _split(s: RayState):
@@ -255,7 +255,8 @@ def _gather_receivers(eig: Eigenrays, m, n_slots: int, rx_column, rx_slot, n_max
     # padding: delay +inf, everything else zero
     out = {name: np.where(valid, v, np.inf if name == "delay_s" else 0) for name, v in out.items()}
     out["valid"] = valid
-    return Eigenrays(**{name: jnp.asarray(v) for name, v in out.items()}), jnp.asarray(n_kept)
+    # device_put, not jnp.asarray: a host array goes to the device without a compiled program of its own
+    return Eigenrays(**{name: jax.device_put(v) for name, v in out.items()}), jax.device_put(n_kept)
 
 
 def column_layout(receiver_range_m, receiver_depth_m, sample_ranges_m=None):
@@ -286,6 +287,22 @@ def column_layout(receiver_range_m, receiver_depth_m, sample_ranges_m=None):
     depths = np.full((len(cols), n_slots), np.inf)
     depths[col, slot] = z
     return cols, depths, col, slot
+
+
+def straight_ray_step(env: Environment, max_range_m: float, ds_m: float, max_angle_rad: float, n_steps: int) -> tuple[float, int]:
+    """The step and step budget of a fan in isovelocity water over a flat bottom (host-side).
+
+    There the rays are straight lines between boundary hits and RK4 with exactly located events is exact
+    whatever the step, so the step only sets the cost: it is lengthened to the domain's diagonal
+    (``2 (max_range_m + water depth)``), so every step ends at an event (a reflection or the last range),
+    and the budget becomes the events' count (:func:`~acoustix.rays.trace.steps_needed`), rounded up to a
+    power of two (few compiled shapes), never above ``n_steps``. Returns ``(ds_m, n_steps)``; the
+    results are those of the given step to rounding (dense output between the events is exact for
+    straight rays, as is the Hermite root in launch angle)."""
+    depth = float(np.max(np.asarray(env.bathymetry.depth_m)))
+    step = max(float(ds_m), 2.0 * (float(max_range_m) + depth))
+    need = steps_needed(float(max_range_m), step, float(max_angle_rad), depth)
+    return step, min(int(n_steps), 1 << max(int(need) - 1, 1).bit_length())
 
 
 def receiver_arrivals(env: Environment, source_depth_m, receiver_range_m, receiver_depth_m, *, launch_angles_rad,
@@ -336,9 +353,10 @@ def receiver_arrivals(env: Environment, source_depth_m, receiver_range_m, receiv
     if seed_grazing and not plain:
         launch = _seeded_fan(env, source_depth_m, launch)
     dt = launch.dtype
-    depths = jnp.asarray(depths, dt)
-    col, slot = jnp.asarray(col, jnp.int32), jnp.asarray(slot, jnp.int32)
+    depths = jax.device_put(np.asarray(depths, dt))
     budget = int(n_steps)
+    if plain:
+        ds_m, budget = straight_ray_step(env, float(cols[-1]), ds_m, float(np.max(np.abs(np.asarray(launch)))), budget)
     single = np.dtype(dt) != np.float64
     mirror_slots = _MIRROR_SLOTS.get(launch.shape[0], min(_MIRROR_SLOTS_DEFAULT, launch.shape[0] - 1))
     before = None
@@ -346,7 +364,7 @@ def receiver_arrivals(env: Environment, source_depth_m, receiver_range_m, receiv
         chunk = _chunk_for_memory(launch.shape[0], ray_chunk, budget, np.dtype(dt).itemsize, devices, memory_budget_bytes)
         while True:
             s, a, start, total, pair, unfinished, n_mirror = _fan_columns(
-                env, source_depth_m, launch, jnp.asarray(ds_m, dt), jnp.asarray(cols, dt), depths, n_steps=budget, order=order,
+                env, source_depth_m, launch, np.asarray(ds_m, dt), jax.device_put(np.asarray(cols, dt)), depths, n_steps=budget, order=order,
                 min_boundary_amplitude=min_boundary_amplitude, ray_chunk=chunk, devices=devices, n_mirror_slots=mirror_slots)
             if int(n_mirror) <= mirror_slots:
                 break
@@ -372,7 +390,7 @@ def receiver_arrivals(env: Environment, source_depth_m, receiver_range_m, receiv
         budget *= 2
     # The entry list is sized to this call's largest column (one small device-to-host read), rounded up
     # so that repeated calls compile to few shapes; beyond M * n_max entries nothing could be kept anyway.
-    need = max(int(jnp.max(total)), 1)
+    need = max(int(np.max(np.asarray(total))), 1)
     n_entries = min(64 * -(-need // 64) if need <= 1024 else 1 << (need - 1).bit_length(), depths.shape[1] * n_max)
     n_entries = max(n_entries, 1)
     eig, m, br = _column_entries(env, source_depth_m, launch, s, depths, a, start, total, pair, n_entries=n_entries)

@@ -36,6 +36,7 @@ import jax
 import jax.numpy as jnp
 
 from acoustix import parallel as _parallel
+from acoustix.cache import persistent_jit
 from acoustix.environment import bathymetry as _bathy
 from acoustix.environment import boundaries as _bnd
 from acoustix.environment import ssp as _ssp
@@ -680,6 +681,14 @@ def steps_needed(max_range_m: float, ds_m: float, max_angle_rad: float, water_de
     return int(math.ceil(path / ds_m + bounces + nodes + n_samples + 2))
 
 
+@persistent_jit
+def _speed_contrast(ssp, max_depth_m, source_depth_m):
+    """(the least sound speed over 256 depths from the surface to ``max_depth_m``, c at the source): one
+    stored program, so a host-side step budget costs no tracing in a new process."""
+    z = jnp.linspace(0.0, 1.0, 256) * max_depth_m
+    return jnp.min(_ssp.sound_speed(ssp, z)), _ssp.sound_speed(ssp, source_depth_m)
+
+
 def steps_for(env: Environment, source_depth_m: float, max_range_m: float, ds_m: float, max_angle_rad: float) -> int:
     """:func:`steps_needed` for an environment: its shallowest water depth, its sound-speed contrast
     (``c_source / c_min`` over the water column), the nodes of its sound-speed table and its
@@ -687,9 +696,8 @@ def steps_for(env: Environment, source_depth_m: float, max_range_m: float, ds_m:
     import numpy as np
 
     depth = np.asarray(env.bathymetry.depth_m, dtype=float)
-    z = jnp.linspace(0.0, float(depth.max()), 256)
-    c_min = float(jnp.min(_ssp.sound_speed(env.ssp, z)))
-    ratio = max(1.0, float(_ssp.sound_speed(env.ssp, jnp.asarray(float(source_depth_m)))) / c_min)
+    c_min, c_src = (float(v) for v in _speed_contrast(env.ssp, np.asarray(depth.max()), np.asarray(float(source_depth_m))))
+    ratio = max(1.0, c_src / c_min)
     nodes = None if env.ssp.kind == "munk" else np.asarray(env.ssp.depth_m, dtype=float)
     vertices = int(np.sum(np.asarray(env.bathymetry.range_m) < float(max_range_m)))  # each is one event per ray
     return steps_needed(float(max_range_m), float(ds_m), float(max_angle_rad), float(depth.min()), ratio, n_samples=vertices,

@@ -72,3 +72,35 @@ def test_arr_round_trip(tmp_path):
             assert y["delay_s"] == pytest.approx(x["delay_s"], rel=1e-10)
             assert y["phase_rad"] == pytest.approx(x["phase_rad"], rel=1e-6)
             assert (y["n_surface"], y["n_bottom"]) == (x["n_surface"], x["n_bottom"])
+
+
+def test_arrivals_json_lines_are_json_dumps_of_the_records():
+    """The fast receiver lines of ``acoustix arrivals`` are byte for byte ``json.dumps`` of the records
+    (delay order, padding left out, ``n_found`` appended), and a non-finite value takes json's spelling."""
+    import json
+
+    from acoustix.io.bellhop import arrivals_json_lines, arrivals_to_records
+    from acoustix.rays.eigenrays import Eigenrays
+
+    rng = np.random.default_rng(3)
+    n, k = 5, 4
+    valid = rng.random((n, k)) < 0.7
+    f = dict(delay_s=np.where(valid, rng.random((n, k)) * 0.1, np.inf), amplitude=rng.random((n, k)) * 1e-3,
+             phase_rad=rng.choice([0.0, np.pi, 1.2345678901234567], (n, k)), launch_angle_rad=rng.normal(size=(n, k)),
+             arrival_angle_rad=rng.normal(size=(n, k)), n_surface=rng.integers(0, 3, (n, k)).astype(np.int32),
+             n_bottom=rng.integers(0, 3, (n, k)).astype(np.int32), n_caustic=np.zeros((n, k), np.int32),
+             path_length_m=np.ones((n, k)), valid=valid)
+    eig = Eigenrays(**f)
+    ranges, depths = np.array([10.0, 20.5, 30.0, 1e-3, 7.0]), np.array([1.0, 2.0, 3.25, 4.0, 99.9])
+    found = np.array([3, 0, 4, 2, 9])
+    recs = arrivals_to_records(eig, ranges, depths)
+    for rec, m in zip(recs, found):
+        rec["n_found"] = int(m)
+    assert arrivals_json_lines(eig, ranges, depths, found) == [json.dumps(r) for r in recs]
+    assert all(json.loads(s)["arrivals"] == r["arrivals"] for s, r in zip(arrivals_json_lines(eig, ranges, depths), recs))
+    for rec in recs:
+        assert [a["delay_s"] for a in rec["arrivals"]] == sorted(a["delay_s"] for a in rec["arrivals"])
+    f2 = dict(f, amplitude=np.where(valid, np.nan, 0.0))
+    eig2 = Eigenrays(**f2)
+    lines = arrivals_json_lines(eig2, ranges, depths)
+    assert lines == [json.dumps(r) for r in arrivals_to_records(eig2, ranges, depths)] and "NaN" in "".join(lines)

@@ -206,3 +206,20 @@ def test_float32_either_works_or_says_float32_is_the_cause(tmp_path):
     jax.config.update("jax_enable_x64", True)
     arr64, _ = run()
     np.testing.assert_allclose(np.asarray(arr32.delay_s, float), np.asarray(arr64.delay_s), rtol=1e-6)
+
+
+def test_straight_ray_step_ends_every_step_at_an_event():
+    """In isovelocity water over a flat bottom the step is lengthened past the domain's diagonal (every
+    step ends at a reflection or the last range) and the budget shrinks to the events' count, never
+    above the given one; elsewhere receiver_arrivals keeps the step it is given."""
+    from acoustix.environment import make_environment, ssp as ssp_mod
+    from acoustix.rays.arrivals import straight_ray_step
+    from acoustix.rays.trace import steps_needed
+
+    env = make_environment(ssp_mod.isovelocity(1500.0, 100.0), 100.0)
+    step, budget = straight_ray_step(env, 200.0, 1.0, np.radians(89.0), 100_000)
+    assert step >= np.hypot(200.0, 100.0)
+    need = steps_needed(200.0, step, np.radians(89.0), 100.0)
+    assert need <= budget < 2 * need and budget & (budget - 1) == 0  # a power of two
+    assert straight_ray_step(env, 200.0, 1.0, np.radians(89.0), 8) == (step, 8)
+    assert straight_ray_step(env, 200.0, 5000.0, np.radians(10.0), 100_000)[0] == 5000.0  # a longer step is kept
