@@ -16,7 +16,9 @@ Two ways, as the issue and the thesis (ch. 6, sec. 9.2) describe:
   so two things close those gaps. (1) A ray that grazes the surface or the bottom separates rays that
   reflect there from rays that turn first, at every range; its launch angle follows from Snell's law
   (:func:`critical_launch_angles`), and the fan gets rays clustered geometrically on both sides of it
-  (:func:`seeded_fan`), leaving a gap of ~1e-9 rad. (2) A reflection just before the receiver range
+  (:func:`seeded_fan`), leaving a gap of ~1e-9 rad; so does a ray grazing a local maximum of a
+  sound-speed table (a mixed-layer base), where the fan's depth at a range jumps between two ray
+  families. (2) A reflection just before the receiver range
   separates a ray still heading into the boundary from one that has left it; the eigenrays of each
   signature lie between the one ray and the other mirrored back through the boundary
   (:func:`mirror_pairs`). Copies of one eigenray found twice are dropped (:func:`dedupe`).
@@ -120,18 +122,48 @@ def pair_signature(st: RayState):
     )
 
 
+# Interior sound-speed nodes whose grazing rays are seeded (the nearest to the source): see critical_launch_angles.
+NODE_GRAZING_SLOTS = 2
+
+
 def critical_launch_angles(env: Environment, source_depth_m):
-    """Launch angles [4] (rad, from horizontal, + down) of the rays that graze the surface and the bottom
-    (at the source's range): Snell's ``cos(theta) = c_source / c_boundary`` (+-), where a ray launched a
-    hair steeper reflects and one a hair shallower turns first, so the bounce signature changes there at
-    every range. 0 where the boundary is not faster than the source (no grazing ray). No derivative."""
+    """Launch angles [4 + 2 NODE_GRAZING_SLOTS] (rad, from horizontal, + down) where the fan's ray
+    families split, by Snell's ``cos(theta) = c_source / c``:
+
+    * the rays that graze the surface and the bottom (at the source's range): a ray launched a hair
+      steeper reflects and one a hair shallower turns first, so the bounce signature changes there at
+      every range;
+    * the rays that graze an interior node of a sound-speed table at a local maximum of c(z) (reached
+      from the side where c rises towards it; e.g. the base of a surface mixed layer): a hair shallower
+      the ray turns back before the node, a hair steeper it crosses into water where c falls and
+      refracts away, so the receiver depth of a fan ray jumps there at every range beyond -- adjacent
+      fan rays either side bracket nothing real, and the eigenrays close to the grazing ray on both
+      sides are lost without rays clustered there. The ``NODE_GRAZING_SLOTS`` such nodes nearest the
+      source depth.
+
+    Both signs of each. 0 where there is no such ray (the boundary or node is not faster than the
+    source, or no such node). No derivative."""
     sg = jax.lax.stop_gradient
     zs = sg(jnp.asarray(source_depth_m))
     d0, _ = _bathy.depth_at(env.bathymetry, jnp.zeros((), zs.dtype))
     cs = sg(_ssp.sound_speed(env.ssp, zs))
     cb = sg(_ssp.sound_speed(env.ssp, jnp.stack([jnp.zeros_like(zs), sg(d0)])))
-    ratio = cs / cb
-    ok = ratio < 1.0
+    if env.ssp.kind != "munk" and env.ssp.depth_m.shape[0] >= 3:
+        z = sg(env.ssp.depth_m)
+        c = sg(_ssp.sound_speed(env.ssp, z))
+        up, mid, dn = c[:-2], c[1:-1], c[2:]
+        peak = ((mid > up) & (dn <= mid)) | ((mid > dn) & (up <= mid))
+        peak = peak & (mid > cs) & (z[1:-1] > 0) & (z[1:-1] < sg(d0))
+        k = min(NODE_GRAZING_SLOTS, int(mid.shape[0]))
+        _, pick = jax.lax.top_k(jnp.where(peak, -jnp.abs(z[1:-1] - zs), -jnp.inf), k)
+        c_node = jnp.where(peak[pick], mid[pick], 0.0)
+        if k < NODE_GRAZING_SLOTS:
+            c_node = jnp.concatenate([c_node, jnp.zeros(NODE_GRAZING_SLOTS - k, c_node.dtype)])
+        cb = jnp.concatenate([cb, c_node])
+    else:
+        cb = jnp.concatenate([cb, jnp.zeros(NODE_GRAZING_SLOTS, cb.dtype)])
+    ratio = cs / jnp.where(cb > 0, cb, jnp.inf)
+    ok = (ratio < 1.0) & (cb > 0)
     a = jnp.where(ok, jnp.arccos(jnp.where(ok, ratio, 0.5)), 0.0)
     return jnp.concatenate([a, -a])
 
@@ -151,7 +183,7 @@ def seeded_fan(env: Environment, source_depth_m, launch_angles_rad, n_per_side: 
                ratio: float = 8.0):
     """The fan ``launch_angles_rad [n]`` plus rays clustered geometrically on both sides of each grazing
     angle (:func:`critical_launch_angles`): ``theta_c +- width ratio^-k``, k < ``n_per_side``, kept inside
-    the fan's span; sorted, ``[n + 8 n_per_side]`` (a static shape).
+    the fan's span; sorted, ``[n + 4 (2 + NODE_GRAZING_SLOTS) n_per_side]`` (a static shape).
 
     Adjacent fan rays either side of a grazing ray differ in signature, so nothing between them is
     bracketed; the cluster leaves only a sliver (below ``width ratio^(1-n_per_side)`` rad, about 2e-9 rad

@@ -105,10 +105,13 @@ def shoot(prof: Layered, source_depth_m, theta_rad, range_m, max_legs=100000):
 
 
 def _critical(prof, source_depth_m):
-    """Launch angles that graze the surface or the bottom (Snell: cos(theta) = c_source / c_boundary)."""
+    """Launch angles that graze the surface, the bottom, or an interior node at a local maximum of c
+    (Snell: cos(theta) = c_source / c there): where the fan's signature or depth jumps."""
     cs = float(prof.speed(source_depth_m))
+    c = [float(v) for v in prof.c]
+    peaks = [c[k] for k in range(1, len(c) - 1) if (c[k] > c[k - 1] and c[k + 1] <= c[k]) or (c[k] > c[k + 1] and c[k - 1] <= c[k])]
     out = []
-    for cb in (prof.c[0], prof.c[-1]):
+    for cb in (c[0], c[-1], *peaks):
         if cb > cs:
             a = float(np.arccos(cs / cb))
             out += [a, -a]
@@ -167,6 +170,10 @@ def eigenrays_at_range(prof: Layered, source_depth_m, range_m, depths_m, theta_m
             else:
                 continue
             st = shoot(prof, source_depth_m, th, range_m)
+            if abs(st[0] - depth_m) > 1e-6:
+                # the bracket held a jump of the depth, not a root: the two ray families either side of a
+                # ray grazing a sound-speed maximum (a shadow between them; no eigenray)
+                continue
             out.append(dict(theta=th, delay_s=st[1], n_surface=st[2], n_bottom=st[3]))
         found.append(sorted(out, key=lambda e: e["delay_s"]))
     return found

@@ -109,3 +109,24 @@ def test_receive_radius_method_finds_the_direct_ray():
     exact = float(image_arrivals(65.0, 150.0, 50.0, 100.0, 1500.0, max_bounces=0).delay_s[0])
     # within the radius: the delay is off by at most radius / c
     assert np.all(np.abs(np.asarray(hits["delay_s"])[direct] - exact) < 2.0 / 1500.0)
+
+
+def test_critical_launch_angles_include_a_sound_speed_maximum():
+    """Snell's grazing angles: the surface, the bottom and an interior local maximum of c (cos(theta) =
+    c_source / c there), both signs; 0 for a boundary or node slower than the source."""
+    from acoustix.environment import make_environment, ssp as ssp_mod
+    from acoustix.rays.eigenrays import NODE_GRAZING_SLOTS, critical_launch_angles
+
+    z, c = [0.0, 25.0, 60.0, 100.0], [1505.0, 1506.5, 1494.0, 1492.0]
+    env = make_environment(ssp_mod.tabulated(z, c, "c-linear"), 100.0)
+    got = np.asarray(critical_launch_angles(env, 15.0))
+    cs = 1505.0 + 1.5 * 15.0 / 25.0
+    half = len(got) // 2
+    assert len(got) == 2 * (2 + NODE_GRAZING_SLOTS)
+    # the source (15 m) is faster than the surface and the bottom: only the maximum at 25 m is grazed
+    np.testing.assert_allclose(got[:half], [0.0, 0.0, np.arccos(cs / 1506.5)] + [0.0] * (NODE_GRAZING_SLOTS - 1), atol=1e-6)
+    np.testing.assert_allclose(got[half:], -got[:half])
+    # the source below the maximum (in the thermocline): the rays rising to it graze it too
+    got2 = np.asarray(critical_launch_angles(env, 40.0))
+    cs2 = 1506.5 - 12.5 * 15.0 / 35.0
+    assert np.isclose(got2[2], np.arccos(cs2 / 1506.5), atol=1e-6) and np.isclose(got2[0], np.arccos(cs2 / 1505.0), atol=1e-6)
