@@ -1,8 +1,9 @@
 """Held-out checks of the ray engine through the CLI (issue 11): a 241-node C-linear thermocline table
-(60 m of water, to 1.5 km) and Bellhop's 27-node Munk table from 2 to 20 km, each with its .env's own
+(60 m of water, to 1.5 km), a surface duct over a thermocline (the mixed-layer base a sound-speed
+maximum, 150 m, to 4 km) and Bellhop's 27-node Munk table from 2 to 20 km, each with its .env's own
 2001-beam fan, against the exact circular-arc reference of ``tests/rays/exact_arcs.py``.
 
-    python experiments/heldout_rays.py write DIR            # DIR/thermo241.env, DIR/munk2_20.env
+    python experiments/heldout_rays.py write DIR            # DIR/thermo241.env, DIR/duct.env, DIR/munk2_20.env
     acoustix arrivals DIR/thermo241.env --json DIR/thermo.json
     python experiments/heldout_rays.py compare DIR/thermo241.env DIR/thermo.json
 
@@ -48,6 +49,30 @@ def write(out_dir: Path) -> None:
 2001          ! NBEAMS
 -89.0 89.0 /  ! ALPHA1, ALPHA2 (degrees)
 1.0  70.0  1.51  ! STEP (m), ZBOX (m), RBOX (km)
+""")
+    # a surface duct: the source inside a mixed layer whose base (30 m) is the fastest water, so the rays
+    # grazing it split into a ducted and a refracted family (eigenrays beside that ray were lost once)
+    (out_dir / "duct.env").write_text("""'surface duct, mixed-layer base a sound-speed maximum'  ! TITLE
+3500.0        ! FREQ (Hz)
+1             ! NMEDIA
+'CVW'         ! SSPOPT
+0  0.0  150.0  ! NMESH SIGMA Z(NSSP)
+    0.0  1508.0  /
+   30.0  1509.0  /
+   80.0  1492.0  /
+  150.0  1490.0  /
+'A' 0.0
+ 150.0  1700.0  0.0  1.9  0.4  0.0 /
+1             ! NSD
+25.0 /        ! SD(1:NSD) (m)
+8             ! NRD
+5.0 145.0 /   ! RD(1:NRD) (m)
+8             ! NR
+0.3 4.0 /     ! R(1:NR) (km)
+'A'           ! RunType
+2001          ! NBEAMS
+-50.0 50.0 /  ! ALPHA1, ALPHA2 (degrees)
+10.0  165.0  4.05  ! STEP (m), ZBOX (m), RBOX (km)
 """)
     munk = (ROOT.parent / "shared" / "reference" / "bellhop" / "munk_A_fine.env").read_text()
     for old, new in (("10001\t\t\t! NBEAMS", "2001\t\t\t! NBEAMS"),
