@@ -68,12 +68,14 @@ def test_delay_gradients_reverse_forward_and_central_differences():
     """d delay / d (receiver range, receiver depth, source depth, one SSP value) of the direct and the third
     (a reflected) arrival: forward mode (IFT) equals central differences to 1e-4 relative; reverse mode
     (``jax.grad`` through the checkpointed scan) of the third is finite (a masked sqrt at 0 once made it
-    NaN) and equals forward mode to 1e-8. Three compiled programs (delays, jacfwd, grad)."""
+    NaN) and equals forward mode to 1e-8. Two compiled programs (jacfwd, whose aux output is the delays
+    the central differences use, and grad)."""
     delays = _gradient_case_delays
     p0 = jnp.asarray([600.0, 40.0, 20.0, 1520.0])
-    f = jax.jit(delays)
-    d0, valid = f(p0)
-    jac = np.asarray(jax.jit(jax.jacfwd(lambda p: delays(p)[0]))(p0))  # [n_max, 4]
+    fwd = jax.jit(jax.jacfwd(lambda p: (lambda out: (out[0], out))(delays(p)), has_aux=True))
+    f = lambda p: fwd(p)[1]  # noqa: E731  (the delays and valid flags at p)
+    jac, (d0, valid) = fwd(p0)
+    jac = np.asarray(jac)  # [n_max, 4]
     k = int(np.argmax(np.asarray(valid).cumsum() == 3))  # the third arrival (a reflected path)
     assert bool(valid[0]) and bool(valid[k])
     g = np.asarray(jax.jit(jax.grad(lambda p: delays(p)[0][k]))(p0))
