@@ -27,53 +27,42 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 
 
+def _env(title, freq_hz, depth_m, ssp_lines, bottom, sd, n_rd, rd, n_r, r_km, angles, box) -> str:
+    """A one-source 2-D Bellhop .env (run type A, 2001 beams) with a C-linear table and a fluid bottom."""
+    return f"""'{title}'  ! TITLE
+{freq_hz}        ! FREQ (Hz)
+1             ! NMEDIA
+'CVW'         ! SSPOPT
+0  0.0  {depth_m}  ! NMESH SIGMA Z(NSSP)
+{ssp_lines}
+'A' 0.0
+ {depth_m}  {bottom}  0.0 /
+1             ! NSD
+{sd}        ! SD(1:NSD) (m)
+{n_rd}             ! NRD
+{rd}    ! RD(1:NRD) (m)
+{n_r}             ! NR
+{r_km}     ! R(1:NR) (km)
+'A'           ! RunType
+2001          ! NBEAMS
+{angles}  ! ALPHA1, ALPHA2 (degrees)
+{box}  ! STEP (m), ZBOX (m), RBOX (km)
+"""
+
+
 def write(out_dir: Path) -> None:
     out_dir.mkdir(parents=True, exist_ok=True)
     zs = [0.25 * k for k in range(241)]
     lines = "\n".join(f"  {z:.2f}  {1505.0 - 15.0 * math.tanh((z - 25.0) / 6.0) + 0.017 * z:.4f}  /" for z in zs)
-    (out_dir / "thermo241.env").write_text(f"""'thermocline 241-node C-linear'  ! TITLE
-5000.0        ! FREQ (Hz)
-1             ! NMEDIA
-'CVW'         ! SSPOPT
-0  0.0  60.0  ! NMESH SIGMA Z(NSSP)
-{lines}
-'A' 0.0
- 60.0  1650.0  0.0  1.9  0.3  0.0 /
-1             ! NSD
-18.0 /        ! SD(1:NSD) (m)
-5             ! NRD
-1.5 12.0 30.0 48.0 58.5 /    ! RD(1:NRD) (m)
-4             ! NR
-0.2 1.5 /     ! R(1:NR) (km)
-'A'           ! RunType
-2001          ! NBEAMS
--89.0 89.0 /  ! ALPHA1, ALPHA2 (degrees)
-1.0  70.0  1.51  ! STEP (m), ZBOX (m), RBOX (km)
-""")
+    (out_dir / "thermo241.env").write_text(_env("thermocline 241-node C-linear", 5000.0, 60.0, lines, "1650.0  0.0  1.9  0.3",
+                                                 "18.0 /", "5", "1.5 12.0 30.0 48.0 58.5 /", "4", "0.2 1.5 /", "-89.0 89.0 /",
+                                                 "1.0  70.0  1.51"))
     # a surface duct: the source inside a mixed layer whose base (30 m) is the fastest water, so the rays
     # grazing it split into a ducted and a refracted family (eigenrays beside that ray were lost once)
-    (out_dir / "duct.env").write_text("""'surface duct, mixed-layer base a sound-speed maximum'  ! TITLE
-3500.0        ! FREQ (Hz)
-1             ! NMEDIA
-'CVW'         ! SSPOPT
-0  0.0  150.0  ! NMESH SIGMA Z(NSSP)
-    0.0  1508.0  /
-   30.0  1509.0  /
-   80.0  1492.0  /
-  150.0  1490.0  /
-'A' 0.0
- 150.0  1700.0  0.0  1.9  0.4  0.0 /
-1             ! NSD
-25.0 /        ! SD(1:NSD) (m)
-8             ! NRD
-5.0 145.0 /   ! RD(1:NRD) (m)
-8             ! NR
-0.3 4.0 /     ! R(1:NR) (km)
-'A'           ! RunType
-2001          ! NBEAMS
--50.0 50.0 /  ! ALPHA1, ALPHA2 (degrees)
-10.0  165.0  4.05  ! STEP (m), ZBOX (m), RBOX (km)
-""")
+    duct = "\n".join(f"  {z:.1f}  {c:.1f}  /" for z, c in ((0.0, 1508.0), (30.0, 1509.0), (80.0, 1492.0), (150.0, 1490.0)))
+    (out_dir / "duct.env").write_text(_env("surface duct, mixed-layer base a sound-speed maximum", 3500.0, 150.0, duct,
+                                           "1700.0  0.0  1.9  0.4", "25.0 /", "8", "5.0 145.0 /", "8", "0.3 4.0 /", "-50.0 50.0 /",
+                                           "10.0  165.0  4.05"))
     munk = (ROOT.parent / "shared" / "reference" / "bellhop" / "munk_A_fine.env").read_text()
     for old, new in (("10001\t\t\t! NBEAMS", "2001\t\t\t! NBEAMS"),
                      ("4\t\t\t! NRD\n500.0 1000.0 2000.0 3000.0 /", "5\t\t\t! NRD\n200.0 1000.0 2000.0 3500.0 4800.0 /"),
