@@ -30,8 +30,12 @@ $(BASE_STAMP): pyproject.toml
 	$(BIN)/python -m pip install -q --disable-pip-version-check -e .
 	@touch $@
 
+# arlpy (for the test that runs it through the bellhop.exe shim) pins numpy<2, which acoustix's numpy 2
+# satisfies in practice: it goes in without its pins, its own dependencies come from the arlpy extra.
+ARLPY ?= arlpy==1.9.3
 $(TEST_STAMP): $(BASE_STAMP) pyproject.toml hdl/scripts/ensure-iverilog.sh
-	$(BIN)/python -m pip install -q --disable-pip-version-check -e '.[test,hdl]'
+	$(BIN)/python -m pip install -q --disable-pip-version-check -e '.[test,hdl,arlpy]'
+	$(BIN)/python -m pip install -q --disable-pip-version-check --no-deps '$(ARLPY)'
 	@bash hdl/scripts/ensure-iverilog.sh
 	@touch $@
 
