@@ -67,10 +67,23 @@ def compute(case: dict):
     from acoustix.experiments.guards import arrivals_fan_bytes, check_memory
 
     tr = case["tracer"]
+    from acoustix.rays.eigenrays import isovelocity_flat
+
+    if isovelocity_flat(case["env"]):
+        # the step and budget the tracer will use there (straight rays: every step ends at an event), so the
+        # memory estimate is that of the real trace, not of the .env's STEP
+        import dataclasses
+
+        import numpy as np
+
+        from acoustix.rays.arrivals import straight_ray_step
+
+        ds, ns = straight_ray_step(case["env"], float(np.max(case["ranges_m"])), tr.ds_m, float(np.max(np.abs(tr.launch_angles_rad))), tr.n_steps)
+        tr = dataclasses.replace(tr, ds_m=ds, n_steps=ns)
     n_rays, n_rec = len(tr.launch_angles_rad), len(case["ranges_m"]) * len(case["depths_m"])
     check_memory(arrivals_fan_bytes(n_rays, tr.n_steps) + 2.0 * n_rays * len(case["ranges_m"]) * 8 * 8 + n_rec * tr.n_max * 10 * 8 * 4,
                  f"tracing {n_rays:,} rays x {tr.n_steps:,} steps to {n_rec:,} receivers", limit_gb=case.get("max_memory_gb"))
-    kw = bucketed_arrivals_kwargs(case["tracer"].arrivals_kwargs(), case["ranges_m"])
+    kw = bucketed_arrivals_kwargs(tr.arrivals_kwargs(), case["ranges_m"])
     return grid_arrivals(case["env"], case["source_depth_m"], case["ranges_m"], case["depths_m"], **kw)
 
 
