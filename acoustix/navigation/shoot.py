@@ -5,7 +5,7 @@ A vehicle moves a few metres between pings, so each eigenray's launch angle chan
 a degree, predictably. Three things make a ping cost about one trace of its few paths:
 
 * **Early-exit shooting** (:func:`shoot_rays`): the rays are stepped by the tracer's own step
-  (:func:`acoustix.rays.trace._step_one`: exact events, RK4) in a ``lax.while_loop`` that stops once
+  (:func:`acoustix.rays.trace.step_rays`: exact events, RK4) in a ``lax.while_loop`` that stops once
   every ray has reached the receiver's range (or has more reflections than any kept path may have),
   so a trace costs its longest path's steps, not a static budget.
 * **Paraxial launch-angle prediction** (:func:`predicted_guesses`): the eigenray of the last ping ends
@@ -37,7 +37,7 @@ import jax
 import jax.numpy as jnp
 
 from acoustix.environment import ssp as _ssp
-from acoustix.rays.trace import RayState, _step_one, initial_state
+from acoustix.rays.trace import RayState, initial_state, step_rays
 
 _static = dict(static=True)
 
@@ -151,7 +151,7 @@ def shoot_rays(env, source_depth_m, launch_rad, stop_range_m, ds_m, max_steps: i
 
     def body(c):
         i, s = c
-        s = _step_one(env, ds, order, 0.0, stop, s)[0]
+        s = step_rays(env, ds, order, 0.0, stop, s)[0]
         if max_reflections is not None:
             s = dataclasses.replace(s, active=s.active & (s.n_surface + s.n_bottom <= max_reflections))
         return i + 1, s

@@ -272,10 +272,12 @@ def _reflect(env: Environment, st: dict, at_top, at_bot, slope):
     return out
 
 
-def _step_one(env: Environment, ds, order, min_amp, target, state: RayState):
+def step_rays(env: Environment, ds, order, min_amp, target, state: RayState):
     """Advance one ray by one step, or up to its next event (boundary hit, or reaching ``target``
     range, where it waits). Rays that are not ``active`` or already at the target do not move.
     Elementwise over a batch of rays (any shape), so batch-level branches (``lax.cond``) work inside.
+    The tracing modes loop over it; so does a caller with its own loop (e.g. the navigation's
+    shooting, :mod:`acoustix.navigation.shoot`, which stops when its rays reach their ranges).
 
     Returns ``(new_state, zeta_end, p_end)``: the state after the step, and ``zeta`` and ``p`` at the
     step's end *before* the reflection and node kick there (the end of the smooth segment the step
@@ -478,7 +480,7 @@ def _start(env: Environment, source_depth_m, launch_angles_rad, ds_m, stop_range
     stop = jnp.broadcast_to(jnp.asarray(jnp.inf if stop_range_m is None else stop_range_m, dtype=dt), (n_rays,))
 
     def step3(st, tg):
-        return _step_one(env, ds, order, min_boundary_amplitude, tg, st)
+        return step_rays(env, ds, order, min_boundary_amplitude, tg, st)
 
     return state, stop, step3
 
