@@ -284,6 +284,9 @@ def step_rays(env: Environment, ds, order, min_amp, target, state: RayState):
     traced, for dense output; every other integrated variable is continuous at an event).
     """
     st = {k: getattr(state, k) for k in RayState.__dataclass_fields__}
+    if env.ssp.kind == "c-linear":
+        new, hit, z_node, slope_hit, z1 = _arc_advance(env, ds, target, st)
+        return _finish_step(env, min_amp, target, st, new, hit, z_node, slope_hit, z1)
     xi = st["xi"]
     y0 = tuple(st[k] for k in _VARS)
     seg = None if env.ssp.kind == "munk" else _ssp.segment_index(env.ssp, y0[1])
@@ -344,8 +347,120 @@ def step_rays(env: Environment, ds, order, min_amp, target, state: RayState):
         new[name] = jnp.where(cut, _cubic_eval(cubics[i], h), y1[i])
     # Snap exactly onto the event: the boundary depth, the target range or the bathymetry vertex.
     new["range_m"] = jnp.where(ev_rng, target, jnp.where(ev_vtx, r_vtx, new["range_m"]))
-    slope_hit = slope0
     new["depth_m"] = jnp.where(ev_top, 0.0, jnp.where(ev_bot, d0 + slope0 * (new["range_m"] - y0[0]), new["depth_m"]))
+    hit = dict(top=ev_top, bot=ev_bot, node=ev_node)
+    return _finish_step(env, min_amp, target, st, new, hit, z_node if env.ssp.kind != "munk" else None, slope0, z1)
+
+
+def _ratio(f, x, series):
+    """f(x) / x, by ``series`` (its Taylor polynomial) near 0, with a double where so no NaN derivative."""
+    small = jnp.abs(x) < 1e-4
+    xs = jnp.where(small, 1.0, x)
+    return jnp.where(small, series(x), f(xs) / xs)
+
+
+def _arc_advance(env: Environment, ds, target, st: dict):
+    """One step of rays in a C-linear table, exactly: inside a layer c = c0 + g (z - z0) a ray is a
+    circle (curvature kappa = xi g; its angle theta falls linearly, theta = theta0 - kappa s), so its
+    range, depth, travel time, q (p is constant: c_zz = 0 in a layer) and every event -- the surface,
+    the bottom (sloping or flat), the layer's nodes, the target range, a bathymetry vertex -- have
+    closed forms. With u = tan(kappa s / 2) and w = u / kappa (increasing in s, finite as g -> 0):
+
+        dz = 2 w (sin0 - cos0 kappa w) / (1 + (kappa w)^2),  dr = 2 w (sin0 kappa w + cos0) / (1 + (kappa w)^2),
+
+    so reaching a depth offset dz, a range offset dr, or the bottom line (offset D at the start, slope
+    m) is a quadratic in w whose smallest positive root is the event (``_first_positive_root``):
+    ``kappa (-2 cos0 - 2 m sin0 - kappa D) w^2 + (2 sin0 - 2 m cos0) w - D = 0`` (m = 0, D = dz: a depth;
+    ``kappa (2 sin0 - kappa dr) w^2 + 2 cos0 w - dr = 0``: a range). The arc length is
+    ``s = 2 atan(kappa w) / kappa`` and the travel time ``atanh(x) / g``, ``x = kappa dr / (1 - sin0
+    sin(theta))``, each written as a ratio that stays exact as g -> 0 (straight rays). No Runge-Kutta and
+    no root iteration: exact to rounding whatever the step. Returns (state at the step's end, on its
+    event; event flags top / bot / node; the node's depth; the bottom slope; a depth on the far side of
+    the end in the ray's direction) for :func:`_finish_step`."""
+    ssp = env.ssp
+    xi = st["xi"]
+    r0, z0 = st["range_m"], st["depth_m"]
+    n_nodes = ssp.depth_m.shape[0]
+    seg, z_a, z_b, cos0, sin0, kap = _arc_layer(ssp, xi, st["zeta"], z0)
+    inf = jnp.asarray(jnp.inf, z0.dtype)
+    # the step: at most ds, and at most a radian of turning (the events below are the first crossings)
+    s_max = jnp.minimum(ds, 1.0 / jnp.where(kap != 0, jnp.abs(kap), 1.0 / inf))
+    w_ds = 0.5 * s_max * _ratio(jnp.tan, 0.5 * kap * s_max, lambda x: 1.0 + x * x / 3.0)
+
+    def depth_event(dz, slope=0.0):
+        return _first_positive_root(kap * (-2.0 * cos0 - 2.0 * slope * sin0 - kap * dz), 2.0 * sin0 - 2.0 * slope * cos0, -dz)
+
+    def range_event(dr):
+        return _first_positive_root(kap * (2.0 * sin0 - kap * dr), 2.0 * cos0, -dr)
+
+    bathy = env.bathymetry
+    d0, slope0 = _bathy.depth_at(bathy, r0)
+    n_vtx = bathy.range_m.shape[0]
+    j = jnp.searchsorted(bathy.range_m, r0, side="right", method="compare_all")
+    r_vtx = bathy.range_m[jnp.minimum(j, n_vtx - 1)]
+    vtx_ok = (j < n_vtx) & _bathy.kinks(bathy)[jnp.minimum(j, n_vtx - 1)]
+    ws = jnp.stack([
+        w_ds,
+        jnp.where(seg == 0, depth_event(-z0), inf),  # the surface (above the first layer)
+        depth_event(d0 - z0, slope0),  # the bottom: the line of the bathymetry segment under the ray
+        range_event(target - r0),
+        jnp.where(seg >= 1, depth_event(z_a - z0), inf),  # the layer's interior top node
+        jnp.where(seg + 1 <= n_nodes - 2, depth_event(z_b - z0), inf),  # its interior bottom node
+        jnp.where(vtx_ok, range_event(r_vtx - r0), inf),
+    ])
+    pick = jnp.argmin(ws, axis=0)
+    new, sin1 = _arc_move(st, cos0, sin0, kap, jnp.min(ws, axis=0))
+    ev_top, ev_bot, ev_rng, ev_na, ev_nb, ev_vtx = (pick == k for k in range(1, 7))
+    new["range_m"] = jnp.where(ev_rng, target, jnp.where(ev_vtx, r_vtx, new["range_m"]))
+    new["depth_m"] = jnp.where(ev_top, 0.0, jnp.where(ev_bot, d0 + slope0 * (new["range_m"] - r0),
+                                                     jnp.where(ev_na, z_a, jnp.where(ev_nb, z_b, new["depth_m"]))))
+    hit = dict(top=ev_top, bot=ev_bot, node=ev_na | ev_nb)
+    return new, hit, jnp.where(ev_na, z_a, z_b), slope0, z0 + jnp.sign(sin1)
+
+
+def _arc_layer(ssp, xi, zeta, z0):
+    """The C-linear layer a ray at depth ``z0`` travels in (a ray exactly on a node heading up -- a source
+    there -- is in the layer above): (segment, its top and bottom node depths, cos and sin of the ray's
+    angle, the curvature kappa = xi g)."""
+    n_nodes = ssp.depth_m.shape[0]
+    seg = _ssp.segment_index(ssp, z0)
+    seg = jnp.where((seg >= 1) & (zeta < 0) & (z0 <= ssp.depth_m[seg]), seg - 1, seg)
+    g = ssp.coef[seg, 1]
+    z_a, z_b = ssp.depth_m[seg], ssp.depth_m[jnp.minimum(seg + 1, n_nodes - 1)]
+    c0 = ssp.coef[seg, 0] + g * (z0 - z_a)
+    return seg, z_a, z_b, xi * c0, zeta * c0, xi * g
+
+
+def _arc_move(st: dict, cos0, sin0, kap, w):
+    """The state ``st`` (a dict of RayState fields) moved ``w = tan(kappa s / 2) / kappa`` along its arc
+    (see :func:`_arc_advance`): range, depth, zeta, time, q, length; and sin of the new angle."""
+    xi = st["xi"]
+    kw = kap * w
+    den = 1.0 + kw * kw
+    dz = 2.0 * w * (sin0 - cos0 * kw) / den
+    dr = 2.0 * w * (sin0 * kw + cos0) / den
+    cos1, sin1 = cos0 + kap * dz, sin0 - kap * dr
+    s = 2.0 * w * _ratio(jnp.arctan, kw, lambda x: 1.0 - x * x / 3.0)
+    one_m = 1.0 - sin0 * sin1
+    dt = xi * dr / one_m * _ratio(jnp.arctanh, kap * dr / one_m, lambda x: 1.0 + x * x / 3.0)
+    new = dict(st)
+    new["range_m"] = st["range_m"] + dr
+    new["depth_m"] = st["depth_m"] + dz
+    new["zeta"] = xi * sin1 / cos1
+    new["time_s"] = st["time_s"] + dt
+    new["q"] = st["q"] + st["p"] * dr / xi
+    new["length_m"] = st["length_m"] + s
+    return new, sin1
+
+
+def _finish_step(env: Environment, min_amp, target, st: dict, new: dict, hit: dict, z_node, slope_hit, z1):
+    """The end of a step shared by both integrators: the nudge past a sound-speed node, the C-linear p
+    kick there, caustics, the reflection at a boundary and the rays that stop. ``new``: the state at
+    the step's end (on the event), ``hit``: its top / bot / node flags, ``z1``: where the unshortened
+    step would have ended (its side of a node tells the direction)."""
+    ev_top, ev_bot, ev_node = hit["top"], hit["bot"], hit["node"]
+    xi = st["xi"]
+    y0 = (st["range_m"], st["depth_m"])
     if env.ssp.kind != "munk":
         # just past the node (a few ulp), so the next step sees the segment it is entering; a larger nudge
         # moves the ray without moving its clock (1e-9 z once cost -25 ns over 20 km of Munk water)
@@ -445,6 +560,21 @@ def _sample_knots(env: Environment, knots: RayState, zeta_end, p_end, n_rows, sa
     ray = jnp.arange(k1.shape[0])[:, None]
     take = lambda a, k: a[k, ray]  # noqa: E731  [n_rays, n_ranges] (a gather, no transpose of the knots)
     a = RayState(**{f: take(getattr(knots, f), k0) for f in RayState.__dataclass_fields__})
+    if env.ssp.kind == "c-linear":
+        # exact: between two knots a ray is one arc of one layer (every node and boundary ends a step), so
+        # the sample is the knot before it moved along its arc to the range (no Hermite, no root iteration)
+        next_r = take(knots.range_m, k1)
+        reached = ok & a.active & (next_r >= sr)
+        st0 = {f: getattr(a, f) for f in RayState.__dataclass_fields__}
+        _, _, _, cos0, sin0, kap = _arc_layer(env.ssp, a.xi, a.zeta, a.depth_m)
+        dr = sr - a.range_m
+        w = jnp.where(dr > 0, _first_positive_root(kap * (2.0 * sin0 - kap * dr), 2.0 * cos0, -dr), 0.0)
+        w = jnp.where(reached & jnp.isfinite(w), w, 0.0)
+        out, _ = _arc_move(st0, cos0, sin0, kap, w)
+        out["range_m"] = jnp.broadcast_to(sr, w.shape)
+        out["n_caustic"] = a.n_caustic + (a.q * out["q"] < 0).astype(a.n_caustic.dtype)
+        out["active"] = reached
+        return RayState(**out)
     b_vals = {f: take(getattr(knots, f), k1) for f in _VARS}
     b_vals["zeta"], b_vals["p"] = take(zeta_end, k1), take(p_end, k1)
     xi = a.xi
