@@ -257,6 +257,11 @@ def _prepare(env, source_depth_m, launch, s, depths_m, source_level_db, *, setti
     return t, lo, jnp.maximum(hi - lo, 0), d_alpha
 
 
+# scatter of [n, window] rows into acc [n_r, n_z + pad] at (range index, first depth)
+_ROW_SLICES = jax.lax.ScatterDimensionNumbers(update_window_dims=(1,), inserted_window_dims=(0,),
+                                              scatter_dims_to_operand_dims=(0, 1))
+
+
 def _accumulate(env, settings, t, lo, count, d_alpha, depths_m, n_r, plan, block_elems: int, uniform: bool = False):
     """Sum every sample's beam over the receiver depths it reaches: [n_r, n_z].
 
@@ -271,7 +276,8 @@ def _accumulate(env, settings, t, lo, count, d_alpha, depths_m, n_r, plan, block
     n_z = depths_m.shape[0]
     sdt = jnp.dtype(settings.sum_dtype) if depths_m.dtype == jnp.float64 else depths_m.dtype
     coherent = settings.coherence == "coherent"
-    acc = jnp.zeros((n_r * (n_z + 1),), jnp.result_type(sdt, 1j) if coherent else sdt)  # last column: discarded
+    pad_z = max((w for w, _ in plan), default=1)
+    acc = jnp.zeros((n_r, n_z + pad_z), jnp.result_type(sdt, 1j) if coherent else sdt)  # columns past n_z: discarded
     zs = depths_m.astype(sdt)
     step = (zs[-1] - zs[0]) / max(n_z - 1, 1)
     d_alpha = jnp.asarray(d_alpha).astype(sdt)
@@ -296,6 +302,10 @@ def _accumulate(env, settings, t, lo, count, d_alpha, depths_m, n_r, plan, block
 
         def body(acc, blk, k=k):
             tk, lo_k, cnt_k = blk
+            # samples without terms (padding, inactive) get harmless values: their terms are then finite
+            # zeros, which the row slices add (an inactive sample's c = 1/|slowness| is inf)
+            live = cnt_k > 0
+            tk = {kk: (v if kk == "range_idx" else jnp.where(live, v, jnp.ones((), v.dtype))) for kk, v in tk.items()}
             idx = lo_k[:, None] + k[None, :]
             use = k[None, :] < cnt_k[:, None]
             idx = jnp.where(use, idx, n_z)
@@ -304,12 +314,14 @@ def _accumulate(env, settings, t, lo, count, d_alpha, depths_m, n_r, plan, block
             else:
                 zr = zs[jnp.minimum(idx, n_z - 1)]
             v = _contributions(env, settings, d_alpha, tk, zr, use)
-            # one flat index (a 1-D scatter costs half of a 2-D one on a CPU)
-            flat = tk["range_idx"][:, None] * (n_z + 1) + idx
-            return acc.at[flat.reshape(-1)].add(v.astype(acc.dtype).reshape(-1), mode="drop"), None
+            # one row slice per sample (a window-wide slice update: one scatter index per sample instead of
+            # one per term); terms past a sample's count are zero, and the columns past n_z are discarded
+            start = jnp.stack([tk["range_idx"], jnp.minimum(lo_k, n_z)], axis=1)
+            return jax.lax.scatter_add(acc, start, v.astype(acc.dtype), _ROW_SLICES, indices_are_sorted=False,
+                                       unique_indices=False, mode=jax.lax.GatherScatterMode.PROMISE_IN_BOUNDS), None
 
         acc, _ = jax.lax.scan(body, acc, ({kk: split(v) for kk, v in tb.items()}, split(lo_b), split(cnt_b)))
-    return acc.reshape(n_r, n_z + 1)[:, :n_z]
+    return acc[:, :n_z]
 
 
 # stored programs (acoustix.cache.persistent_jit): a later process loads them without tracing or lowering
