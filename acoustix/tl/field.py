@@ -262,13 +262,16 @@ _ROW_SLICES = jax.lax.ScatterDimensionNumbers(update_window_dims=(1,), inserted_
                                               scatter_dims_to_operand_dims=(0, 1))
 
 
-def _accumulate(env, settings, t, lo, count, d_alpha, depths_m, n_r, plan, block_elems: int, uniform: bool = False):
+def _accumulate(env, settings, t, lo, count, d_alpha, depths_m, n_r, plan, block_elems: int, uniform: bool = False,
+                picks=None):
     """Sum every sample's beam over the receiver depths it reaches: [n_r, n_z].
 
     ``plan`` (static) is a tuple of ``(window, size)`` buckets with increasing windows: bucket ``b``
     takes the (at most ``size``) samples whose beam covers more receiver depths than the previous
-    bucket's window and at most its own, and sums each over ``window`` depths from its first one (a
-    scatter-add of [size, window] terms, ``block_elems`` terms per loop iteration). Inactive samples
+    bucket's window and at most its own (``picks``: their indices, each bucket's padded to its size with
+    ``n`` and all concatenated, as :func:`_bucket_picks` finds them on the host; None: found here), and
+    sums each over ``window`` depths from its first one (a scatter-add of [size, window] terms as one
+    row slice per sample, ``block_elems`` terms per loop iteration). Inactive samples
     (``count == 0``) are in no bucket, so a bucket holds only the samples that contribute. The terms
     are evaluated in ``settings.sum_dtype``. ``uniform`` (static): the depths are evenly spaced, so a
     window's depths are computed, not gathered.
@@ -282,11 +285,13 @@ def _accumulate(env, settings, t, lo, count, d_alpha, depths_m, n_r, plan, block
     step = (zs[-1] - zs[0]) / max(n_z - 1, 1)
     d_alpha = jnp.asarray(d_alpha).astype(sdt)
     n = lo.shape[0]
-    prev = 0
+    prev = off = 0
     for window, size in plan:
-        sel = (count > prev) & (count <= window)
-        prev = window
-        (pick,) = jnp.nonzero(sel, size=size, fill_value=n)
+        if picks is None:
+            (pick,) = jnp.nonzero((count > prev) & (count <= window), size=size, fill_value=n)
+        else:
+            pick = picks[off:off + size]
+        prev, off = window, off + size
         g = jnp.minimum(pick, n - 1)
         tb = {kk: (v[g].astype(sdt) if kk != "range_idx" else v[g]) for kk, v in t.items()}
         lo_b, cnt_b = lo[g], jnp.where(pick < n, count[g], 0)
@@ -330,8 +335,9 @@ _prepared = persistent_jit(_prepare, static_argnames=("settings", "uniform"))
 
 
 @partial(persistent_jit, static_argnames=("settings", "plan", "block_elems", "uniform"))
-def _summed(env, t, lo, count, d_alpha, depths_m, ranges_m, source_depth_m, *, settings, plan, block_elems, uniform=False):
-    acc = _accumulate(env, settings, t, lo, count, d_alpha, depths_m, ranges_m.shape[0], plan, block_elems, uniform)
+def _summed(env, t, lo, count, d_alpha, depths_m, ranges_m, source_depth_m, picks=None, *, settings, plan, block_elems,
+            uniform=False):
+    acc = _accumulate(env, settings, t, lo, count, d_alpha, depths_m, ranges_m.shape[0], plan, block_elems, uniform, picks)
     coherent = settings.coherence == "coherent"
     cdt = jnp.result_type(depths_m.dtype, 1j)
     p = -acc.astype(cdt) if coherent else -jnp.sqrt(acc.astype(depths_m.dtype)).astype(cdt)
@@ -374,6 +380,23 @@ def _plan(count: np.ndarray, n_z: int) -> tuple[tuple[int, int], ...]:
         plan.append((w, _round_size(c)))
         carry = 0
     return tuple(plan)
+
+
+def _bucket_picks(count: np.ndarray, plan: tuple[tuple[int, int], ...]) -> np.ndarray:
+    """The samples of each bucket of ``plan`` (host-side): for every ``(window, size)`` the indices of
+    the samples whose count is above the previous window and at most this one, padded to ``size`` with
+    ``count.size`` (no sample), concatenated [sum of sizes] int32. (On the host because XLA:CPU's
+    ``nonzero`` costs ~10 ms per bucket over 400 k samples, numpy's well under 1 ms.)"""
+    n = count.size
+    out = np.full(sum(size for _, size in plan), n, np.int32)
+    prev = off = 0
+    for window, size in plan:
+        idx = np.flatnonzero((count > prev) & (count <= window))
+        if idx.size > size:
+            raise AssertionError(f"bucket ({window}, {size}) holds {idx.size} samples")
+        out[off:off + idx.size] = idx
+        prev, off = window, off + size
+    return out
 
 
 def trial_steps_for(env: Environment, source_depth_m: float, max_range_m: float, ds_m: float, max_angle_rad: float,
@@ -490,9 +513,10 @@ def pressure_field(env: Environment, source_depth_m, launch_angles_rad, depths_m
         uniform = z.size > 1 and bool(np.all(np.abs(gaps - gaps.mean()) <= 1e-6 * max(abs(gaps.mean()), 1e-300)))
         t, lo, count, d_alpha = _prepared(env, source_depth_m, launch, smp, depths_m, source_level_db, settings=settings,
                                           uniform=uniform)
-        plan = _plan(np.asarray(count), int(depths_m.shape[0]))
-        return _summed(env, t, lo, count, d_alpha, depths_m, ranges_m, source_depth_m, settings=settings, plan=plan,
-                       block_elems=block_elems, uniform=uniform)
+        cnt = np.asarray(count)
+        plan = _plan(cnt, int(depths_m.shape[0]))
+        return _summed(env, t, lo, count, d_alpha, depths_m, ranges_m, source_depth_m, jnp.asarray(_bucket_picks(cnt, plan)),
+                       settings=settings, plan=plan, block_elems=block_elems, uniform=uniform)
     return _field_one_program(env, source_depth_m, launch, depths_m, ranges_m, ds_m, source_level_db, n_steps=n_steps,
                               settings=settings, window=window, n_wide=n_wide, block_elems=block_elems)
 
