@@ -163,39 +163,49 @@ def _cos_sin(x):
 
 def _contributions(env: Environment, settings: FieldSettings, d_alpha, t, zr, use):
     """Beam contributions of samples ``t`` ([n] terms) at receiver depths ``zr`` [n, K] where ``use``:
-    complex [n, K] (coherent) or power [n, K], in the precision of ``t``."""
+    complex [n, K] (coherent) or power [n, K], in the precision of ``t``.
+
+    The module docstring's weights, arranged for few operations per term (per-sample factors first; one
+    square root and at most one division a term): with ``aq = |q_f|`` and ``w = aq d_alpha``,
+    hat ``A0 W / sqrt(aq) = A0 max(0, 1 - n / w) / sqrt(aq)``; Gaussian
+    ``A0 exp(-n^2 / (2 sigma^2)) (w / sigma) / sqrt(aq) = A0 d_alpha sqrt(aq) exp(-n^2 / (2 sigma^2)) / sigma``."""
     sdt = t["depth"].dtype
     freq = jnp.asarray(env.frequency_hz).astype(sdt)
     omega = 2.0 * jnp.pi * freq
     col = lambda k: t[k][:, None]  # noqa: E731
+    coherent = settings.coherence == "coherent"
     dz = zr - col("depth")
     n = jnp.abs(dz * col("t_r"))
     ds = dz * col("t_z")
     qf = col("q") + ds * col("cp")
     aq = jnp.abs(qf)
-    width = aq * d_alpha
     if settings.beam == "hat":
-        w = jnp.where(width > 0, jnp.maximum(1.0 - n / jnp.where(width > 0, width, 1.0), 0.0), 0.0)
-        norm = 1.0
+        live = use & (aq > 0)
+        inv_q = 1.0 / jnp.where(live, aq, 1.0)
+        w = jnp.maximum(1.0 - n * inv_q * (1.0 / d_alpha), 0.0)
+        if coherent:
+            amp = jnp.where(live, col("amp") * w * jnp.sqrt(inv_q), 0.0)
+        else:
+            # the beam's intensity |A|^2 weighted by W (not W^2), so the weights of neighbouring beams,
+            # which sum to one, share the intensity (Bellhop's ApplyContribution)
+            return jnp.where(live, col("amp") ** 2 * w * inv_q, 0.0)
     else:
-        lam = col("c") / freq
-        floor = jnp.minimum(0.2 * freq * col("tau"), jnp.pi * lam)
-        sigma = jnp.maximum(width, floor)
-        sigma = jnp.where(sigma > 0, sigma, 1.0)
-        w = jnp.where(n < BEAM_WINDOW * sigma, jnp.exp(-0.5 * (n / sigma) ** 2) * width / sigma, 0.0)
-        norm = 1.0 / jnp.sqrt(2.0 * jnp.pi)
-    amp = jnp.where(use & (aq > 0), col("amp") * norm * w / jnp.sqrt(jnp.where(aq > 0, aq, 1.0)), 0.0)
-    if settings.coherence == "coherent":
-        # a caustic between the sample and the foot of the normal
-        crossed = (col("q") * qf < 0).astype(amp.dtype) * jnp.sign(ds)
-        ph = col("phase") + 0.5 * jnp.pi * crossed - omega * ds / col("c")
-        cos, sin = _cos_sin(ph)
-        return jax.lax.complex(amp * cos, amp * sin)
-    # incoherent: the beam's intensity |A|^2 weighted by W (not W^2), so the weights of neighbouring beams,
-    # which sum to one, share the intensity (Bellhop's ApplyContribution)
-    base = jnp.where(use & (aq > 0), col("amp") * norm / jnp.sqrt(jnp.where(aq > 0, aq, 1.0)), 0.0)
-    power = base**2 * w
-    return power * jnp.sqrt(2.0 * jnp.pi) if settings.beam == "gaussian" else power
+        floor = jnp.minimum(0.2 * freq * col("tau"), (jnp.pi / freq) * col("c"))  # [n, 1]
+        sigma = jnp.maximum(aq * d_alpha, floor)
+        inv_s = 1.0 / jnp.where(sigma > 0, sigma, 1.0)
+        x = n * inv_s
+        g = jnp.exp(-0.5 * x * x) * inv_s
+        live = use & (x < BEAM_WINDOW)
+        if coherent:
+            amp = jnp.where(live, (col("amp") * (d_alpha / jnp.sqrt(2.0 * jnp.pi))) * jnp.sqrt(aq) * g, 0.0)
+        else:
+            # |A0 / sqrt(aq)|^2 / sqrt(2 pi) times W = d_alpha aq g: the square root and aq cancel
+            return jnp.where(live, (col("amp") ** 2 * (d_alpha / jnp.sqrt(2.0 * jnp.pi))) * g, 0.0)
+    # a caustic between the sample and the foot of the normal
+    crossed = jnp.where(col("q") * qf < 0, jnp.where(ds > 0, 0.5 * jnp.pi, -0.5 * jnp.pi), 0.0)
+    ph = col("phase") + crossed - ds * (omega / col("c"))
+    cos, sin = _cos_sin(ph)
+    return jax.lax.complex(amp * cos, amp * sin)
 
 
 def _trace_samples(env, source_depth_m, launch, ranges_m, ds_m, n_steps, min_boundary_amplitude, ray_chunk, order):
@@ -254,6 +264,9 @@ def _prepare(env, source_depth_m, launch, s, depths_m, source_level_db, *, setti
     else:
         lo = jnp.searchsorted(depths_m, t["depth"] - reach, side="left").astype(jnp.int32)
         hi = jnp.searchsorted(depths_m, t["depth"] + reach, side="right").astype(jnp.int32)
+    # the terms in the sums' precision (the sums read them so; phases are already reduced modulo 2 pi)
+    sdt = jnp.dtype(settings.sum_dtype) if depths_m.dtype == jnp.float64 else depths_m.dtype
+    t = {k: (v if k == "range_idx" else v.astype(sdt)) for k, v in t.items()}
     return t, lo, jnp.maximum(hi - lo, 0), d_alpha
 
 
