@@ -117,12 +117,15 @@ def _sample_terms(env: Environment, settings: FieldSettings, source_depth_m, lau
     # c at each sample from the ray's own slowness (eikonal |(xi, zeta)| = 1/c): the tangent (c xi, c zeta)
     # is then exactly unit, and a million samples need no sound-speed table lookup
     c = jax.lax.rsqrt(s.xi * s.xi + s.zeta * s.zeta)  # [n_rays, n_r]
-    amp = jnp.exp(s.log_amp) * 10.0 ** (-env.absorption_db_per_km * s.length_m / 20000.0)
+    # boundary losses and volume attenuation in one exponential: exp(ln|R| - alpha L ln(10) / 20000)
+    amp = jnp.exp(s.log_amp - (env.absorption_db_per_km * (np.log(10.0) / 20000.0)) * s.length_m)
     amp = amp * jnp.sqrt(jnp.abs(jnp.cos(launch))[:, None] * c / (c_s * ranges_m[None, :]))
     if settings.coherence == "semicoherent":
         amp = amp * jnp.sqrt(2.0) * jnp.abs(jnp.sin(omega / c_s * source_depth_m * jnp.sin(launch)))[:, None]
     amp = jnp.where(s.active, amp, 0.0)
-    phase = jnp.mod(s.phase_rad + 0.5 * jnp.pi * s.n_caustic - omega * s.time_s, 2.0 * jnp.pi)
+    # reduced modulo 2 pi by floor (jnp.mod's floating remainder is a scalar library call per value)
+    phase = s.phase_rad + 0.5 * jnp.pi * s.n_caustic - omega * s.time_s
+    phase = phase - (2.0 * jnp.pi) * jnp.floor(phase * (1.0 / (2.0 * jnp.pi)))
     rng = jnp.broadcast_to(jnp.arange(ranges_m.shape[0], dtype=jnp.int32)[None, :], s.depth_m.shape)
     terms = dict(depth=s.depth_m, c=c, t_r=c * s.xi, t_z=c * s.zeta, q=s.q, cp=c * s.p, amp=amp, phase=phase, tau=s.time_s,
                  range_idx=rng)
