@@ -106,34 +106,49 @@ class PressureField:
 
 
 
-# Per-sample quantities of the beam sums (flattened over rays x ranges).
-_SAMPLE_FIELDS = ("depth", "c", "t_r", "t_z", "q", "cp", "amp", "phase", "tau", "range_idx")
+# The sample fields the beam sums read (flattened over rays x ranges).
+_SAMPLE_FIELDS = ("depth_m", "xi", "zeta", "time_s", "q", "p", "length_m", "n_caustic", "log_amp", "phase_rad", "active")
 
 
-def _sample_terms(env: Environment, settings: FieldSettings, source_depth_m, launch, s: RayState, ranges_m):
-    """Flatten samples [n_rays, n_r] into the per-sample terms of the beam sums (dict of [n])."""
+def _ray_factors(env: Environment, settings: FieldSettings, source_depth_m, launch, source_level_db):
+    """The amplitude factors of each ray [n_rays]: ``sqrt|cos theta0|`` (point source), times the source
+    level's gain, times the Lloyd-mirror pattern ``sqrt(2) |sin(k z_s sin theta0)|`` (semi-coherent)."""
+    f = jnp.sqrt(jnp.abs(jnp.cos(launch)))
+    if settings.coherence == "semicoherent":
+        c_s = _ssp.sound_speed(env.ssp, source_depth_m)
+        omega = 2.0 * jnp.pi * env.frequency_hz
+        f = f * jnp.sqrt(2.0) * jnp.abs(jnp.sin(omega / c_s * source_depth_m * jnp.sin(launch)))
+    if source_level_db is not None:
+        f = f * 10.0 ** (jnp.asarray(source_level_db, launch.dtype) / 20.0)
+    return f
+
+
+def _directions(s):
+    """``(c, t_r, t_z, c p)`` of samples ``s`` (dict of arrays): c from the ray's own slowness (eikonal
+    ``|(xi, zeta)| = 1/c``), so the tangent ``(c xi, c zeta)`` is exactly unit and a million samples
+    need no sound-speed table lookup."""
+    c = jax.lax.rsqrt(s["xi"] * s["xi"] + s["zeta"] * s["zeta"])
+    return c, c * s["xi"], c * s["zeta"], c * s["p"]
+
+
+def _sample_terms(env: Environment, source_depth_m, s, ray_factor, range_m):
+    """The per-sample terms of the beam sums (dict of [n]) from samples ``s`` (dict of [n] arrays,
+    :data:`_SAMPLE_FIELDS`), each sample's ray factor (:func:`_ray_factors`) and range [n]."""
     omega = 2.0 * jnp.pi * env.frequency_hz
     c_s = _ssp.sound_speed(env.ssp, source_depth_m)
-    # c at each sample from the ray's own slowness (eikonal |(xi, zeta)| = 1/c): the tangent (c xi, c zeta)
-    # is then exactly unit, and a million samples need no sound-speed table lookup
-    c = jax.lax.rsqrt(s.xi * s.xi + s.zeta * s.zeta)  # [n_rays, n_r]
+    c, t_r, t_z, cp = _directions(s)
     # boundary losses and volume attenuation in one exponential: exp(ln|R| - alpha L ln(10) / 20000)
-    amp = jnp.exp(s.log_amp - (env.absorption_db_per_km * (np.log(10.0) / 20000.0)) * s.length_m)
-    amp = amp * jnp.sqrt(jnp.abs(jnp.cos(launch))[:, None] * c / (c_s * ranges_m[None, :]))
-    if settings.coherence == "semicoherent":
-        amp = amp * jnp.sqrt(2.0) * jnp.abs(jnp.sin(omega / c_s * source_depth_m * jnp.sin(launch)))[:, None]
-    amp = jnp.where(s.active, amp, 0.0)
+    amp = jnp.exp(s["log_amp"] - (env.absorption_db_per_km * (np.log(10.0) / 20000.0)) * s["length_m"])
+    amp = jnp.where(s["active"], amp * ray_factor * jnp.sqrt(c / (c_s * range_m)), 0.0)
     # reduced modulo 2 pi by floor (jnp.mod's floating remainder is a scalar library call per value)
-    phase = s.phase_rad + 0.5 * jnp.pi * s.n_caustic - omega * s.time_s
+    phase = s["phase_rad"] + 0.5 * jnp.pi * s["n_caustic"] - omega * s["time_s"]
     phase = phase - (2.0 * jnp.pi) * jnp.floor(phase * (1.0 / (2.0 * jnp.pi)))
-    rng = jnp.broadcast_to(jnp.arange(ranges_m.shape[0], dtype=jnp.int32)[None, :], s.depth_m.shape)
-    terms = dict(depth=s.depth_m, c=c, t_r=c * s.xi, t_z=c * s.zeta, q=s.q, cp=c * s.p, amp=amp, phase=phase, tau=s.time_s,
-                 range_idx=rng)
-    return {k: v.reshape(-1) for k, v in terms.items()}
+    return dict(depth=s["depth_m"], c=c, t_r=t_r, t_z=t_z, q=s["q"], cp=cp, amp=amp, phase=phase, tau=s["time_s"])
 
 
-def _reach_m(env: Environment, settings: FieldSettings, d_alpha, t):
-    """Largest receiver depth offset |z_r - z| (m) a sample's beam reaches ([n]; inf for steep rays).
+def _reach_m(env: Environment, settings: FieldSettings, d_alpha, t, positive):
+    """Largest receiver depth offset |z_r - z| (m) a sample's beam reaches ([n]; inf for steep rays;
+    -1 where not ``positive``, a sample without amplitude).
 
     Hat: ``|dz| cos < (|q| + |dz| |sin c p|) d_alpha``; Gaussian: the same with ``4 sigma``.
     """
@@ -146,7 +161,7 @@ def _reach_m(env: Environment, settings: FieldSettings, d_alpha, t):
         lam = t["c"] / env.frequency_hz
         floor = jnp.minimum(0.2 * env.frequency_hz * t["tau"], jnp.pi * lam)
         reach = jnp.maximum(reach, BEAM_WINDOW * floor / jnp.maximum(cos, 1e-300))
-    return jnp.where(t["amp"] > 0, reach * (1.0 + 1e-6) + 1e-9, -1.0)
+    return jnp.where(positive, reach * (1.0 + 1e-6) + 1e-9, -1.0)
 
 
 def _cos_sin(x):
@@ -245,32 +260,32 @@ def _grid_index(z0, step, n, x, side):
 
 
 def _prepare(env, source_depth_m, launch, s, depths_m, source_level_db, *, settings, uniform=False):
-    """Per-sample terms of the beam sums and the receiver-depth window each beam reaches:
-    (terms [n], window start [n], window count [n], launch-angle spacing). ``uniform`` (static): the
-    depths are evenly spaced (the windows are found by arithmetic, as :func:`_accumulate` computes
-    the window depths)."""
-    t = _sample_terms(env, settings, source_depth_m, launch, s, s.range_m[0])
-    if source_level_db is not None:
-        gain = jnp.broadcast_to((10.0 ** (jnp.asarray(source_level_db, launch.dtype) / 20.0))[:, None], s.q.shape)
-        t = dict(t, amp=t["amp"] * gain.reshape(-1))
+    """The receiver-depth window each sample's beam reaches: (window start [n], window count [n], ray
+    factors [n_rays] (:func:`_ray_factors`), launch-angle spacing), ``n = n_rays x n_r`` samples ray-major.
+    Only what the windows need is computed here; the sums compute the other terms of the samples they
+    take. ``uniform`` (static): the depths are evenly spaced (the windows are found by arithmetic, as
+    :func:`_accumulate` computes the window depths)."""
     n_rays = launch.shape[0]
     d_alpha = jnp.abs(launch[-1] - launch[0]) / max(n_rays - 1, 1)
-    reach = _reach_m(env, settings, d_alpha, t)
+    ray_factor = _ray_factors(env, settings, source_depth_m, launch, source_level_db)
+    flat = {k: getattr(s, k).reshape(-1) for k in ("depth_m", "xi", "zeta", "q", "p", "time_s")}
+    c, t_r, t_z, cp = _directions(flat)
+    t = dict(c=c, t_r=t_r, t_z=t_z, cp=cp, q=flat["q"], tau=flat["time_s"])
+    positive = (s.active & (ray_factor > 0)[:, None]).reshape(-1)
+    reach = _reach_m(env, settings, d_alpha, t, positive)
+    depth = flat["depth_m"]
     if uniform:
         n_z = depths_m.shape[0]
         # the grid as _accumulate computes it (in the sum's precision)
         sdt = jnp.dtype(settings.sum_dtype) if depths_m.dtype == jnp.float64 else depths_m.dtype
         zs = depths_m.astype(sdt)
         z0, step = zs[0], (zs[-1] - zs[0]) / max(n_z - 1, 1)
-        lo = _grid_index(z0, step, n_z, (t["depth"] - reach).astype(sdt), "left")
-        hi = _grid_index(z0, step, n_z, (t["depth"] + reach).astype(sdt), "right")
+        lo = _grid_index(z0, step, n_z, (depth - reach).astype(sdt), "left")
+        hi = _grid_index(z0, step, n_z, (depth + reach).astype(sdt), "right")
     else:
-        lo = jnp.searchsorted(depths_m, t["depth"] - reach, side="left").astype(jnp.int32)
-        hi = jnp.searchsorted(depths_m, t["depth"] + reach, side="right").astype(jnp.int32)
-    # the terms in the sums' precision (the sums read them so; phases are already reduced modulo 2 pi)
-    sdt = jnp.dtype(settings.sum_dtype) if depths_m.dtype == jnp.float64 else depths_m.dtype
-    t = {k: (v if k == "range_idx" else v.astype(sdt)) for k, v in t.items()}
-    return t, lo, jnp.maximum(hi - lo, 0), d_alpha
+        lo = jnp.searchsorted(depths_m, depth - reach, side="left").astype(jnp.int32)
+        hi = jnp.searchsorted(depths_m, depth + reach, side="right").astype(jnp.int32)
+    return lo, jnp.maximum(hi - lo, 0), ray_factor, d_alpha
 
 
 # scatter of [n, window] rows into acc [n_r, n_z + pad] at (range index, first depth)
@@ -278,9 +293,9 @@ _ROW_SLICES = jax.lax.ScatterDimensionNumbers(update_window_dims=(1,), inserted_
                                               scatter_dims_to_operand_dims=(0, 1))
 
 
-def _accumulate(env, settings, t, lo, count, d_alpha, depths_m, n_r, plan, block_elems: int, uniform: bool = False,
-                picks=None):
-    """Sum every sample's beam over the receiver depths it reaches: [n_r, n_z].
+def _accumulate(env, settings, smp, source_depth_m, ray_factor, lo, count, d_alpha, depths_m, plan, block_elems: int,
+                uniform: bool = False, picks=None):
+    """Sum every sample's beam (samples ``smp`` [n_rays, n_r]) over the receiver depths it reaches: [n_r, n_z].
 
     ``plan`` (static) is a tuple of ``(window, size)`` buckets with increasing windows: bucket ``b``
     takes the (at most ``size``) samples whose beam covers more receiver depths than the previous
@@ -288,12 +303,16 @@ def _accumulate(env, settings, t, lo, count, d_alpha, depths_m, n_r, plan, block
     ``n`` and all concatenated, as :func:`_bucket_picks` finds them on the host; None: found here), and
     sums each over ``window`` depths from its first one (a scatter-add of [size, window] terms as one
     row slice per sample, ``block_elems`` terms per loop iteration). Inactive samples
-    (``count == 0``) are in no bucket, so a bucket holds only the samples that contribute. The terms
-    are evaluated in ``settings.sum_dtype``. ``uniform`` (static): the depths are evenly spaced, so a
+    (``count == 0``) are in no bucket, so a bucket holds only the samples that contribute, and only
+    their terms are computed (:func:`_sample_terms`, in the input precision; the beam terms are then
+    evaluated in ``settings.sum_dtype``). ``uniform`` (static): the depths are evenly spaced, so a
     window's depths are computed, not gathered.
     """
     n_z = depths_m.shape[0]
+    n_r = smp.range_m.shape[1]
     sdt = jnp.dtype(settings.sum_dtype) if depths_m.dtype == jnp.float64 else depths_m.dtype
+    flat = {k: getattr(smp, k).reshape(-1) for k in _SAMPLE_FIELDS}
+    sample_r = smp.range_m[0]
     coherent = settings.coherence == "coherent"
     pad_z = max((w for w, _ in plan), default=1)
     acc = jnp.zeros((n_r, n_z + pad_z), jnp.result_type(sdt, 1j) if coherent else sdt)  # columns past n_z: discarded
@@ -309,7 +328,10 @@ def _accumulate(env, settings, t, lo, count, d_alpha, depths_m, n_r, plan, block
             pick = picks[off:off + size]
         prev, off = window, off + size
         g = jnp.minimum(pick, n - 1)
-        tb = {kk: (v[g].astype(sdt) if kk != "range_idx" else v[g]) for kk, v in t.items()}
+        ray, ridx = g // n_r, g % n_r
+        tb = _sample_terms(env, source_depth_m, {kk: v[g] for kk, v in flat.items()}, ray_factor[ray], sample_r[ridx])
+        tb = {kk: v.astype(sdt) for kk, v in tb.items()}
+        tb["range_idx"] = ridx.astype(jnp.int32)
         lo_b, cnt_b = lo[g], jnp.where(pick < n, count[g], 0)
         rows = max(1, min(size, block_elems // window))
         n_it = -(-size // rows)
@@ -351,9 +373,10 @@ _prepared = persistent_jit(_prepare, static_argnames=("settings", "uniform"))
 
 
 @partial(persistent_jit, static_argnames=("settings", "plan", "block_elems", "uniform"))
-def _summed(env, t, lo, count, d_alpha, depths_m, ranges_m, source_depth_m, picks=None, *, settings, plan, block_elems,
-            uniform=False):
-    acc = _accumulate(env, settings, t, lo, count, d_alpha, depths_m, ranges_m.shape[0], plan, block_elems, uniform, picks)
+def _summed(env, smp, lo, count, ray_factor, d_alpha, depths_m, ranges_m, source_depth_m, picks=None, *, settings, plan,
+            block_elems, uniform=False):
+    acc = _accumulate(env, settings, smp, source_depth_m, ray_factor, lo, count, d_alpha, depths_m, plan, block_elems, uniform,
+                      picks)
     coherent = settings.coherence == "coherent"
     cdt = jnp.result_type(depths_m.dtype, 1j)
     p = -acc.astype(cdt) if coherent else -jnp.sqrt(acc.astype(depths_m.dtype)).astype(cdt)
@@ -527,12 +550,13 @@ def pressure_field(env: Environment, source_depth_m, launch_angles_rad, depths_m
         z = np.asarray(depths_m, float)
         gaps = np.diff(z)
         uniform = z.size > 1 and bool(np.all(np.abs(gaps - gaps.mean()) <= 1e-6 * max(abs(gaps.mean()), 1e-300)))
-        t, lo, count, d_alpha = _prepared(env, source_depth_m, launch, smp, depths_m, source_level_db, settings=settings,
-                                          uniform=uniform)
+        lo, count, ray_factor, d_alpha = _prepared(env, source_depth_m, launch, smp, depths_m, source_level_db,
+                                                   settings=settings, uniform=uniform)
         cnt = np.asarray(count)
         plan = _plan(cnt, int(depths_m.shape[0]))
-        return _summed(env, t, lo, count, d_alpha, depths_m, ranges_m, source_depth_m, jnp.asarray(_bucket_picks(cnt, plan)),
-                       settings=settings, plan=plan, block_elems=block_elems, uniform=uniform)
+        return _summed(env, smp, lo, count, ray_factor, d_alpha, depths_m, ranges_m, source_depth_m,
+                       jnp.asarray(_bucket_picks(cnt, plan)), settings=settings, plan=plan, block_elems=block_elems,
+                       uniform=uniform)
     return _field_one_program(env, source_depth_m, launch, depths_m, ranges_m, ds_m, source_level_db, n_steps=n_steps,
                               settings=settings, window=window, n_wide=n_wide, block_elems=block_elems)
 
@@ -542,10 +566,10 @@ def _field_one_program(env, source_depth_m, launch, depths_m, ranges_m, ds_m, so
                        n_wide, block_elems):
     smp, _ = _trace_samples(env, source_depth_m, launch, ranges_m, ds_m, n_steps, settings.min_boundary_amplitude,
                             settings.ray_chunk or _chunk_for(n_steps, launch.shape[0]), settings.order)
-    t, lo, count, d_alpha = _prepare(env, source_depth_m, launch, smp, depths_m, source_level_db, settings=settings)
+    lo, count, ray_factor, d_alpha = _prepare(env, source_depth_m, launch, smp, depths_m, source_level_db, settings=settings)
     n_z = int(depths_m.shape[0])
     window = max(1, min(int(window), n_z))
     # static plan: every sample whose beam fits the window, then the n_wide first wider ones over every depth
     plan = ((window, int(count.shape[0])),) + (((n_z, int(n_wide)),) if n_wide and window < n_z else ())
-    return _summed(env, t, lo, count, d_alpha, depths_m, ranges_m, source_depth_m, settings=settings, plan=plan,
+    return _summed(env, smp, lo, count, ray_factor, d_alpha, depths_m, ranges_m, source_depth_m, settings=settings, plan=plan,
                    block_elems=block_elems)
