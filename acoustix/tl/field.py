@@ -39,7 +39,7 @@ import numpy as np
 from acoustix.cache import persistent_jit
 from acoustix.environment import ssp as _ssp
 from acoustix.environment.environment import Environment
-from acoustix.rays.trace import RayState, trace_sampled
+from acoustix.rays.trace import trace_sampled
 
 BEAMS = ("hat", "gaussian")
 COHERENCE = ("coherent", "incoherent", "semicoherent")
@@ -227,8 +227,10 @@ def _contributions(env: Environment, settings: FieldSettings, d_alpha, t, zr, us
 
 
 def _trace_samples(env, source_depth_m, launch, ranges_m, ds_m, n_steps, min_boundary_amplitude, ray_chunk, order):
-    """Trace the fan and sample it at the receiver ranges: (samples [n_rays, n_r], unfinished rays).
-    Samples a ray never reached (and ranges <= 0, which get zero pressure, as in Bellhop) are inactive."""
+    """Trace the fan and sample it at the receiver ranges: (samples, unfinished rays). The samples are
+    a dict of the :data:`_SAMPLE_FIELDS` [n_rays, n_r] (only those: XLA then drops the dense output of
+    the tracer's other fields) and ``sample_range_m`` [n_r]. Samples a ray never reached (and ranges
+    <= 0, which get zero pressure, as in Bellhop) are inactive."""
     pos = ranges_m > 0
     tiny = 1e-6 * jnp.maximum(jnp.max(ranges_m), 1.0)
     sample_r = jnp.where(pos, ranges_m, tiny)
@@ -237,10 +239,10 @@ def _trace_samples(env, source_depth_m, launch, ranges_m, ds_m, n_steps, min_bou
     s = fan.samples
     # samples a ray never reached hold arbitrary numbers: make them harmless (their amplitude is zeroed)
     ok = s.active & pos[None, :]
-    safe = {k: jnp.where(ok, getattr(s, k), 0) for k in RayState.__dataclass_fields__}
-    safe.update(q=jnp.where(ok, s.q, 1.0), active=ok, range_m=jnp.broadcast_to(sample_r[None, :], s.range_m.shape))
+    safe = {k: jnp.where(ok, getattr(s, k), 0) for k in _SAMPLE_FIELDS}
+    safe.update(q=jnp.where(ok, s.q, 1.0), active=ok, sample_range_m=sample_r)
     unfinished = jnp.sum(fan.final.active & (fan.final.range_m < jnp.max(sample_r)))
-    return RayState(**safe), unfinished.astype(jnp.int32)
+    return safe, unfinished.astype(jnp.int32)
 
 
 def _grid_index(z0, step, n, x, side):
@@ -260,7 +262,7 @@ def _grid_index(z0, step, n, x, side):
 
 
 def _prepare(env, source_depth_m, launch, s, depths_m, source_level_db, *, settings, uniform=False):
-    """The receiver-depth window each sample's beam reaches: (window start [n], window count [n], ray
+    """The receiver-depth window each beam of samples ``s`` (:func:`_trace_samples`) reaches: (window start [n], window count [n], ray
     factors [n_rays] (:func:`_ray_factors`), launch-angle spacing), ``n = n_rays x n_r`` samples ray-major.
     Only what the windows need is computed here; the sums compute the other terms of the samples they
     take. ``uniform`` (static): the depths are evenly spaced (the windows are found by arithmetic, as
@@ -268,10 +270,10 @@ def _prepare(env, source_depth_m, launch, s, depths_m, source_level_db, *, setti
     n_rays = launch.shape[0]
     d_alpha = jnp.abs(launch[-1] - launch[0]) / max(n_rays - 1, 1)
     ray_factor = _ray_factors(env, settings, source_depth_m, launch, source_level_db)
-    flat = {k: getattr(s, k).reshape(-1) for k in ("depth_m", "xi", "zeta", "q", "p", "time_s")}
+    flat = {k: s[k].reshape(-1) for k in ("depth_m", "xi", "zeta", "q", "p", "time_s")}
     c, t_r, t_z, cp = _directions(flat)
     t = dict(c=c, t_r=t_r, t_z=t_z, cp=cp, q=flat["q"], tau=flat["time_s"])
-    positive = (s.active & (ray_factor > 0)[:, None]).reshape(-1)
+    positive = (s["active"] & (ray_factor > 0)[:, None]).reshape(-1)
     reach = _reach_m(env, settings, d_alpha, t, positive)
     depth = flat["depth_m"]
     if uniform:
@@ -295,7 +297,7 @@ _ROW_SLICES = jax.lax.ScatterDimensionNumbers(update_window_dims=(1,), inserted_
 
 def _accumulate(env, settings, smp, source_depth_m, ray_factor, lo, count, d_alpha, depths_m, plan, block_elems: int,
                 uniform: bool = False, picks=None):
-    """Sum every sample's beam (samples ``smp`` [n_rays, n_r]) over the receiver depths it reaches: [n_r, n_z].
+    """Sum every sample's beam (samples ``smp``, as :func:`_trace_samples` returns them) over the receiver depths it reaches: [n_r, n_z].
 
     ``plan`` (static) is a tuple of ``(window, size)`` buckets with increasing windows: bucket ``b``
     takes the (at most ``size``) samples whose beam covers more receiver depths than the previous
@@ -309,10 +311,10 @@ def _accumulate(env, settings, smp, source_depth_m, ray_factor, lo, count, d_alp
     window's depths are computed, not gathered.
     """
     n_z = depths_m.shape[0]
-    n_r = smp.range_m.shape[1]
+    n_r = smp["sample_range_m"].shape[0]
     sdt = jnp.dtype(settings.sum_dtype) if depths_m.dtype == jnp.float64 else depths_m.dtype
-    flat = {k: getattr(smp, k).reshape(-1) for k in _SAMPLE_FIELDS}
-    sample_r = smp.range_m[0]
+    flat = {k: smp[k].reshape(-1) for k in _SAMPLE_FIELDS}
+    sample_r = smp["sample_range_m"]
     coherent = settings.coherence == "coherent"
     pad_z = max((w for w, _ in plan), default=1)
     acc = jnp.zeros((n_r, n_z + pad_z), jnp.result_type(sdt, 1j) if coherent else sdt)  # columns past n_z: discarded
