@@ -262,8 +262,9 @@ def _grid_index(z0, step, n, x, side):
 
 
 def _prepare(env, source_depth_m, launch, s, depths_m, source_level_db, *, settings, uniform=False):
-    """The receiver-depth window each beam of samples ``s`` (:func:`_trace_samples`) reaches: (window start [n], window count [n], ray
-    factors [n_rays] (:func:`_ray_factors`), launch-angle spacing), ``n = n_rays x n_r`` samples ray-major.
+    """The receiver-depth window each beam of samples ``s`` (:func:`_trace_samples`) reaches: (window
+    start [n], window count [n], ray factors [n_rays] (:func:`_ray_factors`), launch-angle spacing),
+    ``n = n_rays x n_r`` samples ray-major.
     Only what the windows need is computed here; the sums compute the other terms of the samples they
     take. ``uniform`` (static): the depths are evenly spaced (the windows are found by arithmetic, as
     :func:`_accumulate` computes the window depths)."""
@@ -297,7 +298,8 @@ _ROW_SLICES = jax.lax.ScatterDimensionNumbers(update_window_dims=(1,), inserted_
 
 def _accumulate(env, settings, smp, source_depth_m, ray_factor, lo, count, d_alpha, depths_m, plan, block_elems: int,
                 uniform: bool = False, picks=None):
-    """Sum every sample's beam (samples ``smp``, as :func:`_trace_samples` returns them) over the receiver depths it reaches: [n_r, n_z].
+    """Sum every sample's beam (samples ``smp``, as :func:`_trace_samples` returns them) over the
+    receiver depths it reaches: [n_r, n_z].
 
     ``plan`` (static) is a tuple of ``(window, size)`` buckets with increasing windows: bucket ``b``
     takes the (at most ``size``) samples whose beam covers more receiver depths than the previous
