@@ -215,7 +215,9 @@ def _contributions(env: Environment, settings: FieldSettings, d_alpha, t, zr, us
         g = jnp.exp(-0.5 * x * x) * inv_s
         live = use & (x < BEAM_WINDOW)
         if coherent:
-            amp = jnp.where(live, (col("amp") * (d_alpha / jnp.sqrt(2.0 * jnp.pi))) * jnp.sqrt(aq) * g, 0.0)
+            # (the root guarded, so a forward-mode derivative at a caustic, aq = 0, is not inf * 0)
+            root = jnp.sqrt(jnp.where(aq > 0, aq, 1.0))
+            amp = jnp.where(live & (aq > 0), (col("amp") * (d_alpha / jnp.sqrt(2.0 * jnp.pi))) * root * g, 0.0)
         else:
             # |A0 / sqrt(aq)|^2 / sqrt(2 pi) times W = d_alpha aq g: the square root and aq cancel
             return jnp.where(live, (col("amp") ** 2 * (d_alpha / jnp.sqrt(2.0 * jnp.pi))) * g, 0.0)
