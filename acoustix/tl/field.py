@@ -39,7 +39,7 @@ import numpy as np
 from acoustix.cache import persistent_jit
 from acoustix.environment import ssp as _ssp
 from acoustix.environment.environment import Environment
-from acoustix.rays.trace import RayState, trace_sampled
+from acoustix.rays.trace import trace_sampled
 
 BEAMS = ("hat", "gaussian")
 COHERENCE = ("coherent", "incoherent", "semicoherent")
@@ -106,31 +106,49 @@ class PressureField:
 
 
 
-# Per-sample quantities of the beam sums (flattened over rays x ranges).
-_SAMPLE_FIELDS = ("depth", "c", "t_r", "t_z", "q", "cp", "amp", "phase", "tau", "range_idx")
+# The sample fields the beam sums read (flattened over rays x ranges).
+_SAMPLE_FIELDS = ("depth_m", "xi", "zeta", "time_s", "q", "p", "length_m", "n_caustic", "log_amp", "phase_rad", "active")
 
 
-def _sample_terms(env: Environment, settings: FieldSettings, source_depth_m, launch, s: RayState, ranges_m):
-    """Flatten samples [n_rays, n_r] into the per-sample terms of the beam sums (dict of [n])."""
+def _ray_factors(env: Environment, settings: FieldSettings, source_depth_m, launch, source_level_db):
+    """The amplitude factors of each ray [n_rays]: ``sqrt|cos theta0|`` (point source), times the source
+    level's gain, times the Lloyd-mirror pattern ``sqrt(2) |sin(k z_s sin theta0)|`` (semi-coherent)."""
+    f = jnp.sqrt(jnp.abs(jnp.cos(launch)))
+    if settings.coherence == "semicoherent":
+        c_s = _ssp.sound_speed(env.ssp, source_depth_m)
+        omega = 2.0 * jnp.pi * env.frequency_hz
+        f = f * jnp.sqrt(2.0) * jnp.abs(jnp.sin(omega / c_s * source_depth_m * jnp.sin(launch)))
+    if source_level_db is not None:
+        f = f * 10.0 ** (jnp.asarray(source_level_db, launch.dtype) / 20.0)
+    return f
+
+
+def _directions(s):
+    """``(c, t_r, t_z, c p)`` of samples ``s`` (dict of arrays): c from the ray's own slowness (eikonal
+    ``|(xi, zeta)| = 1/c``), so the tangent ``(c xi, c zeta)`` is exactly unit and a million samples
+    need no sound-speed table lookup."""
+    c = jax.lax.rsqrt(s["xi"] * s["xi"] + s["zeta"] * s["zeta"])
+    return c, c * s["xi"], c * s["zeta"], c * s["p"]
+
+
+def _sample_terms(env: Environment, source_depth_m, s, ray_factor, range_m):
+    """The per-sample terms of the beam sums (dict of [n]) from samples ``s`` (dict of [n] arrays,
+    :data:`_SAMPLE_FIELDS`), each sample's ray factor (:func:`_ray_factors`) and range [n]."""
     omega = 2.0 * jnp.pi * env.frequency_hz
     c_s = _ssp.sound_speed(env.ssp, source_depth_m)
-    # c at each sample from the ray's own slowness (eikonal |(xi, zeta)| = 1/c): the tangent (c xi, c zeta)
-    # is then exactly unit, and a million samples need no sound-speed table lookup
-    c = jax.lax.rsqrt(s.xi * s.xi + s.zeta * s.zeta)  # [n_rays, n_r]
-    amp = jnp.exp(s.log_amp) * 10.0 ** (-env.absorption_db_per_km * s.length_m / 20000.0)
-    amp = amp * jnp.sqrt(jnp.abs(jnp.cos(launch))[:, None] * c / (c_s * ranges_m[None, :]))
-    if settings.coherence == "semicoherent":
-        amp = amp * jnp.sqrt(2.0) * jnp.abs(jnp.sin(omega / c_s * source_depth_m * jnp.sin(launch)))[:, None]
-    amp = jnp.where(s.active, amp, 0.0)
-    phase = jnp.mod(s.phase_rad + 0.5 * jnp.pi * s.n_caustic - omega * s.time_s, 2.0 * jnp.pi)
-    rng = jnp.broadcast_to(jnp.arange(ranges_m.shape[0], dtype=jnp.int32)[None, :], s.depth_m.shape)
-    terms = dict(depth=s.depth_m, c=c, t_r=c * s.xi, t_z=c * s.zeta, q=s.q, cp=c * s.p, amp=amp, phase=phase, tau=s.time_s,
-                 range_idx=rng)
-    return {k: v.reshape(-1) for k, v in terms.items()}
+    c, t_r, t_z, cp = _directions(s)
+    # boundary losses and volume attenuation in one exponential: exp(ln|R| - alpha L ln(10) / 20000)
+    amp = jnp.exp(s["log_amp"] - (env.absorption_db_per_km * (np.log(10.0) / 20000.0)) * s["length_m"])
+    amp = jnp.where(s["active"], amp * ray_factor * jnp.sqrt(c / (c_s * range_m)), 0.0)
+    # reduced modulo 2 pi by floor (jnp.mod's floating remainder is a scalar library call per value)
+    phase = s["phase_rad"] + 0.5 * jnp.pi * s["n_caustic"] - omega * s["time_s"]
+    phase = phase - (2.0 * jnp.pi) * jnp.floor(phase * (1.0 / (2.0 * jnp.pi)))
+    return dict(depth=s["depth_m"], c=c, t_r=t_r, t_z=t_z, q=s["q"], cp=cp, amp=amp, phase=phase, tau=s["time_s"])
 
 
-def _reach_m(env: Environment, settings: FieldSettings, d_alpha, t):
-    """Largest receiver depth offset |z_r - z| (m) a sample's beam reaches ([n]; inf for steep rays).
+def _reach_m(env: Environment, settings: FieldSettings, d_alpha, t, positive):
+    """Largest receiver depth offset |z_r - z| (m) a sample's beam reaches ([n]; inf for steep rays;
+    -1 where not ``positive``, a sample without amplitude).
 
     Hat: ``|dz| cos < (|q| + |dz| |sin c p|) d_alpha``; Gaussian: the same with ``4 sigma``.
     """
@@ -143,7 +161,7 @@ def _reach_m(env: Environment, settings: FieldSettings, d_alpha, t):
         lam = t["c"] / env.frequency_hz
         floor = jnp.minimum(0.2 * env.frequency_hz * t["tau"], jnp.pi * lam)
         reach = jnp.maximum(reach, BEAM_WINDOW * floor / jnp.maximum(cos, 1e-300))
-    return jnp.where(t["amp"] > 0, reach * (1.0 + 1e-6) + 1e-9, -1.0)
+    return jnp.where(positive, reach * (1.0 + 1e-6) + 1e-9, -1.0)
 
 
 def _cos_sin(x):
@@ -163,44 +181,58 @@ def _cos_sin(x):
 
 def _contributions(env: Environment, settings: FieldSettings, d_alpha, t, zr, use):
     """Beam contributions of samples ``t`` ([n] terms) at receiver depths ``zr`` [n, K] where ``use``:
-    complex [n, K] (coherent) or power [n, K], in the precision of ``t``."""
+    complex [n, K] (coherent) or power [n, K], in the precision of ``t``.
+
+    The module docstring's weights, arranged for few operations per term (per-sample factors first; one
+    square root and at most one division a term): with ``aq = |q_f|`` and ``w = aq d_alpha``,
+    hat ``A0 W / sqrt(aq) = A0 max(0, 1 - n / w) / sqrt(aq)``; Gaussian
+    ``A0 exp(-n^2 / (2 sigma^2)) (w / sigma) / sqrt(aq) = A0 d_alpha sqrt(aq) exp(-n^2 / (2 sigma^2)) / sigma``."""
     sdt = t["depth"].dtype
     freq = jnp.asarray(env.frequency_hz).astype(sdt)
     omega = 2.0 * jnp.pi * freq
     col = lambda k: t[k][:, None]  # noqa: E731
+    coherent = settings.coherence == "coherent"
     dz = zr - col("depth")
     n = jnp.abs(dz * col("t_r"))
     ds = dz * col("t_z")
     qf = col("q") + ds * col("cp")
     aq = jnp.abs(qf)
-    width = aq * d_alpha
     if settings.beam == "hat":
-        w = jnp.where(width > 0, jnp.maximum(1.0 - n / jnp.where(width > 0, width, 1.0), 0.0), 0.0)
-        norm = 1.0
+        live = use & (aq > 0)
+        inv_q = 1.0 / jnp.where(live, aq, 1.0)
+        w = jnp.maximum(1.0 - n * inv_q * (1.0 / d_alpha), 0.0)
+        if coherent:
+            amp = jnp.where(live, col("amp") * w * jnp.sqrt(inv_q), 0.0)
+        else:
+            # the beam's intensity |A|^2 weighted by W (not W^2), so the weights of neighbouring beams,
+            # which sum to one, share the intensity (Bellhop's ApplyContribution)
+            return jnp.where(live, col("amp") ** 2 * w * inv_q, 0.0)
     else:
-        lam = col("c") / freq
-        floor = jnp.minimum(0.2 * freq * col("tau"), jnp.pi * lam)
-        sigma = jnp.maximum(width, floor)
-        sigma = jnp.where(sigma > 0, sigma, 1.0)
-        w = jnp.where(n < BEAM_WINDOW * sigma, jnp.exp(-0.5 * (n / sigma) ** 2) * width / sigma, 0.0)
-        norm = 1.0 / jnp.sqrt(2.0 * jnp.pi)
-    amp = jnp.where(use & (aq > 0), col("amp") * norm * w / jnp.sqrt(jnp.where(aq > 0, aq, 1.0)), 0.0)
-    if settings.coherence == "coherent":
-        # a caustic between the sample and the foot of the normal
-        crossed = (col("q") * qf < 0).astype(amp.dtype) * jnp.sign(ds)
-        ph = col("phase") + 0.5 * jnp.pi * crossed - omega * ds / col("c")
-        cos, sin = _cos_sin(ph)
-        return jax.lax.complex(amp * cos, amp * sin)
-    # incoherent: the beam's intensity |A|^2 weighted by W (not W^2), so the weights of neighbouring beams,
-    # which sum to one, share the intensity (Bellhop's ApplyContribution)
-    base = jnp.where(use & (aq > 0), col("amp") * norm / jnp.sqrt(jnp.where(aq > 0, aq, 1.0)), 0.0)
-    power = base**2 * w
-    return power * jnp.sqrt(2.0 * jnp.pi) if settings.beam == "gaussian" else power
+        floor = jnp.minimum(0.2 * freq * col("tau"), (jnp.pi / freq) * col("c"))  # [n, 1]
+        sigma = jnp.maximum(aq * d_alpha, floor)
+        inv_s = 1.0 / jnp.where(sigma > 0, sigma, 1.0)
+        x = n * inv_s
+        g = jnp.exp(-0.5 * x * x) * inv_s
+        live = use & (x < BEAM_WINDOW)
+        if coherent:
+            # (the root guarded, so a forward-mode derivative at a caustic, aq = 0, is not inf * 0)
+            root = jnp.sqrt(jnp.where(aq > 0, aq, 1.0))
+            amp = jnp.where(live & (aq > 0), (col("amp") * (d_alpha / jnp.sqrt(2.0 * jnp.pi))) * root * g, 0.0)
+        else:
+            # |A0 / sqrt(aq)|^2 / sqrt(2 pi) times W = d_alpha aq g: the square root and aq cancel
+            return jnp.where(live, (col("amp") ** 2 * (d_alpha / jnp.sqrt(2.0 * jnp.pi))) * g, 0.0)
+    # a caustic between the sample and the foot of the normal
+    crossed = jnp.where(col("q") * qf < 0, jnp.where(ds > 0, 0.5 * jnp.pi, -0.5 * jnp.pi), 0.0)
+    ph = col("phase") + crossed - ds * (omega / col("c"))
+    cos, sin = _cos_sin(ph)
+    return jax.lax.complex(amp * cos, amp * sin)
 
 
 def _trace_samples(env, source_depth_m, launch, ranges_m, ds_m, n_steps, min_boundary_amplitude, ray_chunk, order):
-    """Trace the fan and sample it at the receiver ranges: (samples [n_rays, n_r], unfinished rays).
-    Samples a ray never reached (and ranges <= 0, which get zero pressure, as in Bellhop) are inactive."""
+    """Trace the fan and sample it at the receiver ranges: (samples, unfinished rays). The samples are
+    a dict of the :data:`_SAMPLE_FIELDS` [n_rays, n_r] (only those: XLA then drops the dense output of
+    the tracer's other fields) and ``sample_range_m`` [n_r]. Samples a ray never reached (and ranges
+    <= 0, which get zero pressure, as in Bellhop) are inactive."""
     pos = ranges_m > 0
     tiny = 1e-6 * jnp.maximum(jnp.max(ranges_m), 1.0)
     sample_r = jnp.where(pos, ranges_m, tiny)
@@ -209,10 +241,10 @@ def _trace_samples(env, source_depth_m, launch, ranges_m, ds_m, n_steps, min_bou
     s = fan.samples
     # samples a ray never reached hold arbitrary numbers: make them harmless (their amplitude is zeroed)
     ok = s.active & pos[None, :]
-    safe = {k: jnp.where(ok, getattr(s, k), 0) for k in RayState.__dataclass_fields__}
-    safe.update(q=jnp.where(ok, s.q, 1.0), active=ok, range_m=jnp.broadcast_to(sample_r[None, :], s.range_m.shape))
+    safe = {k: jnp.where(ok, getattr(s, k), 0) for k in _SAMPLE_FIELDS}
+    safe.update(q=jnp.where(ok, s.q, 1.0), active=ok, sample_range_m=sample_r)
     unfinished = jnp.sum(fan.final.active & (fan.final.range_m < jnp.max(sample_r)))
-    return RayState(**safe), unfinished.astype(jnp.int32)
+    return safe, unfinished.astype(jnp.int32)
 
 
 def _grid_index(z0, step, n, x, side):
@@ -232,57 +264,80 @@ def _grid_index(z0, step, n, x, side):
 
 
 def _prepare(env, source_depth_m, launch, s, depths_m, source_level_db, *, settings, uniform=False):
-    """Per-sample terms of the beam sums and the receiver-depth window each beam reaches:
-    (terms [n], window start [n], window count [n], launch-angle spacing). ``uniform`` (static): the
-    depths are evenly spaced (the windows are found by arithmetic, as :func:`_accumulate` computes
-    the window depths)."""
-    t = _sample_terms(env, settings, source_depth_m, launch, s, s.range_m[0])
-    if source_level_db is not None:
-        gain = jnp.broadcast_to((10.0 ** (jnp.asarray(source_level_db, launch.dtype) / 20.0))[:, None], s.q.shape)
-        t = dict(t, amp=t["amp"] * gain.reshape(-1))
+    """The receiver-depth window each beam of samples ``s`` (:func:`_trace_samples`) reaches: (window
+    start [n], window count [n], ray factors [n_rays] (:func:`_ray_factors`), launch-angle spacing),
+    ``n = n_rays x n_r`` samples ray-major.
+    Only what the windows need is computed here; the sums compute the other terms of the samples they
+    take. ``uniform`` (static): the depths are evenly spaced (the windows are found by arithmetic, as
+    :func:`_accumulate` computes the window depths)."""
     n_rays = launch.shape[0]
     d_alpha = jnp.abs(launch[-1] - launch[0]) / max(n_rays - 1, 1)
-    reach = _reach_m(env, settings, d_alpha, t)
+    ray_factor = _ray_factors(env, settings, source_depth_m, launch, source_level_db)
+    flat = {k: s[k].reshape(-1) for k in ("depth_m", "xi", "zeta", "q", "p", "time_s")}
+    c, t_r, t_z, cp = _directions(flat)
+    t = dict(c=c, t_r=t_r, t_z=t_z, cp=cp, q=flat["q"], tau=flat["time_s"])
+    positive = (s["active"] & (ray_factor > 0)[:, None]).reshape(-1)
+    reach = _reach_m(env, settings, d_alpha, t, positive)
+    depth = flat["depth_m"]
     if uniform:
         n_z = depths_m.shape[0]
         # the grid as _accumulate computes it (in the sum's precision)
         sdt = jnp.dtype(settings.sum_dtype) if depths_m.dtype == jnp.float64 else depths_m.dtype
         zs = depths_m.astype(sdt)
         z0, step = zs[0], (zs[-1] - zs[0]) / max(n_z - 1, 1)
-        lo = _grid_index(z0, step, n_z, (t["depth"] - reach).astype(sdt), "left")
-        hi = _grid_index(z0, step, n_z, (t["depth"] + reach).astype(sdt), "right")
+        lo = _grid_index(z0, step, n_z, (depth - reach).astype(sdt), "left")
+        hi = _grid_index(z0, step, n_z, (depth + reach).astype(sdt), "right")
     else:
-        lo = jnp.searchsorted(depths_m, t["depth"] - reach, side="left").astype(jnp.int32)
-        hi = jnp.searchsorted(depths_m, t["depth"] + reach, side="right").astype(jnp.int32)
-    return t, lo, jnp.maximum(hi - lo, 0), d_alpha
+        lo = jnp.searchsorted(depths_m, depth - reach, side="left").astype(jnp.int32)
+        hi = jnp.searchsorted(depths_m, depth + reach, side="right").astype(jnp.int32)
+    return lo, jnp.maximum(hi - lo, 0), ray_factor, d_alpha
 
 
-def _accumulate(env, settings, t, lo, count, d_alpha, depths_m, n_r, plan, block_elems: int, uniform: bool = False):
-    """Sum every sample's beam over the receiver depths it reaches: [n_r, n_z].
+# scatter of [n, window] rows into acc [n_r, n_z + pad] at (range index, first depth)
+_ROW_SLICES = jax.lax.ScatterDimensionNumbers(update_window_dims=(1,), inserted_window_dims=(0,),
+                                              scatter_dims_to_operand_dims=(0, 1))
+
+
+def _accumulate(env, settings, smp, source_depth_m, ray_factor, lo, count, d_alpha, depths_m, plan, block_elems: int,
+                uniform: bool = False, picks=None):
+    """Sum every sample's beam (samples ``smp``, as :func:`_trace_samples` returns them) over the
+    receiver depths it reaches: [n_r, n_z].
 
     ``plan`` (static) is a tuple of ``(window, size)`` buckets with increasing windows: bucket ``b``
     takes the (at most ``size``) samples whose beam covers more receiver depths than the previous
-    bucket's window and at most its own, and sums each over ``window`` depths from its first one (a
-    scatter-add of [size, window] terms, ``block_elems`` terms per loop iteration). Inactive samples
-    (``count == 0``) are in no bucket, so a bucket holds only the samples that contribute. The terms
-    are evaluated in ``settings.sum_dtype``. ``uniform`` (static): the depths are evenly spaced, so a
+    bucket's window and at most its own (``picks``: their indices, each bucket's padded to its size with
+    ``n`` and all concatenated, as :func:`_bucket_picks` finds them on the host; None: found here), and
+    sums each over ``window`` depths from its first one (a scatter-add of [size, window] terms as one
+    row slice per sample, ``block_elems`` terms per loop iteration). Inactive samples
+    (``count == 0``) are in no bucket, so a bucket holds only the samples that contribute, and only
+    their terms are computed (:func:`_sample_terms`, in the input precision; the beam terms are then
+    evaluated in ``settings.sum_dtype``). ``uniform`` (static): the depths are evenly spaced, so a
     window's depths are computed, not gathered.
     """
     n_z = depths_m.shape[0]
+    n_r = smp["sample_range_m"].shape[0]
     sdt = jnp.dtype(settings.sum_dtype) if depths_m.dtype == jnp.float64 else depths_m.dtype
+    flat = {k: smp[k].reshape(-1) for k in _SAMPLE_FIELDS}
+    sample_r = smp["sample_range_m"]
     coherent = settings.coherence == "coherent"
-    acc = jnp.zeros((n_r * (n_z + 1),), jnp.result_type(sdt, 1j) if coherent else sdt)  # last column: discarded
+    pad_z = max((w for w, _ in plan), default=1)
+    acc = jnp.zeros((n_r, n_z + pad_z), jnp.result_type(sdt, 1j) if coherent else sdt)  # columns past n_z: discarded
     zs = depths_m.astype(sdt)
     step = (zs[-1] - zs[0]) / max(n_z - 1, 1)
     d_alpha = jnp.asarray(d_alpha).astype(sdt)
     n = lo.shape[0]
-    prev = 0
+    prev = off = 0
     for window, size in plan:
-        sel = (count > prev) & (count <= window)
-        prev = window
-        (pick,) = jnp.nonzero(sel, size=size, fill_value=n)
+        if picks is None:
+            (pick,) = jnp.nonzero((count > prev) & (count <= window), size=size, fill_value=n)
+        else:
+            pick = picks[off:off + size]
+        prev, off = window, off + size
         g = jnp.minimum(pick, n - 1)
-        tb = {kk: (v[g].astype(sdt) if kk != "range_idx" else v[g]) for kk, v in t.items()}
+        ray, ridx = g // n_r, g % n_r
+        tb = _sample_terms(env, source_depth_m, {kk: v[g] for kk, v in flat.items()}, ray_factor[ray], sample_r[ridx])
+        tb = {kk: v.astype(sdt) for kk, v in tb.items()}
+        tb["range_idx"] = ridx.astype(jnp.int32)
         lo_b, cnt_b = lo[g], jnp.where(pick < n, count[g], 0)
         rows = max(1, min(size, block_elems // window))
         n_it = -(-size // rows)
@@ -296,6 +351,10 @@ def _accumulate(env, settings, t, lo, count, d_alpha, depths_m, n_r, plan, block
 
         def body(acc, blk, k=k):
             tk, lo_k, cnt_k = blk
+            # samples without terms (padding, inactive) get harmless values: their terms are then finite
+            # zeros, which the row slices add (an inactive sample's c = 1/|slowness| is inf)
+            live = cnt_k > 0
+            tk = {kk: (v if kk == "range_idx" else jnp.where(live, v, jnp.ones((), v.dtype))) for kk, v in tk.items()}
             idx = lo_k[:, None] + k[None, :]
             use = k[None, :] < cnt_k[:, None]
             idx = jnp.where(use, idx, n_z)
@@ -304,12 +363,14 @@ def _accumulate(env, settings, t, lo, count, d_alpha, depths_m, n_r, plan, block
             else:
                 zr = zs[jnp.minimum(idx, n_z - 1)]
             v = _contributions(env, settings, d_alpha, tk, zr, use)
-            # one flat index (a 1-D scatter costs half of a 2-D one on a CPU)
-            flat = tk["range_idx"][:, None] * (n_z + 1) + idx
-            return acc.at[flat.reshape(-1)].add(v.astype(acc.dtype).reshape(-1), mode="drop"), None
+            # one row slice per sample (a window-wide slice update: one scatter index per sample instead of
+            # one per term); terms past a sample's count are zero, and the columns past n_z are discarded
+            start = jnp.stack([tk["range_idx"], jnp.minimum(lo_k, n_z)], axis=1)
+            return jax.lax.scatter_add(acc, start, v.astype(acc.dtype), _ROW_SLICES, indices_are_sorted=False,
+                                       unique_indices=False, mode=jax.lax.GatherScatterMode.PROMISE_IN_BOUNDS), None
 
         acc, _ = jax.lax.scan(body, acc, ({kk: split(v) for kk, v in tb.items()}, split(lo_b), split(cnt_b)))
-    return acc.reshape(n_r, n_z + 1)[:, :n_z]
+    return acc[:, :n_z]
 
 
 # stored programs (acoustix.cache.persistent_jit): a later process loads them without tracing or lowering
@@ -318,8 +379,10 @@ _prepared = persistent_jit(_prepare, static_argnames=("settings", "uniform"))
 
 
 @partial(persistent_jit, static_argnames=("settings", "plan", "block_elems", "uniform"))
-def _summed(env, t, lo, count, d_alpha, depths_m, ranges_m, source_depth_m, *, settings, plan, block_elems, uniform=False):
-    acc = _accumulate(env, settings, t, lo, count, d_alpha, depths_m, ranges_m.shape[0], plan, block_elems, uniform)
+def _summed(env, smp, lo, count, ray_factor, d_alpha, depths_m, ranges_m, source_depth_m, picks=None, *, settings, plan,
+            block_elems, uniform=False):
+    acc = _accumulate(env, settings, smp, source_depth_m, ray_factor, lo, count, d_alpha, depths_m, plan, block_elems, uniform,
+                      picks)
     coherent = settings.coherence == "coherent"
     cdt = jnp.result_type(depths_m.dtype, 1j)
     p = -acc.astype(cdt) if coherent else -jnp.sqrt(acc.astype(depths_m.dtype)).astype(cdt)
@@ -362,6 +425,23 @@ def _plan(count: np.ndarray, n_z: int) -> tuple[tuple[int, int], ...]:
         plan.append((w, _round_size(c)))
         carry = 0
     return tuple(plan)
+
+
+def _bucket_picks(count: np.ndarray, plan: tuple[tuple[int, int], ...]) -> np.ndarray:
+    """The samples of each bucket of ``plan`` (host-side): for every ``(window, size)`` the indices of
+    the samples whose count is above the previous window and at most this one, padded to ``size`` with
+    ``count.size`` (no sample), concatenated [sum of sizes] int32. (On the host because XLA:CPU's
+    ``nonzero`` costs ~10 ms per bucket over 400 k samples, numpy's well under 1 ms.)"""
+    n = count.size
+    out = np.full(sum(size for _, size in plan), n, np.int32)
+    prev = off = 0
+    for window, size in plan:
+        idx = np.flatnonzero((count > prev) & (count <= window))
+        if idx.size > size:
+            raise AssertionError(f"bucket ({window}, {size}) holds {idx.size} samples")
+        out[off:off + idx.size] = idx
+        prev, off = window, off + size
+    return out
 
 
 def trial_steps_for(env: Environment, source_depth_m: float, max_range_m: float, ds_m: float, max_angle_rad: float,
@@ -476,11 +556,13 @@ def pressure_field(env: Environment, source_depth_m, launch_angles_rad, depths_m
         z = np.asarray(depths_m, float)
         gaps = np.diff(z)
         uniform = z.size > 1 and bool(np.all(np.abs(gaps - gaps.mean()) <= 1e-6 * max(abs(gaps.mean()), 1e-300)))
-        t, lo, count, d_alpha = _prepared(env, source_depth_m, launch, smp, depths_m, source_level_db, settings=settings,
-                                          uniform=uniform)
-        plan = _plan(np.asarray(count), int(depths_m.shape[0]))
-        return _summed(env, t, lo, count, d_alpha, depths_m, ranges_m, source_depth_m, settings=settings, plan=plan,
-                       block_elems=block_elems, uniform=uniform)
+        lo, count, ray_factor, d_alpha = _prepared(env, source_depth_m, launch, smp, depths_m, source_level_db,
+                                                   settings=settings, uniform=uniform)
+        cnt = np.asarray(count)
+        plan = _plan(cnt, int(depths_m.shape[0]))
+        return _summed(env, smp, lo, count, ray_factor, d_alpha, depths_m, ranges_m, source_depth_m,
+                       jnp.asarray(_bucket_picks(cnt, plan)), settings=settings, plan=plan, block_elems=block_elems,
+                       uniform=uniform)
     return _field_one_program(env, source_depth_m, launch, depths_m, ranges_m, ds_m, source_level_db, n_steps=n_steps,
                               settings=settings, window=window, n_wide=n_wide, block_elems=block_elems)
 
@@ -490,10 +572,10 @@ def _field_one_program(env, source_depth_m, launch, depths_m, ranges_m, ds_m, so
                        n_wide, block_elems):
     smp, _ = _trace_samples(env, source_depth_m, launch, ranges_m, ds_m, n_steps, settings.min_boundary_amplitude,
                             settings.ray_chunk or _chunk_for(n_steps, launch.shape[0]), settings.order)
-    t, lo, count, d_alpha = _prepare(env, source_depth_m, launch, smp, depths_m, source_level_db, settings=settings)
+    lo, count, ray_factor, d_alpha = _prepare(env, source_depth_m, launch, smp, depths_m, source_level_db, settings=settings)
     n_z = int(depths_m.shape[0])
     window = max(1, min(int(window), n_z))
     # static plan: every sample whose beam fits the window, then the n_wide first wider ones over every depth
     plan = ((window, int(count.shape[0])),) + (((n_z, int(n_wide)),) if n_wide and window < n_z else ())
-    return _summed(env, t, lo, count, d_alpha, depths_m, ranges_m, source_depth_m, settings=settings, plan=plan,
+    return _summed(env, smp, lo, count, ray_factor, d_alpha, depths_m, ranges_m, source_depth_m, settings=settings, plan=plan,
                    block_elems=block_elems)
