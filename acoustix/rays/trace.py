@@ -284,7 +284,7 @@ def step_rays(env: Environment, ds, order, min_amp, target, state: RayState):
     traced, for dense output; every other integrated variable is continuous at an event).
     """
     st = {k: getattr(state, k) for k in RayState.__dataclass_fields__}
-    if env.ssp.kind == "c-linear":
+    if _arcs(env, st["depth_m"]):
         new, hit, z_node, slope_hit, z1 = _arc_advance(env, ds, target, st)
         return _finish_step(env, min_amp, target, st, new, hit, z_node, slope_hit, z1)
     xi = st["xi"]
@@ -352,6 +352,14 @@ def step_rays(env: Environment, ds, order, min_amp, target, state: RayState):
     return _finish_step(env, min_amp, target, st, new, hit, z_node if env.ssp.kind != "munk" else None, slope0, z1)
 
 
+def _arcs(env: Environment, like) -> bool:
+    """Whether rays in ``env`` step along exact arcs (:func:`_arc_advance`): C-linear tables, in float64.
+    In float32 the node crossings are below the resolution of the depth (a few ulp at 1000 m is
+    0.1 mm), so such rays take the Runge-Kutta step, whose stall ``receiver_arrivals`` reports as
+    float32's fault, instead of a silently wrong arc."""
+    return env.ssp.kind == "c-linear" and jnp.asarray(like).dtype == jnp.float64
+
+
 def _ratio(f, x, series):
     """f(x) / x, by ``series`` (its Taylor polynomial) near 0, with a double where so no NaN derivative."""
     small = jnp.abs(x) < 1e-4
@@ -384,7 +392,8 @@ def _arc_advance(env: Environment, ds, target, st: dict):
     seg, z_a, z_b, cos0, sin0, kap = _arc_layer(ssp, xi, st["zeta"], z0)
     inf = jnp.asarray(jnp.inf, z0.dtype)
     # the step: at most ds, and at most a radian of turning (the events below are the first crossings)
-    s_max = jnp.minimum(ds, 1.0 / jnp.where(kap != 0, jnp.abs(kap), 1.0 / inf))
+    bend = kap != 0
+    s_max = jnp.minimum(ds, jnp.where(bend, 1.0 / jnp.where(bend, jnp.abs(kap), 1.0), inf))
     w_ds = 0.5 * s_max * _ratio(jnp.tan, 0.5 * kap * s_max, lambda x: 1.0 + x * x / 3.0)
 
     def depth_event(dz, slope=0.0):
@@ -399,18 +408,23 @@ def _arc_advance(env: Environment, ds, target, st: dict):
     j = jnp.searchsorted(bathy.range_m, r0, side="right", method="compare_all")
     r_vtx = bathy.range_m[jnp.minimum(j, n_vtx - 1)]
     vtx_ok = (j < n_vtx) & _bathy.kinks(bathy)[jnp.minimum(j, n_vtx - 1)]
+    zero = jnp.zeros_like(z0)
+    # (a ray already on the surface or the bottom and heading out of the water reflects now: w = 0)
     ws = jnp.stack([
-        w_ds,
-        jnp.where(seg == 0, depth_event(-z0), inf),  # the surface (above the first layer)
-        depth_event(d0 - z0, slope0),  # the bottom: the line of the bathymetry segment under the ray
+        jnp.where(seg == 0, jnp.where((z0 <= 0) & (sin0 < 0), zero, depth_event(-z0)), inf),  # the surface
+        jnp.where((z0 >= d0) & (sin0 - slope0 * cos0 > 0), zero, depth_event(d0 - z0, slope0)),  # the bottom's line
         range_event(target - r0),
         jnp.where(seg >= 1, depth_event(z_a - z0), inf),  # the layer's interior top node
         jnp.where(seg + 1 <= n_nodes - 2, depth_event(z_b - z0), inf),  # its interior bottom node
         jnp.where(vtx_ok, range_event(r_vtx - r0), inf),
+        w_ds,  # last: an event that ends exactly where the full step would is still the event
     ])
     pick = jnp.argmin(ws, axis=0)
-    new, sin1 = _arc_move(st, cos0, sin0, kap, jnp.min(ws, axis=0))
-    ev_top, ev_bot, ev_rng, ev_na, ev_nb, ev_vtx = (pick == k for k in range(1, 7))
+    # the chosen event's w by a gather, not jnp.min: min's derivative weighs every tied entry, and an
+    # event never reached (w = inf) must not lend its tangent
+    w = jnp.take_along_axis(ws, pick[None], axis=0)[0]
+    new, sin1 = _arc_move(st, cos0, sin0, kap, w)
+    ev_top, ev_bot, ev_rng, ev_na, ev_nb, ev_vtx = (pick == k for k in range(6))
     new["range_m"] = jnp.where(ev_rng, target, jnp.where(ev_vtx, r_vtx, new["range_m"]))
     new["depth_m"] = jnp.where(ev_top, 0.0, jnp.where(ev_bot, d0 + slope0 * (new["range_m"] - r0),
                                                      jnp.where(ev_na, z_a, jnp.where(ev_nb, z_b, new["depth_m"]))))
@@ -560,7 +574,7 @@ def _sample_knots(env: Environment, knots: RayState, zeta_end, p_end, n_rows, sa
     ray = jnp.arange(k1.shape[0])[:, None]
     take = lambda a, k: a[k, ray]  # noqa: E731  [n_rays, n_ranges] (a gather, no transpose of the knots)
     a = RayState(**{f: take(getattr(knots, f), k0) for f in RayState.__dataclass_fields__})
-    if env.ssp.kind == "c-linear":
+    if _arcs(env, a.depth_m):
         # exact: between two knots a ray is one arc of one layer (every node and boundary ends a step), so
         # the sample is the knot before it moved along its arc to the range (no Hermite, no root iteration)
         next_r = take(knots.range_m, k1)
