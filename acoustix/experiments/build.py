@@ -317,9 +317,37 @@ def bellhop_search_box(case, grid_step_m: float, ranges_m: tuple[float, float] |
     return _search_box(r, z, grid_step_m)
 
 
-def bellhop_delay_model(case, box: SearchBox, max_bounces: int) -> EigenrayDelayModel:
-    """The ray-traced delay model of a Bellhop case (its environment, first source, STEP and beam
-    span up to 80 deg) out to the search box's far edge."""
+def bellhop_delay_model(case, box: SearchBox, max_bounces: int):
+    """The delay model of a Bellhop case (its environment and first source, at range 0), by the rule
+    configs follow (:func:`image_model_applies`): the image method where it is exact (isovelocity
+    water over a flat bottom: reflection coefficients change amplitudes, not delays); else, over a
+    flat bottom, eigenrays by shooting
+    (:class:`~acoustix.localisation.models.ShootingDelayModel`: one fan for the coarse grid, a few
+    Newton-shot traces per start, the step by :func:`~acoustix.localisation.models.shooting_step_m`,
+    not the .env's STEP, which is an accuracy setting of Bellhop's integrator); else the ray-traced
+    eigenray model (:func:`eigenray_delay_model`, at the .env's STEP). Beam span up to 80 deg, paths
+    up to ``max_bounces`` reflections, out to the search box's far edge."""
+    from acoustix.localisation.models import ShootingDelayModel, shooting_step_m
+    from acoustix.navigation import shoot
+    from acoustix.rays.eigenrays import isovelocity_flat
+
+    env = case.environment
+    zs = float(case.source_depths_m[0])
+    if isovelocity_flat(env):
+        return ImageDelayModel(source_depth_m=jnp.asarray(zs, dtype=float), water_depth_m=jnp.asarray(float(np.asarray(env.bathymetry.depth_m)[0]), dtype=float),
+                               sound_speed_m_s=jnp.asarray(float(np.asarray(env.ssp.coef)[0, 0]), dtype=float), max_bounces=max_bounces)
     span_deg = min(EIGENRAY_MODEL_SPAN_DEG, max(abs(case.angle_min_deg), abs(case.angle_max_deg)))
-    return eigenray_delay_model(case.environment, float(case.source_depths_m[0]), float(box.range_max_m), float(case.step_m),
-                                max_bounces=max_bounces, span_deg=span_deg)
+    depths = np.asarray(env.bathymetry.depth_m, dtype=float)
+    if np.ptp(depths) > 0:
+        return eigenray_delay_model(env, zs, float(box.range_max_m), float(case.step_m), max_bounces=max_bounces, span_deg=span_deg)
+    span = math.radians(span_deg)
+    ds = shooting_step_m(env)
+    reach = float(box.range_max_m)
+    c_min, c_max = sound_speed_extremes(env)
+    n_nodes = 0 if env.ssp.kind == "munk" else max(0, int(np.asarray(env.ssp.depth_m).shape[0]) - 2)
+    return ShootingDelayModel(
+        env=env, source_depth_m=jnp.asarray(zs, dtype=float), launch_angles_rad=jnp.asarray(np.linspace(-span, span, EIGENRAY_MODEL_RAYS)),
+        ds_m=jnp.asarray(ds, dtype=float), n_steps=step_budget(env, zs, ds, span, max_range_m=reach),
+        max_steps=shoot.step_budget(reach, float(depths[0]), ds, max_bounces, c_ratio=c_max / c_min, n_ssp_nodes=n_nodes),
+        n_max=EIGENRAY_MODEL_SLOTS, max_bounces=max_bounces,
+    )

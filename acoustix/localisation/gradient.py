@@ -254,6 +254,30 @@ def _refine(model, box: SearchBox, st: GradientSettings, observed_s, observed_ma
     return point
 
 
+# Rounds of Levenberg-Marquardt on a model's local travel-time field (a model with ``local_field``):
+# the field is expanded at the start, LM runs on it, and the field is expanded again at the result.
+# The first round brings a coarse start (a few metres off) to within millimetres where the field's
+# third-order error is negligible; the second one's field is exact there.
+FIELD_ROUNDS = 2
+
+
+def _refine_start(model, box: SearchBox, st: GradientSettings, observed_s, observed_mask, theta0):
+    """:func:`_refine` from one start; for a model with a ``local_field(range_m, depth_m)`` (e.g.
+    :class:`~acoustix.localisation.models.ShootingDelayModel`), :data:`FIELD_ROUNDS` rounds of it on
+    the field expanded at the round's start (a ``lax.scan``: the field's tracer is compiled once), so
+    the model is traced once per round, not once per iteration."""
+    field = getattr(model, "local_field", None)
+    if field is None:
+        return _refine(model, box, st, observed_s, observed_mask, theta0)
+
+    def round_(theta, _):
+        point = _refine(field(theta[0], theta[1]), box, st, observed_s, observed_mask, theta)
+        return point[0], point
+
+    _, points = jax.lax.scan(round_, theta0, None, length=FIELD_ROUNDS)
+    return jax.tree_util.tree_map(lambda a: a[-1], points)
+
+
 def _assess_at(st: GradientSettings, observed_s, observed_mask, theta, pred, valid, jac):
     """Cost, inlier count, covariance and convergence of one refined candidate, from the model's
     delays and Jacobian there."""
@@ -303,7 +327,7 @@ def localise_one(model, box: SearchBox, st: GradientSettings, observed_s, observ
     observed_s = jnp.where(observed_mask, observed_s, 0.0)
     r0, z0, e0 = _coarse_starts(model, box, st, observed_s, observed_mask, grid_pred)
     theta0 = jnp.stack([r0, z0, e0], axis=1)
-    refine = jax.vmap(lambda t: _refine(model, box, st, observed_s, observed_mask, t))
+    refine = jax.vmap(lambda t: _refine_start(model, box, st, observed_s, observed_mask, t))
     assess = jax.vmap(lambda t, p, v, j: _assess_at(st, observed_s, observed_mask, t, p, v, j))
     # Stage 2 (polish) restarts around stage 1's best candidate: two basins can share one coarse cell,
     # e.g. a receiver near the source depth zs, where (r, z) and (r, 2 zs - z) share the direct path

@@ -16,6 +16,7 @@ and fast for isovelocity water between flat boundaries (the thesis's chapter-7 s
 from __future__ import annotations
 
 import dataclasses
+import math
 from dataclasses import dataclass
 from typing import Protocol
 
@@ -29,7 +30,7 @@ from acoustix.rays.arrivals import grid_arrivals
 from acoustix.rays.eigenrays import eigenrays
 from acoustix.rays.image import image_arrivals
 
-__all__ = ["DelayModel", "EigenrayDelayModel", "ImageDelayModel"]
+__all__ = ["DelayModel", "EigenrayDelayModel", "ImageDelayModel", "LocalFieldModel", "ShootingDelayModel", "shooting_step_m"]
 
 
 class DelayModel(Protocol):
@@ -176,3 +177,138 @@ class EigenrayDelayModel:
                              launch_angles_rad=self.launch_angles_rad, ds_m=self.ds_m, n_steps=self.n_steps + len(ranges),
                              n_max=self.n_max)
         return self._keep(e)
+
+
+def shooting_step_m(env, *, curvature_step: float = 0.02) -> float:
+    """The tracer step of :class:`ShootingDelayModel` in ``env`` (host-side, concrete numbers).
+
+    The accuracy rule: RK4 between exact events (boundaries, sound-speed nodes) follows a ray of
+    curvature ``kappa <= max|c'(z)| / c_min`` with a local error of order ``ds (kappa ds)^4``, so
+    ``kappa ds <= curvature_step`` (0.02: about 1e-8 m a step, micrometres over a few hundred steps,
+    while 1 cm of position is ~6.7 us of delay) bounds it; the same for the profile's own curvature,
+    ``ds^2 max|c''(z)| / c_min <= curvature_step``. At most a tenth of the shallowest water depth
+    (Bellhop's own default step), so a ray takes several steps between the surface and the bottom.
+    A Bellhop ``.env``'s STEP is an accuracy setting of Bellhop's integrator and is not used.
+    """
+    depth = float(np.min(np.asarray(env.bathymetry.depth_m)))
+    ds = depth / 10.0
+    ssp = env.ssp
+    if ssp.kind == "munk":
+        from acoustix.environment.ssp import evaluate
+
+        c, cz, czz = (np.asarray(a) for a in evaluate(ssp, np.linspace(0.0, depth, 513)))
+    else:
+        nodes, coef = np.asarray(ssp.depth_m, float), np.asarray(ssp.coef, float)
+        u = np.linspace(0.0, 1.0, 33)[None, :] * np.diff(nodes)[:, None]  # [segment, sample]
+        a0, a1, a2, a3 = (coef[:, k, None] for k in range(4))
+        c, cz, czz = a0 + a1 * u + a2 * u**2 + a3 * u**3, a1 + 2 * a2 * u + 3 * a3 * u**2, 2 * a2 + 6 * a3 * u
+    c_min = float(np.min(c))
+    kappa, bend = float(np.max(np.abs(cz))) / c_min, float(np.max(np.abs(czz))) / c_min
+    if kappa > 0:
+        ds = min(ds, curvature_step / kappa)
+    if bend > 0:
+        ds = min(ds, math.sqrt(curvature_step / bend))
+    return ds
+
+
+@jax.tree_util.register_dataclass
+@dataclass(frozen=True)
+class LocalFieldModel:
+    """The second-order travel-time field of one receiver's eigenrays
+    (:class:`acoustix.navigation.shoot.ReceiverRays`) as a delay model: delays by the expansion about
+    the receiver, the Jacobian its gradient. Exact at the expansion point, third-order error nearby."""
+
+    rays: object
+
+    @property
+    def n_paths(self) -> int:
+        return self.rays.n_paths
+
+    def __call__(self, range_m, depth_m):
+        return self.rays.delays(range_m, depth_m)
+
+    def delays_and_jacobian(self, range_m, depth_m):
+        d, valid = self.rays.delays(range_m, depth_m)
+        return d, valid, self.rays.slowness(range_m, depth_m)
+
+
+@jax.tree_util.register_dataclass
+@dataclass(frozen=True)
+class ShootingDelayModel:
+    """Eigenray delays by shooting (:mod:`acoustix.navigation.shoot`) in a range-independent
+    environment (depth-only sound speed, flat bottom), for a localiser that does not re-trace a fan
+    at every iteration.
+
+    * ``grid_delays``: the coarse grid from ONE fan sampled at every grid range
+      (:func:`acoustix.rays.arrivals.grid_arrivals`, bracket interpolants, no refinement).
+    * ``local_field(r, z)``: the eigenrays at one point by a fresh search (the fan shot to that range
+      with early exit, :func:`~acoustix.navigation.shoot.fan_guesses`, then Newton on the launch angle
+      to ``depth_tol_m``, :func:`~acoustix.navigation.shoot.newton_shoot`) and their local second-order
+      travel-time field, as a :class:`LocalFieldModel`. The gradient localiser
+      (:func:`acoustix.localisation.gradient.localise_one`) runs Levenberg-Marquardt on that field and
+      shoots again at the result: a few traces per start instead of one fan per iteration.
+    * ``__call__`` / ``delays_and_jacobian``: the same at one point (exact delays, slowness Jacobian).
+
+    Attributes:
+        env, source_depth_m: the environment and the source depth (at range 0).
+        launch_angles_rad [n_rays]: the fan of the coarse grid and of each fresh search.
+        ds_m: the tracer step (:func:`shooting_step_m`).
+        n_steps: static step budget of the grid's fan; max_steps: of one shot (early exit: a cap).
+        n_max: static eigenray slots; max_bounces: paths with at most this many reflections.
+        source_range_m: static offset; candidate ranges are absolute.
+    """
+
+    env: object
+    source_depth_m: jnp.ndarray
+    launch_angles_rad: jnp.ndarray
+    ds_m: jnp.ndarray
+    n_steps: int = dataclasses.field(default=400, metadata=dict(static=True))
+    max_steps: int = dataclasses.field(default=400, metadata=dict(static=True))
+    n_max: int = dataclasses.field(default=16, metadata=dict(static=True))
+    max_bounces: int = dataclasses.field(default=2, metadata=dict(static=True))
+    source_range_m: float = dataclasses.field(default=0.0, metadata=dict(static=True))
+
+    @property
+    def n_paths(self) -> int:
+        return self.n_max
+
+    def _settings(self):
+        from acoustix.navigation.shoot import ShootSettings
+
+        return ShootSettings(max_steps=self.max_steps, max_bounces=self.max_bounces)
+
+    def rays(self, range_m, depth_m):
+        """:class:`~acoustix.navigation.shoot.ReceiverRays` [n_max] at an absolute position (no derivative)."""
+        from acoustix.navigation import shoot
+
+        m = jax.tree_util.tree_map(jax.lax.stop_gradient, self)
+        r = jax.lax.stop_gradient(jnp.asarray(range_m, dtype=float)) - self.source_range_m
+        z = jax.lax.stop_gradient(jnp.asarray(depth_m, dtype=float))
+        s = self._settings()
+        # at least a metre from the source: the fan's range must be ahead of it
+        r = jnp.maximum(r, 1.0)
+        th, valid, (lo, hi), anchor, sig = shoot.fan_guesses(m.env, m.source_depth_m, m.launch_angles_rad, r, z, m.ds_m, 2 * self.n_max, s)
+        rr = shoot.newton_shoot(m.env, m.source_depth_m, th, valid, r, z, m.ds_m, s, lo=lo, hi=hi, anchor=anchor, signature=sig)
+        rr = dataclasses.replace(rr, valid=rr.valid & (rr.n_surface + rr.n_bottom <= self.max_bounces))
+        rr = shoot.sort_slots(shoot.dedupe_slots(rr), self.n_max)
+        # the expansion in absolute range
+        return dataclasses.replace(rr, range_m=rr.range_m + self.source_range_m)
+
+    def local_field(self, range_m, depth_m) -> LocalFieldModel:
+        return LocalFieldModel(self.rays(range_m, depth_m))
+
+    def __call__(self, range_m, depth_m):
+        return self.local_field(range_m, depth_m)(range_m, depth_m)
+
+    def delays_and_jacobian(self, range_m, depth_m):
+        return self.local_field(range_m, depth_m).delays_and_jacobian(range_m, depth_m)
+
+    def grid_delays(self, ranges_m, depths_m):
+        """The coarse grid ``depths_m [n_z] x ranges_m [n_r]`` (concrete), depth-major, from one fan
+        (bracket interpolants). Returns delay_s, valid [n_z * n_r, n_max]."""
+        ranges = np.maximum(np.asarray(ranges_m, dtype=float) - self.source_range_m, 1.0)
+        e, _ = grid_arrivals(self.env, self.source_depth_m, ranges, np.asarray(depths_m, dtype=float),
+                             launch_angles_rad=self.launch_angles_rad, ds_m=self.ds_m, n_steps=self.n_steps + len(ranges),
+                             n_max=self.n_max, refine=False)
+        valid = e.valid & (e.n_surface + e.n_bottom <= self.max_bounces)
+        return jnp.where(valid, e.delay_s, 0.0), valid
