@@ -148,8 +148,8 @@ ISO_ENV = """'localise iso'
 
 
 def test_bellhop_env_gradient_fix_to_centimetres(tmp_path, cli):
-    """A Bellhop .env in, the ray-traced model (one batched fan for the coarse grid, then LM), and
-    delays from the image method (independent truth) for a receiver off the coarse grid."""
+    """A Bellhop .env in (isovelocity, flat bottom: the image model, exact there), and delays from the
+    image method for a receiver off the coarse grid."""
     from acoustix.rays.image import image_arrivals
 
     (tmp_path / "iso.env").write_text(ISO_ENV)
@@ -166,7 +166,7 @@ def test_bellhop_env_gradient_fix_to_centimetres(tmp_path, cli):
     assert {"range_m", "depth_m", "cost", "std_range_m", "std_depth_m"} <= set(best)
     assert abs(best["range_m"] - r) < 0.01 and abs(best["depth_m"] - z) < 0.01
     assert 0 < best["std_range_m"] < 0.01 and 0 < best["std_depth_m"] < 0.01
-    assert data["runtime_s"] > 0 and data["coarse_grid_s"] > 0
+    assert data["runtime_s"] > 0
 
 
 # One receiver at (100 m, 40 m): the search box must still be the whole water column out to RBOX
@@ -205,3 +205,53 @@ def test_bellhop_search_box_options(tmp_path):
     assert (box.n_range, box.n_depth) == (41, 21)
     box = bellhop_search_box(case, 5.0, ranges_m=(120.0, 180.0), depths_m=(10.0, 60.0))
     assert (float(box.range_min_m), float(box.range_max_m), float(box.depth_min_m), float(box.depth_max_m)) == (120.0, 180.0, 10.0, 60.0)
+
+
+# A refracting Bellhop .env (c-linear, 1520 m/s at the surface to 1490 m/s at 100 m: downward
+# refraction, a flat bottom), source at 20 m, RBOX 0.3 km: the shooting delay model.
+REFRACTING_ENV = ISO_ENV.replace("    0.0  1500.0 /\n  100.0  1500.0 /", "    0.0  1520.0 /\n  100.0  1490.0 /").replace(
+    "1\n65.0 /", "1\n20.0 /").replace("0.0  110.0  0.2", "1.0  110.0  0.3")
+
+
+def _linear_gradient_delay_s(r, zs, z, c0=1520.0, g=-0.3):
+    """Travel time of the direct path in c(z) = c0 + g z (a circular arc): arccosh(1 + g^2 d^2 /
+    (2 c(zs) c(z))) / |g|, d the straight-line distance (closed form)."""
+    c1, c2 = c0 + g * zs, c0 + g * z
+    return float(np.arccosh(1.0 + g * g * (r * r + (z - zs) ** 2) / (2.0 * c1 * c2)) / abs(g))
+
+
+def test_bellhop_refracting_env_fix_to_centimetres(tmp_path, cli):
+    """Refracting water: the shooting model's delays (its own step rule, not the .env's STEP) match
+    the closed-form direct path, and the CLI finds a receiver off the coarse grid from exact delays."""
+    import jax
+
+    from acoustix.experiments.build import bellhop_delay_model, bellhop_search_box
+    from acoustix.io.bellhop import read_env
+    from acoustix.localisation.models import ShootingDelayModel, shooting_step_m
+
+    assert "1490.0" in REFRACTING_ENV and "20.0 /" in REFRACTING_ENV and "0.3\n" in REFRACTING_ENV
+    path = tmp_path / "refr.env"
+    path.write_text(REFRACTING_ENV)
+    case = read_env(path)
+    model = bellhop_delay_model(case, bellhop_search_box(case, 5.0), max_bounces=2)
+    assert isinstance(model, ShootingDelayModel)
+    # kappa = 0.3 / 1490 per m: 0.02 / kappa = 99 m; a tenth of the 100 m depth is the smaller
+    assert float(model.ds_m) == shooting_step_m(case.environment) == 10.0
+    rays = jax.jit(type(model).rays)
+    for r, z in ((37.0, 61.0), (180.5, 33.3), (290.0, 8.0)):
+        rr = rays(model, r, z)
+        direct = np.asarray(rr.valid & (rr.n_surface == 0) & (rr.n_bottom == 0))
+        assert direct.sum() == 1
+        assert abs(float(np.asarray(rr.delay_s)[direct][0]) - _linear_gradient_delay_s(r, 20.0, z)) < 1e-8
+    r, z = 212.7, 47.9
+    rr = rays(model, r, z)
+    d = np.sort(np.asarray(rr.delay_s)[np.asarray(rr.valid)])[:5].tolist()
+    assert len(d) == 5
+    delays = write(tmp_path, "d.json", {"delays_s": d})
+    res = cli("localise", str(path), "--delays", str(delays), cwd=tmp_path)
+    assert res.returncode == 0, res.stderr
+    data = json.loads(res.stdout)
+    assert data["converged"] is True and data["search_box"]["ranges_m"] == [1.0, 300.0]
+    best = data["solutions"][0]
+    assert abs(best["range_m"] - r) < 0.01 and abs(best["depth_m"] - z) < 0.01
+    assert data["coarse_grid_s"] > 0
