@@ -139,6 +139,7 @@ def localise_delays(cfg, delays_s, *, method: str = "gradient", unsynchronised: 
             runtime = time.perf_counter() - t1
         else:
             compile_s, runtime, fix = compile_and_run(gr.localise_one_jit, model, box, st, obs, mask)
+        fix = jax.device_get(fix)  # numpy: indexing it below is no small compiled program per field
         solutions = []
         for k in np.nonzero(np.asarray(fix.valid))[0]:
             cov = np.asarray(fix.covariance_m2[k])
