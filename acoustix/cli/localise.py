@@ -28,7 +28,8 @@ def add_parser(sub) -> None:
         description=__doc__.split("\n\n", 1)[1],
     )
     p.add_argument("env", metavar="ENV_OR_CONFIG", help="experiment config (.toml: environment, transmitter, [localise] settings) "
-                   "or a Bellhop 2-D .env (then the ray-traced eigenray delay model is used)")
+                   "or a Bellhop 2-D .env (then the image method where it is exact: isovelocity water over a flat bottom; "
+                   "else the ray-traced eigenray delay model)")
     src = p.add_mutually_exclusive_group(required=True)
     src.add_argument("--delays", type=Path, metavar="DELAYS.json", help='JSON file {"delays_s": [...]}')
     src.add_argument("--wav", type=Path, metavar="REC.wav",

@@ -66,8 +66,8 @@ def localise_delays(cfg, delays_s, *, method: str = "gradient", unsynchronised: 
         method: 'gradient' or 'exhaustive'.
         sigma_s: assumed delay noise std (default ``cfg.localise.sigma_s``); scales cost and std.
         bellhop_case: a parsed Bellhop ``.env`` (:func:`acoustix.io.bellhop.read_env`): its environment
-            and source replace ``cfg``'s, the delay model is the ray tracer's
-            (:func:`~acoustix.experiments.build.bellhop_delay_model`) and the exhaustive fan is traced
+            and source replace ``cfg``'s, the delay model is the image method where it is exact, else
+            the ray tracer's (:func:`~acoustix.experiments.build.bellhop_delay_model`) and the exhaustive fan is traced
             in that environment; the search box is the whole water column out to the case's RBOX.
         search_ranges_m, search_depths_m: (min, max) in m, replacing the search box's default
             (``localise.search_ranges_m`` / ``search_depths_m`` of a config; RBOX and the water column

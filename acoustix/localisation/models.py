@@ -10,7 +10,10 @@ that ``__call__`` plugs in; a model may also offer ``grid_delays(ranges_m, depth
 evaluation on a whole grid that the gradient localiser's coarse search then uses
 (:func:`acoustix.localisation.gradient.coarse_grid_predictions`). :class:`ImageDelayModel` is exact
 and fast for isovelocity water between flat boundaries (the thesis's chapter-7 scenario);
-:class:`EigenrayDelayModel` wraps :func:`acoustix.rays.eigenrays` for other environments.
+:class:`EigenrayDelayModel` wraps :func:`acoustix.rays.eigenrays` for other environments;
+:class:`ShootingDelayModel` shoots eigenrays (:mod:`acoustix.navigation.shoot`) in a range-independent
+one and offers ``local_field``, each point's second-order travel-time field
+(:class:`LocalFieldModel`), on which the gradient localiser iterates without re-tracing.
 """
 
 from __future__ import annotations
