@@ -308,10 +308,14 @@ class ShootingDelayModel:
 
     def grid_delays(self, ranges_m, depths_m):
         """The coarse grid ``depths_m [n_z] x ranges_m [n_r]`` (concrete), depth-major, from one fan
-        (bracket interpolants). Returns delay_s, valid [n_z * n_r, n_max]."""
+        (bracket interpolants). A ray stops once its product of reflection coefficients falls below
+        0.005 (Bellhop's own rule): steep rays bouncing many times are no kept path, and without them a
+        column's mirrored pairs fit the slots the fan's program is first compiled for (else it is traced
+        a second time; on the shallow-downward reference case, 181 rays). The grid only ranks starts:
+        each start's eigenrays come from a fresh search. Returns delay_s, valid [n_z * n_r, n_max]."""
         ranges = np.maximum(np.asarray(ranges_m, dtype=float) - self.source_range_m, 1.0)
         e, _ = grid_arrivals(self.env, self.source_depth_m, ranges, np.asarray(depths_m, dtype=float),
                              launch_angles_rad=self.launch_angles_rad, ds_m=self.ds_m, n_steps=self.n_steps + len(ranges),
-                             n_max=self.n_max, refine=False)
+                             n_max=self.n_max, refine=False, min_boundary_amplitude=0.005)
         valid = e.valid & (e.n_surface + e.n_bottom <= self.max_bounces)
         return jnp.where(valid, e.delay_s, 0.0), valid
