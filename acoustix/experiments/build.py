@@ -334,8 +334,9 @@ def bellhop_delay_model(case, box: SearchBox, max_bounces: int):
     env = case.environment
     zs = float(case.source_depths_m[0])
     if isovelocity_flat(env):
-        return ImageDelayModel(source_depth_m=jnp.asarray(zs, dtype=float), water_depth_m=jnp.asarray(float(np.asarray(env.bathymetry.depth_m)[0]), dtype=float),
-                               sound_speed_m_s=jnp.asarray(float(np.asarray(env.ssp.coef)[0, 0]), dtype=float), max_bounces=max_bounces)
+        depth_m, c_m_s = float(np.asarray(env.bathymetry.depth_m)[0]), float(np.asarray(env.ssp.coef)[0, 0])
+        return ImageDelayModel(source_depth_m=jnp.asarray(zs, dtype=float), water_depth_m=jnp.asarray(depth_m, dtype=float),
+                               sound_speed_m_s=jnp.asarray(c_m_s, dtype=float), max_bounces=max_bounces)
     span_deg = min(EIGENRAY_MODEL_SPAN_DEG, max(abs(case.angle_min_deg), abs(case.angle_max_deg)))
     depths = np.asarray(env.bathymetry.depth_m, dtype=float)
     if np.ptp(depths) > 0:
