@@ -84,7 +84,8 @@ def _candidate_states(env, s: RayState, cand, pair, col):
     return pick(kind == 2, m0, st0), pick(kind == 1, m1, st1), i, kind
 
 
-_seeded_fan = jax.jit(seeded_fan)
+# a stored program: a new process loads it instead of tracing the seeding again
+_seeded_fan = persistent_jit(seeded_fan)
 
 # Mirrored pairs listed per column (:func:`_candidates`): a first guess, raised (to a power of two, and
 # remembered per fan size in this process) when a column holds more.
