@@ -192,15 +192,16 @@ def _heldout_accuracy(state, out):
     case, rt = state["case"], state["run_type"]
     shutil.rmtree(state["tmp"], ignore_errors=True)
     if rt == "A":
-        # every eigenray with <= 3 reflections against the exact arcs: (signature, delay)
+        # every eigenray with <= 3 reflections against the exact arcs: (signature, delay), none left out
+        # (arrivals within 1e-3 rad of the ray grazing the mixed-layer base included: the reference
+        # refuses a depth jump between the two ray families there, the tracer seeds rays beside it)
         singular = h.node_grazing_angles_rad(case)
         near = lambda th: any(abs(th - a) < 1e-3 for a in singular)  # noqa: E731
-        errs, missing, spurious, skipped = [], 0, 0, 0
+        errs, missing, spurious, near_grazing = [], 0, 0, 0
         for rec in out["sources"][0]:
-            want = [w for w in h.exact_eigenrays(case, rec["depth_m"], rec["range_m"], 3) if not near(w["theta"])]
+            want = h.exact_eigenrays(case, rec["depth_m"], rec["range_m"], 3)
             got = [a for a in rec["arrivals"] if a["n_surface"] + a["n_bottom"] <= 3]
-            skipped += sum(near(np.radians(a["launch_angle_deg"])) for a in got)
-            got = [a for a in got if not near(np.radians(a["launch_angle_deg"]))]
+            near_grazing += sum(near(np.radians(a["launch_angle_deg"])) for a in got)
             used = set()
             for w in want:
                 cand = [k for k, a in enumerate(got) if k not in used and (a["n_surface"], a["n_bottom"]) == (w["n_surface"], w["n_bottom"])
@@ -213,7 +214,7 @@ def _heldout_accuracy(state, out):
                 errs.append(abs(got[k]["delay_s"] - w["delay_s"]))
             spurious += len(got) - len(used)
         return {"vs": "exact circular arcs (tests/rays/exact_arcs.py), <= 3 reflections", "n_matched": len(errs),
-                "n_missing": missing, "n_spurious": spurious, "n_arrivals_at_node_grazing_skipped": int(skipped),
+                "n_missing": missing, "n_spurious": spurious, "n_arrivals_near_node_grazing": int(near_grazing),
                 "median_abs_delay_error_s": float(np.median(errs)), "max_abs_delay_error_s": float(np.max(errs))}
     p = np.asarray(out.pressure)[0]
     rd, rr = np.asarray(out.receiver_depths_m, float), np.asarray(out.receiver_ranges_m, float)

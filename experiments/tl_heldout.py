@@ -109,7 +109,8 @@ def node_grazing_angles_rad(case: dict) -> list[float]:
     """Launch angles (rad, both signs) of the rays that graze an interior sound-speed node from above or
     below (``cos(theta) = c_source / c_node``): the boundaries between ray families, where an
     'eigenray' of the exact reference is a limit ray of zero amplitude and a beam fan brackets two
-    families (both references are ill-defined there, so matches within ``1e-3`` rad of them are not counted)."""
+    families (``bench_tl`` counts the arrivals within ``1e-3`` rad of them; the exact-arc reference refuses the
+    depth jump between the two families, and the tracer seeds rays beside these angles, so none is left out)."""
     ea = _exact()
     prof = ea.Layered(case["z"], case["c"])
     cs = float(prof.speed(case["source_m"]))
