@@ -330,10 +330,8 @@ def step_rays(env: Environment, ds, order, min_amp, target, state: RayState):
         k1 = _ssp.segment_index(env.ssp, z1)
         z_node = jnp.where(k1 > k0, env.ssp.depth_m[jnp.minimum(k0 + 1, env.ssp.depth_m.shape[0] - 1)], env.ssp.depth_m[k0])
         events["node"] = (k1 != k0, (cz[0] - z_node, cz[1], cz[2], cz[3]), y0[1] - z_node, z1 - z_node)
-    n_vtx = bathy.range_m.shape[0]
-    j = jnp.searchsorted(bathy.range_m, y0[0], side="right", method="compare_all")
-    r_vtx = bathy.range_m[jnp.minimum(j, n_vtx - 1)]
-    cross_vtx = (j < n_vtx) & _bathy.kinks(bathy)[jnp.minimum(j, n_vtx - 1)] & (r1 >= r_vtx)
+    r_vtx, vtx_ahead = _next_vertex(bathy, y0[0])
+    cross_vtx = vtx_ahead & (r1 >= r_vtx)
     events["vtx"] = (cross_vtx, (cr[0] - r_vtx, cr[1], cr[2], cr[3]), y0[0] - r_vtx, r1 - r_vtx)
     names = list(events)
     h, hits = _first_event([events[k] for k in names])
@@ -400,14 +398,11 @@ def _arc_advance(env: Environment, ds, target, st: dict):
         return _first_positive_root(kap * (-2.0 * cos0 - 2.0 * slope * sin0 - kap * dz), 2.0 * sin0 - 2.0 * slope * cos0, -dz)
 
     def range_event(dr):
-        return _first_positive_root(kap * (2.0 * sin0 - kap * dr), 2.0 * cos0, -dr)
+        return _arc_range_w(cos0, sin0, kap, dr)
 
     bathy = env.bathymetry
     d0, slope0 = _bathy.depth_at(bathy, r0)
-    n_vtx = bathy.range_m.shape[0]
-    j = jnp.searchsorted(bathy.range_m, r0, side="right", method="compare_all")
-    r_vtx = bathy.range_m[jnp.minimum(j, n_vtx - 1)]
-    vtx_ok = (j < n_vtx) & _bathy.kinks(bathy)[jnp.minimum(j, n_vtx - 1)]
+    r_vtx, vtx_ok = _next_vertex(bathy, r0)
     zero = jnp.zeros_like(z0)
     # (a ray already on the surface or the bottom and heading out of the water reflects now: w = 0)
     ws = jnp.stack([
@@ -430,6 +425,21 @@ def _arc_advance(env: Environment, ds, target, st: dict):
                                                      jnp.where(ev_na, z_a, jnp.where(ev_nb, z_b, new["depth_m"]))))
     hit = dict(top=ev_top, bot=ev_bot, node=ev_na | ev_nb)
     return new, hit, jnp.where(ev_na, z_a, z_b), slope0, z0 + jnp.sign(sin1)
+
+
+def _next_vertex(bathy, range_m):
+    """(range of the first bathymetry point beyond ``range_m``, whether the slope changes there -- an
+    event of the step -- and it exists)."""
+    n_vtx = bathy.range_m.shape[0]
+    j = jnp.searchsorted(bathy.range_m, range_m, side="right", method="compare_all")
+    k = jnp.minimum(j, n_vtx - 1)
+    return bathy.range_m[k], (j < n_vtx) & _bathy.kinks(bathy)[k]
+
+
+def _arc_range_w(cos0, sin0, kap, dr):
+    """w (see :func:`_arc_advance`) where a ray's arc has advanced ``dr`` in range: the smallest positive
+    root of ``kappa (2 sin0 - kappa dr) w^2 + 2 cos0 w - dr = 0`` (inf if none)."""
+    return _first_positive_root(kap * (2.0 * sin0 - kap * dr), 2.0 * cos0, -dr)
 
 
 def _arc_layer(ssp, xi, zeta, z0):
@@ -582,7 +592,7 @@ def _sample_knots(env: Environment, knots: RayState, zeta_end, p_end, n_rows, sa
         st0 = {f: getattr(a, f) for f in RayState.__dataclass_fields__}
         _, _, _, cos0, sin0, kap = _arc_layer(env.ssp, a.xi, a.zeta, a.depth_m)
         dr = sr - a.range_m
-        w = jnp.where(dr > 0, _first_positive_root(kap * (2.0 * sin0 - kap * dr), 2.0 * cos0, -dr), 0.0)
+        w = jnp.where(dr > 0, _arc_range_w(cos0, sin0, kap, dr), 0.0)
         w = jnp.where(reached & jnp.isfinite(w), w, 0.0)
         out, _ = _arc_move(st0, cos0, sin0, kap, w)
         out["range_m"] = jnp.broadcast_to(sr, w.shape)
