@@ -104,3 +104,31 @@ def test_cli_turns_the_cache_on_by_default_and_off_on_request(tmp_path):
     assert (home / ".cache" / "acoustix" / "jax").is_dir()
     assert _cli_cache_setting({"ACOUSTIX_CACHE_DIR": str(tmp_path / "mine")}) == f"no JAX {tmp_path / 'mine'}"
     assert _cli_cache_setting({"ACOUSTIX_CACHE_DIR": "off", "HOME": str(home)}) == "no JAX unset"
+
+
+_FLAGS_CHILD = r"""
+import json, os
+from acoustix import cache
+first = cache.request_fast_cpu_compiles()
+flags = os.environ.get("XLA_FLAGS", "")
+import jax.numpy as jnp
+float(jnp.ones(3).sum())  # the backend starts with the flags asked for
+after = cache.request_fast_cpu_compiles()
+print(json.dumps({"first": first, "flags": flags, "after": after}))
+"""
+
+
+@pytest.mark.parametrize("user_flags", ["", "--xla_cpu_use_fusion_emitters=true"])
+def test_fast_compile_flag_is_asked_for_unless_the_user_chose(user_flags):
+    """Before JAX starts, the faster-compiling emitters are asked for in $XLA_FLAGS (and the backend
+    starts with them); a value the user gave wins; once the backend runs nothing is changed."""
+    if cache._jaxlib_version() < cache._FAST_COMPILE_MIN_JAXLIB:
+        pytest.skip("jaxlib older than 0.10: the flag is never asked for")
+    env = {k: v for k, v in os.environ.items() if k != "XLA_FLAGS"}
+    env.update(JAX_PLATFORMS="cpu", **({"XLA_FLAGS": user_flags} if user_flags else {}))
+    res = subprocess.run([sys.executable, "-c", _FLAGS_CHILD], capture_output=True, text=True, env=env, timeout=240)
+    assert res.returncode == 0, res.stderr
+    out = json.loads(res.stdout.strip().splitlines()[-1])
+    assert out["first"] is (not user_flags)
+    assert out["flags"].split() == ([user_flags] if user_flags else [f"{cache.FAST_COMPILE_FLAG}=false"])
+    assert out["after"] is False
