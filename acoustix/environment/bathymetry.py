@@ -50,9 +50,12 @@ def depth_at(bathy: Bathymetry, range_m):
     """(bottom depth [m], slope dD/dr [-]) at ``range_m`` (any shape)."""
     r = jnp.asarray(range_m)
     n = bathy.range_m.shape[0]
-    k = jnp.clip(jnp.searchsorted(bathy.range_m, r, side="right", method="compare_all") - 1, 0, n - 2)
-    r0, r1 = bathy.range_m[k], bathy.range_m[k + 1]
-    d0, d1 = bathy.depth_m[k], bathy.depth_m[k + 1]
+    if n == 2:  # one segment (static): its ends directly, no search or gather
+        r0, r1, d0, d1 = bathy.range_m[0], bathy.range_m[1], bathy.depth_m[0], bathy.depth_m[1]
+    else:
+        k = jnp.clip(jnp.searchsorted(bathy.range_m, r, side="right", method="compare_all") - 1, 0, n - 2)
+        r0, r1 = bathy.range_m[k], bathy.range_m[k + 1]
+        d0, d1 = bathy.depth_m[k], bathy.depth_m[k + 1]
     slope = (d1 - d0) / (r1 - r0)
     inside = (r >= bathy.range_m[0]) & (r <= bathy.range_m[-1])
     slope = jnp.where(inside, slope, 0.0)

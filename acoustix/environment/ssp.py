@@ -264,12 +264,18 @@ def isovelocity(sound_speed_m_s, depth_m: float = 1.0e4) -> SoundSpeedProfile:
 def segment_index(ssp: SoundSpeedProfile, depth_m):
     """Index of the table segment holding ``depth_m`` (0 for the analytic kinds)."""
     z = jnp.asarray(depth_m)
-    if ssp.kind == "munk":
+    if ssp.kind == "munk" or one_segment(ssp):
         return jnp.zeros(z.shape, jnp.int32)
     n_seg = ssp.coef.shape[0]
     cell = jnp.clip(((z - ssp.z0_m) / ssp.cell_m).astype(jnp.int32), 0, ssp.lookup.shape[0] - 1)
     k = ssp.lookup[cell]
     return jnp.where((k < n_seg - 1) & (z >= ssp.depth_m[jnp.minimum(k + 1, n_seg)]), k + 1, k)
+
+
+def one_segment(ssp: SoundSpeedProfile) -> bool:
+    """Whether a table has a single segment (two nodes: isovelocity water, one linear gradient): static
+    (a shape), so the tracer's programs index its one cubic directly, with no lookup or gather."""
+    return ssp.kind != "munk" and ssp.coef.shape[0] == 1
 
 
 def gradient_jump(ssp: SoundSpeedProfile, depth_a_m, depth_b_m):
@@ -279,8 +285,8 @@ def gradient_jump(ssp: SoundSpeedProfile, depth_a_m, depth_b_m):
     integrates these delta functions into kicks (see :mod:`acoustix.rays.trace`). Zero for the smooth
     kinds (PCHIP, spline and Munk have continuous dc/dz).
     """
-    if ssp.kind != "c-linear":
-        return jnp.zeros(jnp.shape(depth_a_m))
+    if ssp.kind != "c-linear" or one_segment(ssp):
+        return jnp.zeros(jnp.broadcast_shapes(jnp.shape(depth_a_m), jnp.shape(depth_b_m)), ssp.coef.dtype)
     ka, kb = segment_index(ssp, depth_a_m), segment_index(ssp, depth_b_m)
     lo, hi = jnp.minimum(ka, kb), jnp.maximum(ka, kb)
     return ssp.coef[hi, 1] - ssp.coef[lo, 1]
@@ -302,10 +308,14 @@ def evaluate(ssp: SoundSpeedProfile, depth_m, segment=None):
         cz = c1 * eps * (1.0 - e) * 2.0 / b
         czz = c1 * eps * e * 4.0 / b**2
         return c, cz, czz
-    k = segment_index(ssp, z) if segment is None else segment
-    u = z - ssp.depth_m[k]
-    a = ssp.coef[k]
-    a0, a1, a2, a3 = a[..., 0], a[..., 1], a[..., 2], a[..., 3]
+    if one_segment(ssp):  # (every segment index is 0)
+        u = z - ssp.depth_m[0]
+        a0, a1, a2, a3 = ssp.coef[0, 0], ssp.coef[0, 1], ssp.coef[0, 2], ssp.coef[0, 3]
+    else:
+        k = segment_index(ssp, z) if segment is None else segment
+        u = z - ssp.depth_m[k]
+        a = ssp.coef[k]
+        a0, a1, a2, a3 = a[..., 0], a[..., 1], a[..., 2], a[..., 3]
     c = a0 + u * (a1 + u * (a2 + u * a3))
     cz = a1 + u * (2.0 * a2 + 3.0 * u * a3)
     czz = 2.0 * a2 + 6.0 * u * a3

@@ -431,9 +431,14 @@ def _next_vertex(bathy, range_m):
     """(range of the first bathymetry point beyond ``range_m``, whether the slope changes there -- an
     event of the step -- and it exists)."""
     n_vtx = bathy.range_m.shape[0]
+    kink = _bathy.kinks(bathy)
+    if n_vtx == 2:  # one segment (static): a select between its two ends, no search or gather
+        before0, before1 = range_m < bathy.range_m[0], range_m < bathy.range_m[1]
+        return (jnp.where(before0, bathy.range_m[0], bathy.range_m[1]),
+                jnp.where(before0, kink[0], before1 & kink[1]))
     j = jnp.searchsorted(bathy.range_m, range_m, side="right", method="compare_all")
     k = jnp.minimum(j, n_vtx - 1)
-    return bathy.range_m[k], (j < n_vtx) & _bathy.kinks(bathy)[k]
+    return bathy.range_m[k], (j < n_vtx) & kink[k]
 
 
 def _arc_range_w(cos0, sin0, kap, dr):
@@ -447,11 +452,16 @@ def _arc_layer(ssp, xi, zeta, z0):
     there -- is in the layer above): (segment, its top and bottom node depths, cos and sin of the ray's
     angle, the curvature kappa = xi g)."""
     n_nodes = ssp.depth_m.shape[0]
-    seg = _ssp.segment_index(ssp, z0)
-    seg = jnp.where((seg >= 1) & (zeta < 0) & (z0 <= ssp.depth_m[seg]), seg - 1, seg)
-    g = ssp.coef[seg, 1]
-    z_a, z_b = ssp.depth_m[seg], ssp.depth_m[jnp.minimum(seg + 1, n_nodes - 1)]
-    c0 = ssp.coef[seg, 0] + g * (z0 - z_a)
+    if _ssp.one_segment(ssp):  # (static) the one layer's values directly, no lookup or gather
+        seg = jnp.zeros(jnp.shape(z0), jnp.int32)
+        g, z_a, z_b, c_a = ssp.coef[0, 1], ssp.depth_m[0], ssp.depth_m[1], ssp.coef[0, 0]
+    else:
+        seg = _ssp.segment_index(ssp, z0)
+        seg = jnp.where((seg >= 1) & (zeta < 0) & (z0 <= ssp.depth_m[seg]), seg - 1, seg)
+        g = ssp.coef[seg, 1]
+        z_a, z_b = ssp.depth_m[seg], ssp.depth_m[jnp.minimum(seg + 1, n_nodes - 1)]
+        c_a = ssp.coef[seg, 0]
+    c0 = c_a + g * (z0 - z_a)
     return seg, z_a, z_b, xi * c0, zeta * c0, xi * g
 
 
@@ -561,35 +571,61 @@ def count_sorted(table, values, *, strict: bool = False, sorted_axis: int = -1, 
     return pos
 
 
-def _sample_knots(env: Environment, knots: RayState, zeta_end, p_end, n_rows, sample_ranges_m) -> RayState:
+# The knot layout of a sampled fan (:func:`trace_sampled`): every RayState field, then zeta and p at the
+# step's end before the reflection or node kick there, as one float row per ray (integer counts and the
+# active flag as exact floats). One [n_rays, F] carry and one [n_rows, n_rays, F] table: a step writes
+# one row slice (one update, not one per field) and a sample reads one F-vector per knot (one gather).
+_FIELDS = tuple(RayState.__dataclass_fields__)
+_KNOT_COLUMNS = _FIELDS + ("zeta_end", "p_end")
+_COLUMN = {name: k for k, name in enumerate(_KNOT_COLUMNS)}
+
+
+def _pack(st: RayState, zeta_end, p_end):
+    """[F, ...] rows of ``st`` (:data:`_KNOT_COLUMNS` along the leading axis), in the float dtype of its
+    ranges. Stacked along the leading axis: XLA:CPU fuses that concatenate with the columns' producers
+    (one kernel), but not one along the minor axis (a kernel per column and one for the copy)."""
+    dt = st.range_m.dtype
+    return jnp.stack([getattr(st, f).astype(dt) for f in _FIELDS] + [zeta_end.astype(dt), p_end.astype(dt)])
+
+
+def _unpack(rows, axis: int = 0) -> tuple[RayState, jnp.ndarray, jnp.ndarray]:
+    """(RayState, zeta_end, p_end) of packed rows, the columns along ``axis`` (the inverse of :func:`_pack`)."""
+    col = lambda name: jnp.take(rows, _COLUMN[name], axis=axis)  # noqa: E731
+    ints = {"n_surface", "n_bottom", "n_caustic"}
+    fields = {f: col(f).astype(jnp.int32) if f in ints else (col(f) > 0.5 if f == "active" else col(f)) for f in _FIELDS}
+    return RayState(**fields), col("zeta_end"), col("p_end")
+
+
+def _sample_knots(env: Environment, knots, n_rows, sample_ranges_m) -> RayState:
     """Dense output of traced rays at exact ranges.
 
-    ``knots`` [n_rows_max, n_rays]: the state after every step (row 0 the launch state, rows at and past
-    ``n_rows`` unused, their range +inf); ``zeta_end``, ``p_end`` [n_rows_max, n_rays]: zeta and p at
-    each step's end before the reflection or node kick there. Between two knots a ray is one smooth
-    segment (every event -- boundary, sound-speed node, stop range -- ends a step), so its state at
-    range ``r`` is the cubic Hermite interpolant in arc length through both knots' values and ray-
-    equation derivatives (4th-order accurate, exact for straight rays), at the fraction where the range
-    cubic equals ``r`` (Newton). Returns [n_rays, n_ranges]; ``active`` marks samples the ray reached.
+    ``knots`` [n_rows_max, F, n_rays]: the state after every step (:func:`_pack`; row 0 the launch state,
+    rows at and past ``n_rows`` unused, their range +inf), with zeta and p at each step's end before the
+    reflection or node kick there. Between two knots a ray is one smooth segment (every event --
+    boundary, sound-speed node, stop range -- ends a step). In a C-linear table (float64) that segment is
+    one arc of one layer, and the sample is the knot before the range moved along its arc; otherwise the
+    state at range ``r`` is the cubic Hermite interpolant in arc length through both knots' values and
+    ray-equation derivatives (4th-order accurate, exact for straight rays), at the fraction where the
+    range cubic equals ``r`` (Newton). Returns [n_rays, n_ranges]; ``active`` marks samples the ray reached.
     """
     sr = sample_ranges_m
-    n_max = knots.range_m.shape[0]
+    n_max, _, n_rays = knots.shape
+    knot_r = knots[:, _COLUMN["range_m"]]  # [rows, rays]
     # k1: the first knot at or beyond each range (knot ranges are non-decreasing along a ray, xi > 0), by a
     # binary search per ray and range (log2(rows) gathers; a [rows, rays, ranges] comparison would cost the whole budget)
     # (rows at and past n_rows hold range +inf, so counting over every row is counting over the written ones)
-    k1 = count_sorted(knots.range_m, jnp.broadcast_to(sr, knots.range_m.shape[1:] + sr.shape), strict=True, sorted_axis=0)
+    k1 = count_sorted(knot_r, jnp.broadcast_to(sr, (n_rays,) + sr.shape), strict=True, sorted_axis=0)
     ok = (k1 >= 1) & (k1 < n_rows)
     k1 = jnp.clip(k1, 1, n_max - 1)
     k0 = k1 - 1
-    ray = jnp.arange(k1.shape[0])[:, None]
-    take = lambda a, k: a[k, ray]  # noqa: E731  [n_rays, n_ranges] (a gather, no transpose of the knots)
-    a = RayState(**{f: take(getattr(knots, f), k0) for f in RayState.__dataclass_fields__})
+    ray = jnp.arange(n_rays)[:, None]
+    a, _, _ = _unpack(knots[k0, :, ray], axis=-1)  # [n_rays, n_ranges]: one gather of whole rows
     if _arcs(env, a.depth_m):
         # exact: between two knots a ray is one arc of one layer (every node and boundary ends a step), so
         # the sample is the knot before it moved along its arc to the range (no Hermite, no root iteration)
-        next_r = take(knots.range_m, k1)
+        next_r = knot_r[k1, ray]
         reached = ok & a.active & (next_r >= sr)
-        st0 = {f: getattr(a, f) for f in RayState.__dataclass_fields__}
+        st0 = {f: getattr(a, f) for f in _FIELDS}
         _, _, _, cos0, sin0, kap = _arc_layer(env.ssp, a.xi, a.zeta, a.depth_m)
         dr = sr - a.range_m
         w = jnp.where(dr > 0, _arc_range_w(cos0, sin0, kap, dr), 0.0)
@@ -599,8 +635,9 @@ def _sample_knots(env: Environment, knots: RayState, zeta_end, p_end, n_rows, sa
         out["n_caustic"] = a.n_caustic + (a.q * out["q"] < 0).astype(a.n_caustic.dtype)
         out["active"] = reached
         return RayState(**out)
-    b_vals = {f: take(getattr(knots, f), k1) for f in _VARS}
-    b_vals["zeta"], b_vals["p"] = take(zeta_end, k1), take(p_end, k1)
+    b, b_zeta, b_p = _unpack(knots[k1, :, ray], axis=-1)
+    b_vals = {f: getattr(b, f) for f in _VARS}
+    b_vals["zeta"], b_vals["p"] = b_zeta, b_p
     xi = a.xi
     ya = tuple(getattr(a, f) for f in _VARS)
     yb = tuple(b_vals[f] for f in _VARS)
@@ -613,7 +650,7 @@ def _sample_knots(env: Environment, knots: RayState, zeta_end, p_end, n_rows, sa
     vals = {f: _cubic_eval(c, h) for f, c in zip(_VARS, cubics)}
     vals["range_m"] = jnp.broadcast_to(sr, h.shape)
     reached = ok & a.active & (yb[0] >= sr)
-    out = {f: getattr(a, f) for f in RayState.__dataclass_fields__}
+    out = {f: getattr(a, f) for f in _FIELDS}
     out.update(vals)
     # a caustic (q through zero) inside the segment counts from there on
     out["n_caustic"] = a.n_caustic + (a.q * vals["q"] < 0).astype(a.n_caustic.dtype)
@@ -727,29 +764,28 @@ def trace_sampled(env: Environment, source_depth_m, launch_angles_rad, ds_m, n_s
 
     def run_chunk(args):
         st0, tg = args
-        # row 0 holds the start, the rest zeros (ranges +inf); built with where over an iota, not
-        # full(...).at[0].set(...), which XLA folds into a [rows, rays] constant baked into the
-        # executable (24 MB for the thesis fan: slow to store and to load)
-        first = jnp.arange(rows) == 0
-        put = lambda a, fill: jnp.where(first.reshape((rows,) + (1,) * a.ndim), a[None], jnp.asarray(fill, a.dtype))  # noqa: E731
-        knots = jax.tree_util.tree_map(lambda a: put(a, 0), st0)
-        knots = dataclasses.replace(knots, range_m=put(st0.range_m, jnp.inf))
-        zend = put(st0.zeta, 0)
-        pend = put(st0.p, 0)
+        # the carry and the knots are packed rows (:func:`_pack`): one row update a step. Row 0 holds the
+        # start, the rest zeros (ranges +inf); built with where over an iota, not full(...).at[0].set(...),
+        # which XLA folds into a [rows, rays, F] constant baked into the executable (slow to store and load)
+        row0 = _pack(st0, st0.zeta, st0.p)  # [F, rays]
+        fill = jnp.where(jnp.arange(row0.shape[0]) == _COLUMN["range_m"], jnp.asarray(jnp.inf, row0.dtype), 0.0)[:, None]
+        first = (jnp.arange(rows) == 0)[:, None, None]
+        knots = jnp.where(first, row0[None], fill)  # [rows, F, rays]
 
         def cond(c):
-            return (c[0] < n_steps) & _moving(c[1], tg)
+            return (c[0] < n_steps) & _moving(_unpack(c[1])[0], tg)
 
         def body(c):
-            i, st, kn, ze, pe, taken = c
+            i, row, kn, taken = c
+            st = _unpack(row)[0]
             taken = taken + (st.active & (st.range_m < tg))
             st, z1, p1 = step3(st, tg)
-            kn = jax.tree_util.tree_map(lambda buf, v: buf.at[i + 1].set(v), kn, st)
-            return i + 1, st, kn, ze.at[i + 1].set(z1), pe.at[i + 1].set(p1), taken
+            row = _pack(st, z1, p1)
+            return i + 1, row, jax.lax.dynamic_update_slice_in_dim(kn, row[None], i + 1, axis=0), taken
 
         taken0 = jnp.zeros(st0.range_m.shape, jnp.int32)
-        i, fin, kn, ze, pe, taken = jax.lax.while_loop(cond, body, (jnp.asarray(0), st0, knots, zend, pend, taken0))
-        return fin, _sample_knots(env, kn, ze, pe, i + 1, sr), taken
+        i, row, kn, taken = jax.lax.while_loop(cond, body, (jnp.asarray(0), row0, knots, taken0))
+        return _unpack(row)[0], _sample_knots(env, kn, i + 1, sr), taken
 
     chunk = n_rays if ray_chunk is None else max(1, min(int(ray_chunk), n_rays))
     n_chunks = -(-n_rays // chunk)
