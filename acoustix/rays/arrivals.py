@@ -28,7 +28,7 @@ from acoustix.environment.environment import Environment
 from acoustix.errors import AcoustixError
 from acoustix.rays.eigenrays import (Eigenrays, depth_slope, interpolate_brackets, isovelocity_flat, mirror_pairs, mirror_test,
                                      pair_signature, refine_eigenrays, seeded_fan)
-from acoustix.rays.trace import RayState, count_sorted, steps_needed, trace_sampled
+from acoustix.rays.trace import RayState, count_sorted, pack_rays, steps_needed, trace_sampled, unpack_rays
 
 
 def _split(s: RayState):
@@ -77,8 +77,9 @@ def _candidate_states(env, s: RayState, cand, pair, col):
     k = (pair.shape[0] - n_pairs) // 2
     kind = (cand >= n_pairs).astype(jnp.int32) + (cand >= n_pairs + k).astype(jnp.int32)
     i = pair[cand, col]
-    st0 = jax.tree_util.tree_map(lambda f: f[i, col], s)
-    st1 = jax.tree_util.tree_map(lambda f: f[i + 1, col], s)
+    rows = pack_rays(s, axis=-1)  # [n_rays, J, F]: both ends of every entry by one gather each, not one per field
+    st0, = unpack_rays(rows[i, col], axis=-1)
+    st1, = unpack_rays(rows[i + 1, col], axis=-1)
     _, m0, m1 = mirror_pairs(env, st0, st1)
     pick = lambda use, a, b: jax.tree_util.tree_map(lambda x, y: jnp.where(use, x, y), a, b)  # noqa: E731
     return pick(kind == 2, m0, st0), pick(kind == 1, m1, st1), i, kind

@@ -573,35 +573,40 @@ def count_sorted(table, values, *, strict: bool = False, sorted_axis: int = -1, 
 
 # The knot layout of a sampled fan (:func:`trace_sampled`): every RayState field, then zeta and p at the
 # step's end before the reflection or node kick there, as one float row per ray (integer counts and the
-# active flag as exact floats). One [n_rays, F] carry and one [n_rows, n_rays, F] table: a step writes
+# active flag as exact floats). One [F, n_rays] carry and one [n_rows, F, n_rays] table: a step writes
 # one row slice (one update, not one per field) and a sample reads one F-vector per knot (one gather).
 _FIELDS = tuple(RayState.__dataclass_fields__)
-_KNOT_COLUMNS = _FIELDS + ("zeta_end", "p_end")
-_COLUMN = {name: k for k, name in enumerate(_KNOT_COLUMNS)}
+_INT_FIELDS = frozenset({"n_surface", "n_bottom", "n_caustic"})
+_KNOT_EXTRA = 2  # zeta_end, p_end
 
 
-def _pack(st: RayState, zeta_end, p_end):
-    """[F, ...] rows of ``st`` (:data:`_KNOT_COLUMNS` along the leading axis), in the float dtype of its
-    ranges. Stacked along the leading axis: XLA:CPU fuses that concatenate with the columns' producers
-    (one kernel), but not one along the minor axis (a kernel per column and one for the copy)."""
+def pack_rays(st: RayState, *extra, axis: int = 0):
+    """The fields of ``st`` (then the arrays ``extra``, each of its shape) stacked along ``axis`` in the
+    float dtype of its ranges (counts and the active flag as exact floats), so that one gather or one
+    slice update moves every field of a ray (:func:`unpack_rays` is the inverse). Along the leading
+    axis XLA:CPU fuses the stack with its operands where it can; along the minor axis it copies each."""
     dt = st.range_m.dtype
-    return jnp.stack([getattr(st, f).astype(dt) for f in _FIELDS] + [zeta_end.astype(dt), p_end.astype(dt)])
+    return jnp.stack([getattr(st, f).astype(dt) for f in _FIELDS] + [e.astype(dt) for e in extra], axis=axis)
 
 
-def _unpack(rows, axis: int = 0) -> tuple[RayState, jnp.ndarray, jnp.ndarray]:
-    """(RayState, zeta_end, p_end) of packed rows, the columns along ``axis`` (the inverse of :func:`_pack`)."""
-    col = lambda name: jnp.take(rows, _COLUMN[name], axis=axis)  # noqa: E731
-    ints = {"n_surface", "n_bottom", "n_caustic"}
-    fields = {f: col(f).astype(jnp.int32) if f in ints else (col(f) > 0.5 if f == "active" else col(f)) for f in _FIELDS}
-    return RayState(**fields), col("zeta_end"), col("p_end")
+def unpack_rays(rows, axis: int = 0, n_extra: int = 0):
+    """(RayState, *extra) of rows packed by :func:`pack_rays` along ``axis`` with ``n_extra`` extra arrays
+    (slices: XLA fuses each into its consumers, no copy)."""
+    col = lambda k: jnp.take(rows, k, axis=axis)  # noqa: E731
+    fields = {}
+    for k, f in enumerate(_FIELDS):
+        v = col(k)
+        fields[f] = v.astype(jnp.int32) if f in _INT_FIELDS else (v > 0.5 if f == "active" else v)
+    n = len(_FIELDS)
+    return (RayState(**fields), *(col(n + k) for k in range(n_extra)))
 
 
 def _sample_knots(env: Environment, knots, n_rows, sample_ranges_m) -> RayState:
     """Dense output of traced rays at exact ranges.
 
-    ``knots`` [n_rows_max, F, n_rays]: the state after every step (:func:`_pack`; row 0 the launch state,
-    rows at and past ``n_rows`` unused, their range +inf), with zeta and p at each step's end before the
-    reflection or node kick there. Between two knots a ray is one smooth segment (every event --
+    ``knots`` [n_rows_max, F, n_rays]: the state after every step (:func:`pack_rays`, with zeta and p at
+    each step's end before the reflection or node kick there; row 0 the launch state, rows at and past
+    ``n_rows`` unused, their range +inf). Between two knots a ray is one smooth segment (every event --
     boundary, sound-speed node, stop range -- ends a step). In a C-linear table (float64) that segment is
     one arc of one layer, and the sample is the knot before the range moved along its arc; otherwise the
     state at range ``r`` is the cubic Hermite interpolant in arc length through both knots' values and
@@ -610,7 +615,7 @@ def _sample_knots(env: Environment, knots, n_rows, sample_ranges_m) -> RayState:
     """
     sr = sample_ranges_m
     n_max, _, n_rays = knots.shape
-    knot_r = knots[:, _COLUMN["range_m"]]  # [rows, rays]
+    knot_r = knots[:, _FIELDS.index("range_m")]  # [rows, rays]
     # k1: the first knot at or beyond each range (knot ranges are non-decreasing along a ray, xi > 0), by a
     # binary search per ray and range (log2(rows) gathers; a [rows, rays, ranges] comparison would cost the whole budget)
     # (rows at and past n_rows hold range +inf, so counting over every row is counting over the written ones)
@@ -619,7 +624,7 @@ def _sample_knots(env: Environment, knots, n_rows, sample_ranges_m) -> RayState:
     k1 = jnp.clip(k1, 1, n_max - 1)
     k0 = k1 - 1
     ray = jnp.arange(n_rays)[:, None]
-    a, _, _ = _unpack(knots[k0, :, ray], axis=-1)  # [n_rays, n_ranges]: one gather of whole rows
+    a, _, _ = unpack_rays(knots[k0, :, ray], axis=-1, n_extra=_KNOT_EXTRA)  # [n_rays, n_ranges]: one gather of whole rows
     if _arcs(env, a.depth_m):
         # exact: between two knots a ray is one arc of one layer (every node and boundary ends a step), so
         # the sample is the knot before it moved along its arc to the range (no Hermite, no root iteration)
@@ -635,7 +640,7 @@ def _sample_knots(env: Environment, knots, n_rows, sample_ranges_m) -> RayState:
         out["n_caustic"] = a.n_caustic + (a.q * out["q"] < 0).astype(a.n_caustic.dtype)
         out["active"] = reached
         return RayState(**out)
-    b, b_zeta, b_p = _unpack(knots[k1, :, ray], axis=-1)
+    b, b_zeta, b_p = unpack_rays(knots[k1, :, ray], axis=-1, n_extra=_KNOT_EXTRA)
     b_vals = {f: getattr(b, f) for f in _VARS}
     b_vals["zeta"], b_vals["p"] = b_zeta, b_p
     xi = a.xi
@@ -764,28 +769,28 @@ def trace_sampled(env: Environment, source_depth_m, launch_angles_rad, ds_m, n_s
 
     def run_chunk(args):
         st0, tg = args
-        # the carry and the knots are packed rows (:func:`_pack`): one row update a step. Row 0 holds the
+        # the carry and the knots are packed rows (:func:`pack_rays`): one row update a step. Row 0 holds the
         # start, the rest zeros (ranges +inf); built with where over an iota, not full(...).at[0].set(...),
         # which XLA folds into a [rows, rays, F] constant baked into the executable (slow to store and load)
-        row0 = _pack(st0, st0.zeta, st0.p)  # [F, rays]
-        fill = jnp.where(jnp.arange(row0.shape[0]) == _COLUMN["range_m"], jnp.asarray(jnp.inf, row0.dtype), 0.0)[:, None]
+        row0 = pack_rays(st0, st0.zeta, st0.p)  # [F, rays]
+        fill = jnp.where(jnp.arange(row0.shape[0]) == _FIELDS.index("range_m"), jnp.asarray(jnp.inf, row0.dtype), 0.0)[:, None]
         first = (jnp.arange(rows) == 0)[:, None, None]
         knots = jnp.where(first, row0[None], fill)  # [rows, F, rays]
 
         def cond(c):
-            return (c[0] < n_steps) & _moving(_unpack(c[1])[0], tg)
+            return (c[0] < n_steps) & _moving(unpack_rays(c[1], n_extra=_KNOT_EXTRA)[0], tg)
 
         def body(c):
             i, row, kn, taken = c
-            st = _unpack(row)[0]
+            st = unpack_rays(row, n_extra=_KNOT_EXTRA)[0]
             taken = taken + (st.active & (st.range_m < tg))
             st, z1, p1 = step3(st, tg)
-            row = _pack(st, z1, p1)
+            row = pack_rays(st, z1, p1)
             return i + 1, row, jax.lax.dynamic_update_slice_in_dim(kn, row[None], i + 1, axis=0), taken
 
         taken0 = jnp.zeros(st0.range_m.shape, jnp.int32)
         i, row, kn, taken = jax.lax.while_loop(cond, body, (jnp.asarray(0), row0, knots, taken0))
-        return _unpack(row)[0], _sample_knots(env, kn, i + 1, sr), taken
+        return unpack_rays(row, n_extra=_KNOT_EXTRA)[0], _sample_knots(env, kn, i + 1, sr), taken
 
     chunk = n_rays if ray_chunk is None else max(1, min(int(ray_chunk), n_rays))
     n_chunks = -(-n_rays // chunk)
