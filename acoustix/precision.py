@@ -18,7 +18,7 @@ from __future__ import annotations
 
 PRECISIONS = ("float32", "float64")
 
-__all__ = ["PRECISIONS", "cast_tree", "current_precision", "set_precision"]
+__all__ = ["PRECISIONS", "as_float_array", "cast_tree", "current_precision", "set_precision"]
 
 
 def set_precision(precision: str) -> None:
@@ -31,6 +31,21 @@ def set_precision(precision: str) -> None:
     import jax
 
     jax.config.update("jax_enable_x64", precision == "float64")
+
+
+def as_float_array(value):
+    """``value`` as a float array of the current precision. A host value (number, list, NumPy array) is
+    converted on the host and put on the device by ``device_put``: ``jnp.asarray`` of one is a compiled
+    conversion program of its own (traced, and looked up in the compilation cache, in every process).
+    A JAX array or a tracer goes through ``jnp.asarray`` (differentiable, usable inside ``jit``)."""
+    import jax
+    import jax.numpy as jnp
+    import numpy as np
+
+    dt = jnp.result_type(float)
+    if isinstance(value, jax.Array):
+        return jnp.asarray(value, dtype=dt)
+    return jax.device_put(np.asarray(value, dtype=dt))
 
 
 def current_precision() -> str:

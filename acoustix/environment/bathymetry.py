@@ -14,6 +14,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from acoustix.errors import AcoustixError
+from acoustix.precision import as_float_array
 
 
 @jax.tree_util.register_dataclass
@@ -27,6 +28,9 @@ class Bathymetry:
 
 def flat(depth_m) -> Bathymetry:
     """A flat bottom at ``depth_m`` (differentiable)."""
+    if not isinstance(depth_m, jax.Array):  # a host number: no compiled conversion programs
+        d = float(np.asarray(depth_m))
+        return Bathymetry(as_float_array([0.0, 1.0]), as_float_array([d, d]))
     d = jnp.asarray(depth_m, dtype=jnp.result_type(float))
     return Bathymetry(jnp.asarray([0.0, 1.0], dtype=d.dtype), jnp.stack([d, d]))
 

@@ -14,6 +14,7 @@ from dataclasses import dataclass, field
 import jax
 import jax.numpy as jnp
 from acoustix.errors import AcoustixError
+from acoustix.precision import as_float_array
 
 BOUNDARY_KINDS = ("vacuum", "rigid", "fluid")
 
@@ -42,8 +43,7 @@ def boundary(kind: str, sound_speed_m_s=1600.0, density_g_cm3=1.8, attenuation_d
     if kind not in BOUNDARY_KINDS:
 
         raise AcoustixError(f"boundary kind: expected one of {', '.join(BOUNDARY_KINDS)}, got {kind!r}")
-    dt = jnp.result_type(float)
-    f = lambda v: jnp.asarray(v, dtype=dt)  # noqa: E731
+    f = as_float_array
     return Boundary(f(sound_speed_m_s), f(density_g_cm3), f(attenuation_db_per_wavelength), f(wind_speed_m_s), kind)
 
 

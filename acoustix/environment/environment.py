@@ -11,6 +11,7 @@ import numpy as np
 from acoustix.environment import bathymetry as _bathy
 from acoustix.environment import boundaries as _bnd
 from acoustix.environment import ssp as _ssp
+from acoustix.precision import as_float_array
 
 
 @jax.tree_util.register_dataclass
@@ -41,9 +42,8 @@ def make_environment(ssp, bathymetry, surface=None, bottom=None, frequency_hz=25
         bathymetry = _bathy.flat(bathymetry)
     surface = surface if surface is not None else _bnd.boundary("vacuum")
     bottom = bottom if bottom is not None else _bnd.boundary("rigid")
-    dt = jnp.result_type(float)
-    return Environment(ssp, bathymetry, surface, bottom, jnp.asarray(frequency_hz, dt), jnp.asarray(absorption_db_per_km, dt),
-                       jnp.asarray(water_density_g_cm3, dt))
+    f = as_float_array  # (host numbers by device_put: no conversion program each)
+    return Environment(ssp, bathymetry, surface, bottom, f(frequency_hz), f(absorption_db_per_km), f(water_density_g_cm3))
 
 
 def isovelocity_waveguide(depth_m=100.0, sound_speed_m_s=1500.0, bottom=None, surface=None, frequency_hz=25000.0) -> Environment:

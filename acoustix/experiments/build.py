@@ -30,6 +30,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
+import jax
 import jax.numpy as jnp
 import numpy as np
 
@@ -164,7 +165,9 @@ class TracerSettings:
 
     def arrivals_kwargs(self) -> dict:
         """Keyword arguments of the ``rays.arrivals`` functions."""
-        return dict(launch_angles_rad=jnp.asarray(self.launch_angles_rad), ds_m=self.ds_m, n_steps=self.n_steps, n_max=self.n_max,
+        fan = self.launch_angles_rad
+        fan = jax.device_put(fan) if isinstance(fan, np.ndarray) else jnp.asarray(fan)  # a host array: no conversion program
+        return dict(launch_angles_rad=fan, ds_m=self.ds_m, n_steps=self.n_steps, n_max=self.n_max,
                     order=self.order, min_boundary_amplitude=self.min_boundary_amplitude)
 
 
