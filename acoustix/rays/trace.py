@@ -516,8 +516,11 @@ def _finish_step(env: Environment, min_amp, target, st: dict, new: dict, hit: di
     # (skipped, by a batch-level branch, in steps where no ray of the batch meets a boundary: most steps
     # end at a sound-speed node in deep water; under vmap both branches run, with the same result)
     refl = ("xi", "zeta", "p", "n_surface", "n_bottom", "log_amp", "phase_rad")
-    new.update(jax.lax.cond(jnp.any(ev_top | ev_bot), lambda d: {k: _reflect(env, d, ev_top, ev_bot, slope_hit)[k] for k in refl},
-                            lambda d: {k: d[k] for k in refl}, new))
+    def reflected(d):
+        out = _reflect(env, d, ev_top, ev_bot, slope_hit)  # (once: not once per field)
+        return {k: out[k] for k in refl}
+
+    new.update(jax.lax.cond(jnp.any(ev_top | ev_bot), reflected, lambda d: {k: d[k] for k in refl}, new))
 
     moving = st["active"] & (st["range_m"] < target)
     keep = new["xi"] > 0
