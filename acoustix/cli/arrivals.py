@@ -78,7 +78,8 @@ def compute(case: dict):
 
         from acoustix.rays.arrivals import straight_ray_step
 
-        ds, ns = straight_ray_step(case["env"], float(np.max(case["ranges_m"])), tr.ds_m, float(np.max(np.abs(tr.launch_angles_rad))), tr.n_steps)
+        ds, ns = straight_ray_step(case["env"], float(np.max(case["ranges_m"])), tr.ds_m, np.asarray(tr.launch_angles_rad), tr.n_steps,
+                                   min_boundary_amplitude=tr.min_boundary_amplitude)
         tr = dataclasses.replace(tr, ds_m=ds, n_steps=ns)
     n_rays, n_rec = len(tr.launch_angles_rad), len(case["ranges_m"]) * len(case["depths_m"])
     check_memory(arrivals_fan_bytes(n_rays, tr.n_steps) + 2.0 * n_rays * len(case["ranges_m"]) * 8 * 8 + n_rec * tr.n_max * 10 * 8 * 4,

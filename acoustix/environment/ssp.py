@@ -278,8 +278,10 @@ def one_segment(ssp: SoundSpeedProfile) -> bool:
     return ssp.kind != "munk" and ssp.coef.shape[0] == 1
 
 
-def gradient_jump(ssp: SoundSpeedProfile, depth_a_m, depth_b_m):
+def gradient_jump(ssp: SoundSpeedProfile, depth_a_m, depth_b_m, segment_a=None):
     """Total jump of dc/dz (below minus above) at the C-linear nodes between two depths [1/s].
+    ``segment_a``: the segment the path from ``depth_a_m`` leaves in (default: the one holding that depth;
+    a path leaving a node upward leaves in the segment above).
 
     A C-linear profile has ``c_zz = sum_k jump_k delta(z - z_k)``; the dynamic-ray equation for ``p``
     integrates these delta functions into kicks (see :mod:`acoustix.rays.trace`). Zero for the smooth
@@ -287,7 +289,8 @@ def gradient_jump(ssp: SoundSpeedProfile, depth_a_m, depth_b_m):
     """
     if ssp.kind != "c-linear" or one_segment(ssp):
         return jnp.zeros(jnp.broadcast_shapes(jnp.shape(depth_a_m), jnp.shape(depth_b_m)), ssp.coef.dtype)
-    ka, kb = segment_index(ssp, depth_a_m), segment_index(ssp, depth_b_m)
+    ka = segment_index(ssp, depth_a_m) if segment_a is None else segment_a
+    kb = segment_index(ssp, depth_b_m)
     lo, hi = jnp.minimum(ka, kb), jnp.maximum(ka, kb)
     return ssp.coef[hi, 1] - ssp.coef[lo, 1]
 

@@ -14,6 +14,7 @@ depth-major like Bellhop. For Newton refinement with IFT gradients of single rec
 
 from __future__ import annotations
 
+import math
 import warnings
 from functools import partial
 
@@ -23,12 +24,13 @@ import numpy as np
 
 from acoustix.cache import persistent_jit
 from acoustix.environment import bathymetry as _bathy
+from acoustix.environment.boundaries import reflection_log_amp_phase
 from acoustix.environment import ssp as _ssp
 from acoustix.environment.environment import Environment
 from acoustix.errors import AcoustixError
 from acoustix.rays.eigenrays import (Eigenrays, depth_slope, interpolate_brackets, isovelocity_flat, mirror_pairs, mirror_test,
                                      pair_signature, refine_eigenrays, seeded_fan)
-from acoustix.rays.trace import RayState, count_sorted, pack_rays, steps_needed, trace_sampled, unpack_rays
+from acoustix.rays.trace import RayState, count_sorted, trace_sampled
 
 
 def _split(s: RayState):
@@ -77,9 +79,9 @@ def _candidate_states(env, s: RayState, cand, pair, col):
     k = (pair.shape[0] - n_pairs) // 2
     kind = (cand >= n_pairs).astype(jnp.int32) + (cand >= n_pairs + k).astype(jnp.int32)
     i = pair[cand, col]
-    rows = pack_rays(s, axis=-1)  # [n_rays, J, F]: both ends of every entry by one gather each, not one per field
-    st0, = unpack_rays(rows[i, col], axis=-1)
-    st1, = unpack_rays(rows[i + 1, col], axis=-1)
+    # (field by field: stacking the samples to gather whole rows copies them all, which costs more than the gathers)
+    st0 = jax.tree_util.tree_map(lambda f: f[i, col], s)
+    st1 = jax.tree_util.tree_map(lambda f: f[i + 1, col], s)
     _, m0, m1 = mirror_pairs(env, st0, st1)
     pick = lambda use, a, b: jax.tree_util.tree_map(lambda x, y: jnp.where(use, x, y), a, b)  # noqa: E731
     return pick(kind == 2, m0, st0), pick(kind == 1, m1, st1), i, kind
@@ -291,20 +293,59 @@ def column_layout(receiver_range_m, receiver_depth_m, sample_ranges_m=None):
     return cols, depths, col, slot
 
 
-def straight_ray_step(env: Environment, max_range_m: float, ds_m: float, max_angle_rad: float, n_steps: int) -> tuple[float, int]:
+def straight_ray_step(env: Environment, max_range_m: float, ds_m: float, launch_angles_rad, n_steps: int, *,
+                      min_boundary_amplitude: float = 0.0) -> tuple[float, int]:
     """The step and step budget of a fan in isovelocity water over a flat bottom (host-side).
 
-    There the rays are straight lines between boundary hits and RK4 with exactly located events is exact
-    whatever the step, so the step only sets the cost: it is lengthened to the domain's diagonal
-    (``2 (max_range_m + water depth)``), so every step ends at an event (a reflection or the last range),
-    and the budget becomes the events' count (:func:`~acoustix.rays.trace.steps_needed`), rounded up to a
-    power of two (few compiled shapes), never above ``n_steps``. Returns ``(ds_m, n_steps)``; the
-    results are those of the given step to rounding (dense output between the events is exact for
-    straight rays, as is the Hermite root in launch angle)."""
+    There the rays are straight lines between boundary hits and every tracer step is exact whatever its
+    length, so the step only sets the cost: it is lengthened to the domain's diagonal
+    (``2 (max_range_m + water depth)``), so every step ends at an event (a reflection, a table node or
+    the last range). The budget is then the events of the ray that has most of them: its boundary hits
+    before ``max_range_m`` (its vertical travel ``max_range_m tan|theta|`` over the depth, plus one), or,
+    with ``min_boundary_amplitude``, the hit at which its product of |R| drops below that (where the
+    tracer stops it: the same angle at every bounce, so the count is closed-form, from the tracer's own
+    reflection losses), plus its table-node crossings and the last range; rounded up to a power of two
+    (few compiled shapes), never above ``n_steps``. ``launch_angles_rad``: the fan (or one angle, its
+    steepest). Returns ``(ds_m, n_steps)``; the results are those of the given step to rounding (dense
+    output between the events is exact for straight rays, as is the Hermite root in launch angle)."""
     depth = float(np.max(np.asarray(env.bathymetry.depth_m)))
-    step = max(float(ds_m), 2.0 * (float(max_range_m) + depth))
-    need = steps_needed(float(max_range_m), step, float(max_angle_rad), depth)
+    rng = float(max_range_m)
+    step = max(float(ds_m), 2.0 * (rng + depth))
+    th = np.abs(np.atleast_1d(np.asarray(launch_angles_rad, dtype=float)))
+    th = np.minimum(th, 0.5 * np.pi - 1e-9)
+    hits = np.floor(rng * np.tan(th) / depth) + 1.0  # boundary hits before the last range (at most)
+    if min_boundary_amplitude > 0:
+        la_top, la_bot = (np.asarray(v, dtype=float) for v in _boundary_log_amps(env, jax.device_put(th)))
+        hits = np.minimum(hits, _hits_to_stop(la_top, la_bot, math.log(min_boundary_amplitude)))
+    z = np.asarray(env.ssp.depth_m, dtype=float)
+    n_nodes = int(np.sum((z > 0.0) & (z < depth)))  # interior table nodes: each crossing ends a step
+    need = float(np.max(hits + (hits + 1.0) * n_nodes)) + 3.0  # + the last range, slack
     return step, min(int(n_steps), 1 << max(int(need) - 1, 1).bit_length())
+
+
+@persistent_jit
+def _boundary_log_amps(env: Environment, grazing_rad):
+    """ln|R| of the surface and the bottom at grazing angles ``grazing_rad`` (isovelocity water: the
+    source's sound speed everywhere), as the tracer's reflections compute them."""
+    c = _ssp.sound_speed(env.ssp, jnp.zeros((), grazing_rad.dtype))
+    top = reflection_log_amp_phase(env.surface, grazing_rad, c, env.frequency_hz, env.water_density_g_cm3)[0]
+    bot = reflection_log_amp_phase(env.bottom, grazing_rad, c, env.frequency_hz, env.water_density_g_cm3)[0]
+    return top, bot
+
+
+def _hits_to_stop(la_top, la_bot, log_min):
+    """The boundary hit (1, 2, ...) at which a ray whose hits alternate between the surface and the bottom
+    (either first) has its sum of ln|R| first fall below ``log_min`` (inf where it never does): the later
+    of the two orders, so a bound for both. After ``2 j`` hits the sum is ``j P`` (``P`` = both losses),
+    after ``2 j + 1`` it is ``j P + first``."""
+    pair = la_top + la_bot
+    ks = []
+    for first in (la_top, la_bot):
+        with np.errstate(divide="ignore", invalid="ignore"):
+            j_odd = np.where(first < log_min, 0.0, np.floor((log_min - first) / pair) + 1.0)
+            j_even = np.maximum(np.floor(log_min / pair) + 1.0, 1.0)
+        ks.append(np.where(pair < 0, np.minimum(2.0 * j_odd + 1.0, 2.0 * j_even), np.where(first < log_min, 1.0, np.inf)))
+    return np.maximum(*ks)
 
 
 def receiver_arrivals(env: Environment, source_depth_m, receiver_range_m, receiver_depth_m, *, launch_angles_rad,
@@ -358,7 +399,7 @@ def receiver_arrivals(env: Environment, source_depth_m, receiver_range_m, receiv
     depths = jax.device_put(np.asarray(depths, dt))
     budget = int(n_steps)
     if plain:
-        ds_m, budget = straight_ray_step(env, float(cols[-1]), ds_m, float(np.max(np.abs(np.asarray(launch)))), budget)
+        ds_m, budget = straight_ray_step(env, float(cols[-1]), ds_m, np.asarray(launch), budget, min_boundary_amplitude=min_boundary_amplitude)
     single = np.dtype(dt) != np.float64
     mirror_slots = _MIRROR_SLOTS.get(launch.shape[0], min(_MIRROR_SLOTS_DEFAULT, launch.shape[0] - 1))
     before = None

@@ -285,8 +285,8 @@ def step_rays(env: Environment, ds, order, min_amp, target, state: RayState):
     """
     st = {k: getattr(state, k) for k in RayState.__dataclass_fields__}
     if _arcs(env, st["depth_m"]):
-        new, hit, z_node, slope_hit, z1 = _arc_advance(env, ds, target, st)
-        return _finish_step(env, min_amp, target, st, new, hit, z_node, slope_hit, z1)
+        new, hit, z_node, slope_hit, z1, seg = _arc_advance(env, ds, target, st)
+        return _finish_step(env, min_amp, target, st, new, hit, z_node, slope_hit, z1, seg)
     xi = st["xi"]
     y0 = tuple(st[k] for k in _VARS)
     seg = None if env.ssp.kind == "munk" else _ssp.segment_index(env.ssp, y0[1])
@@ -347,7 +347,7 @@ def step_rays(env: Environment, ds, order, min_amp, target, state: RayState):
     new["range_m"] = jnp.where(ev_rng, target, jnp.where(ev_vtx, r_vtx, new["range_m"]))
     new["depth_m"] = jnp.where(ev_top, 0.0, jnp.where(ev_bot, d0 + slope0 * (new["range_m"] - y0[0]), new["depth_m"]))
     hit = dict(top=ev_top, bot=ev_bot, node=ev_node)
-    return _finish_step(env, min_amp, target, st, new, hit, z_node if env.ssp.kind != "munk" else None, slope0, z1)
+    return _finish_step(env, min_amp, target, st, new, hit, z_node if env.ssp.kind != "munk" else None, slope0, z1, seg)
 
 
 def _arcs(env: Environment, like) -> bool:
@@ -424,7 +424,7 @@ def _arc_advance(env: Environment, ds, target, st: dict):
     new["depth_m"] = jnp.where(ev_top, 0.0, jnp.where(ev_bot, d0 + slope0 * (new["range_m"] - r0),
                                                      jnp.where(ev_na, z_a, jnp.where(ev_nb, z_b, new["depth_m"]))))
     hit = dict(top=ev_top, bot=ev_bot, node=ev_na | ev_nb)
-    return new, hit, jnp.where(ev_na, z_a, z_b), slope0, z0 + jnp.sign(sin1)
+    return new, hit, jnp.where(ev_na, z_a, z_b), slope0, z0 + jnp.sign(sin1), seg
 
 
 def _next_vertex(bathy, range_m):
@@ -487,11 +487,12 @@ def _arc_move(st: dict, cos0, sin0, kap, w):
     return new, sin1
 
 
-def _finish_step(env: Environment, min_amp, target, st: dict, new: dict, hit: dict, z_node, slope_hit, z1):
+def _finish_step(env: Environment, min_amp, target, st: dict, new: dict, hit: dict, z_node, slope_hit, z1, seg=None):
     """The end of a step shared by both integrators: the nudge past a sound-speed node, the C-linear p
     kick there, caustics, the reflection at a boundary and the rays that stop. ``new``: the state at
     the step's end (on the event), ``hit``: its top / bot / node flags, ``z1``: where the unshortened
-    step would have ended (its side of a node tells the direction)."""
+    step would have ended (its side of a node tells the direction), ``seg``: the table segment the step
+    travelled in (default: the one holding its start depth)."""
     ev_top, ev_bot, ev_node = hit["top"], hit["bot"], hit["node"]
     xi = st["xi"]
     y0 = (st["range_m"], st["depth_m"])
@@ -508,7 +509,9 @@ def _finish_step(env: Environment, min_amp, target, st: dict, new: dict, hit: di
     # Crossing C-linear nodes: c_zz holds delta functions there, which kick p by
     # -jump (c xi)^2 q / c^2 / |dz/ds| = -jump xi^2 q / (c |zeta|) (integral of dp/ds across the node).
     if env.ssp.kind == "c-linear":
-        jump = _ssp.gradient_jump(env.ssp, y0[1], new["depth_m"])
+        # between the layer the step travelled in (``seg``: a ray that starts exactly on a node heading up
+        # travels in the layer above it, not the one segment_index gives its depth) and the one it ends in
+        jump = _ssp.gradient_jump(env.ssp, y0[1], new["depth_m"], segment_a=seg)
         c_new = _ssp.sound_speed(env.ssp, new["depth_m"])
         az = jnp.maximum(jnp.abs(new["zeta"]), 1e-9 / c_new)
         new["p"] = new["p"] - jnp.where(jump != 0, jump * xi**2 * new["q"] / (c_new * az), 0.0)

@@ -209,17 +209,35 @@ def test_float32_either_works_or_says_float32_is_the_cause(tmp_path):
 
 
 def test_straight_ray_step_ends_every_step_at_an_event():
-    """In isovelocity water over a flat bottom the step is lengthened past the domain's diagonal (every
-    step ends at a reflection or the last range) and the budget shrinks to the events' count, never
-    above the given one; elsewhere receiver_arrivals keeps the step it is given."""
+    """In isovelocity water over a flat bottom the step is lengthened past the domain's diagonal, so every
+    step ends at an event: each ray takes exactly its boundary hits before the last range (counted from
+    the geometry) plus one step. The budget is the most events of any ray, a power of two, never above
+    the given one; with a boundary-amplitude threshold (the tracer stops such rays) it shrinks to the
+    hits the steepest rays survive, and still no ray runs out of steps."""
     from acoustix.environment import make_environment, ssp as ssp_mod
+    from acoustix.environment.boundaries import boundary
     from acoustix.rays.arrivals import straight_ray_step
-    from acoustix.rays.trace import steps_needed
+    from acoustix.rays.trace import trace_sampled
 
-    env = make_environment(ssp_mod.isovelocity(1500.0, 100.0), 100.0)
-    step, budget = straight_ray_step(env, 200.0, 1.0, np.radians(89.0), 100_000)
-    assert step >= np.hypot(200.0, 100.0)
-    need = steps_needed(200.0, step, np.radians(89.0), 100.0)
-    assert need <= budget < 2 * need and budget & (budget - 1) == 0  # a power of two
-    assert straight_ray_step(env, 200.0, 1.0, np.radians(89.0), 8) == (step, 8)
-    assert straight_ray_step(env, 200.0, 5000.0, np.radians(10.0), 100_000)[0] == 5000.0  # a longer step is kept
+    depth, zs, rng = 100.0, 65.0, 200.0
+    env = make_environment(ssp_mod.isovelocity(1500.0, depth), depth, bottom=boundary("fluid", 1600.0, 1.8, 0.2))
+    fan = np.radians(np.linspace(-89.0, 89.0, 401))
+    # boundary hits before the last range, from the geometry: the first after the source's distance to the
+    # boundary it heads for, then one per water depth of vertical travel
+    vert = rng * np.tan(np.abs(fan))
+    first = np.where(fan > 0, depth - zs, zs)
+    hits = np.where(vert < first, 0, 1 + np.floor((vert - first) / depth))
+    budgets = []
+    for amp in (0.0, 0.005):
+        step, budget = straight_ray_step(env, rng, 1.0, fan, 100_000, min_boundary_amplitude=amp)
+        assert step >= np.hypot(rng, depth) and budget & (budget - 1) == 0  # a power of two
+        f = trace_sampled(env, zs, jnp.asarray(fan), step, budget, jnp.asarray([rng]), stop_range_m=rng, min_boundary_amplitude=amp)
+        taken = np.asarray(f.steps_taken)
+        assert not np.any(np.asarray(f.final.active) & (np.asarray(f.final.range_m) < rng))  # none ran out of steps
+        assert budget < 2 * max(taken.max(), 8)
+        if amp == 0.0:
+            np.testing.assert_array_equal(taken, hits + 1)
+        budgets.append(budget)
+    assert budgets[1] < budgets[0]  # steep rays die at the lossy bottom long before the range
+    assert straight_ray_step(env, rng, 1.0, fan, 8) == (step, 8)
+    assert straight_ray_step(env, rng, 5000.0, np.radians(10.0), 100_000)[0] == 5000.0  # a longer step is kept
