@@ -39,7 +39,7 @@ import numpy as np
 from acoustix.cache import persistent_jit
 from acoustix.environment import ssp as _ssp
 from acoustix.environment.environment import Environment
-from acoustix.rays.trace import trace_sampled
+from acoustix.rays.trace import _arcs, trace_sampled
 
 BEAMS = ("hat", "gaussian")
 COHERENCE = ("coherent", "incoherent", "semicoherent")
@@ -508,6 +508,11 @@ def smooth_step_m(env: Environment, max_range_m: float, factor: float = SMOOTH_S
     stays at a fixed small fraction of a radian for this step. Boundaries, sound-speed table nodes and
     bathymetry vertices are located exactly whatever the step, and receivers are sampled by dense
     output, so in an isovelocity ocean (``R`` infinite) one step may span the whole range.
+
+    C-linear tables in float64 are traced along exact circular arcs (:func:`acoustix.rays.trace.step_rays`),
+    with no step error at all: there the step is ``min(R, L)``, about the arc length over which the
+    sharpest-bending ray turns a radian (the arc step's own cap, ``1 / |kappa| >= R``), so the step
+    budget (:func:`acoustix.rays.trace.steps_for`, ``L / ds`` plus the events) counts those cuts.
     """
     import math
 
@@ -517,6 +522,8 @@ def smooth_step_m(env: Environment, max_range_m: float, factor: float = SMOOTH_S
     if not bend > 0:
         return length
     radius = c_min / bend
+    if _arcs(env, env.ssp.coef):
+        return min(length, radius)
     lam = c_min / max(float(env.frequency_hz), 1e-12)
     return min(length, factor * radius * (lam / (2.0 * math.pi * length)) ** 0.25)
 
