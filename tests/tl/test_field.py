@@ -138,13 +138,45 @@ def test_forward_mode_gradient_matches_finite_differences():
 
 
 def test_smooth_step_rule_is_the_curvature_formula():
-    """The TL step rule: the whole range in isovelocity water; in a linear gradient g, 0.2 c_min / |g|
-    (the rays' smallest radius of curvature) times (lambda / (2 pi L))^(1/4), capped at L."""
+    """The TL step rule: the whole range in isovelocity water; in a linear gradient g traced by RK4
+    (here a PCHIP table), 0.2 c_min / |g| (the rays' smallest radius of curvature) times
+    (lambda / (2 pi L))^(1/4), capped at L; along exact arcs (C-linear, float64) c_min / |g|, capped at L."""
     from acoustix.tl import smooth_step_m
 
     assert smooth_step_m(_lloyd_env(), 1000.0) == pytest.approx(1000.0)
-    lin = make_environment(ssp.tabulated([0.0, 100.0], jnp.asarray([1520.0, 1490.0])), 100.0, boundaries.boundary("vacuum"),
-                           boundaries.boundary("vacuum"), frequency_hz=1000.0)
+
+    def lin(kind):
+        return make_environment(ssp.tabulated([0.0, 100.0], jnp.asarray([1520.0, 1490.0]), kind=kind), 100.0,
+                                boundaries.boundary("vacuum"), boundaries.boundary("vacuum"), frequency_hz=1000.0)
+
     want = 0.2 * (1490.0 / 0.3) * (1.49 / (2 * np.pi * 2000.0)) ** 0.25
-    assert smooth_step_m(lin, 2000.0) == pytest.approx(want, rel=1e-6)
-    assert smooth_step_m(lin, 10.0) == pytest.approx(10.0)  # capped at the range
+    assert smooth_step_m(lin("pchip"), 2000.0) == pytest.approx(want, rel=1e-6)
+    assert smooth_step_m(lin("pchip"), 10.0) == pytest.approx(10.0)  # capped at the range
+    assert smooth_step_m(lin("c-linear"), 1e5) == pytest.approx(1490.0 / 0.3, rel=1e-6)
+    assert smooth_step_m(lin("c-linear"), 2000.0) == pytest.approx(2000.0)
+
+
+def test_spreading_from_a_source_on_a_node_is_the_rays_own_and_independent_of_the_step():
+    """A source exactly on a C-linear node (as Munk's at 1000 m): the spreading q the beam sums read
+    equals the ray tube's width from finite differences of neighbouring rays' depths,
+    ``|q| = |dz/d theta0| cos(theta)`` at fixed range, at a 20 m and a 50 km step alike. Rays
+    launched upward leave the node into the layer above; some turn and come back down through it."""
+    from acoustix.tl.field import _trace_samples
+
+    nodes = [0.0, 300.0, 600.0, 1200.0, 3000.0]
+    prof = ssp.tabulated(nodes, jnp.asarray([1510.0, 1500.0, 1492.0, 1496.0, 1525.0]))
+    env = make_environment(prof, 3000.0, boundaries.boundary("vacuum"), boundaries.boundary("rigid"), frequency_hz=100.0)
+    zs, ranges = 600.0, jnp.asarray([3000.0, 8000.0, 15000.0])
+    theta = np.radians([-6.0, -2.5, -0.7, 0.4, 3.0])
+    h = 1e-6
+    fan = jnp.asarray(np.concatenate([theta - h, theta, theta + h]))
+    for ds in (20.0, 50000.0):
+        n_steps = steps_for(env, zs, 15000.0, ds, float(np.radians(6.0)))
+        s, _ = _trace_samples(env, zs, fan, ranges, jnp.asarray(ds), n_steps, 0.0, None, 4)
+        assert bool(np.all(np.asarray(s["active"])))
+        z = np.asarray(s["depth_m"]).reshape(3, theta.size, -1)
+        xi, zeta = (np.asarray(s[k]).reshape(3, theta.size, -1)[1] for k in ("xi", "zeta"))
+        cos = xi / np.hypot(xi, zeta)
+        q_fd = np.abs(z[2] - z[0]) / (2 * h) * cos
+        q = np.abs(np.asarray(s["q"]).reshape(3, theta.size, -1)[1])
+        np.testing.assert_allclose(q, q_fd, rtol=2e-4, err_msg=f"step {ds} m")
