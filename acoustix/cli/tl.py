@@ -26,9 +26,11 @@ def add_parser(sub) -> None:
 def tl_step_m(step_m: float, env, max_range_m: float) -> float:
     """Tracer step (m) for TL: the longest of the file's step, a tenth of the shallowest water depth
     (Bellhop's default step) and :func:`acoustix.tl.smooth_step_m` (the step the profile's ray
-    curvature allows at this frequency and range; the whole range in isovelocity water). RK4 with
-    exactly located boundary and sound-speed-node events and dense output at the receiver ranges is
-    exact for straight rays and 4th-order otherwise, so Bellhop's fine steps buy nothing here."""
+    curvature allows at this frequency and range; the whole range in isovelocity water; along the exact
+    arcs of a C-linear table in float64, the arc length over which the sharpest bend turns a radian).
+    RK4 with exactly located boundary and sound-speed-node events and dense output at the receiver
+    ranges is exact for straight rays and 4th-order otherwise, and the arcs are exact, so Bellhop's
+    fine steps buy nothing here."""
     import numpy as np
 
     from acoustix.tl import smooth_step_m
