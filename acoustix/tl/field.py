@@ -228,31 +228,6 @@ def _contributions(env: Environment, settings: FieldSettings, d_alpha, t, zr, us
     return jax.lax.complex(amp * cos, amp * sin)
 
 
-def _start_depths(env: Environment, source_depth_m, launch):
-    """The depth each ray of the fan starts from [n_rays]: the source depth, except for a source exactly
-    on an interior node of a C-linear table traced along exact arcs (float64), where each ray starts a
-    few ulp (the tracer's own node nudge, 8 eps |z|) into the layer it leaves into (above for rays
-    launched upward).
-
-    Why: the tracer kicks ``p`` at a node by the gradient jump between the layer holding the step's
-    *start depth* and the layer it ends in (``segment_index``, blind to the direction). A ray that
-    starts exactly on a node heading up travels in the layer above, but its start depth counts in the
-    layer below: its first step gets a spurious kick where it ends, mid-layer (q != 0 by then), and a
-    ray that turns and comes back down through the node within its first step gets no kick at all. So
-    the first step's length decided the spreading of the near-horizontal rays (Munk's source sits on
-    the 1000 m node): a 200x longer step moved the field by up to 7 dB at 500-2000 m. A source a few
-    ulp into its layer is on no node, and every later step starts a nudge past the node it crossed, so
-    the kicks land where the rays cross nodes, whatever the step. (The change c(z) makes is ~1e-13 m/s.)
-    """
-    zs = jnp.broadcast_to(jnp.asarray(source_depth_m, launch.dtype), launch.shape)
-    if env.ssp.kind != "c-linear" or launch.dtype != jnp.float64:
-        return zs
-    nodes = env.ssp.depth_m[1:-1]
-    on_node = jnp.any(zs[:, None] == nodes[None, :].astype(zs.dtype), axis=1) if nodes.shape[0] else jnp.zeros(zs.shape, bool)
-    nudge = 8.0 * float(jnp.finfo(jnp.float64).eps) * jnp.maximum(1.0, jnp.abs(zs))
-    return jnp.where(on_node, zs + jnp.sign(jnp.sin(launch)) * nudge, zs)
-
-
 def _trace_samples(env, source_depth_m, launch, ranges_m, ds_m, n_steps, min_boundary_amplitude, ray_chunk, order):
     """Trace the fan and sample it at the receiver ranges: (samples, unfinished rays). The samples are
     a dict of the :data:`_SAMPLE_FIELDS` [n_rays, n_r] (only those: XLA then drops the dense output of
@@ -261,7 +236,7 @@ def _trace_samples(env, source_depth_m, launch, ranges_m, ds_m, n_steps, min_bou
     pos = ranges_m > 0
     tiny = 1e-6 * jnp.maximum(jnp.max(ranges_m), 1.0)
     sample_r = jnp.where(pos, ranges_m, tiny)
-    fan = trace_sampled(env, _start_depths(env, source_depth_m, launch), launch, ds_m, n_steps, sample_r, stop_range_m=jnp.max(sample_r),
+    fan = trace_sampled(env, source_depth_m, launch, ds_m, n_steps, sample_r, stop_range_m=jnp.max(sample_r),
                         min_boundary_amplitude=min_boundary_amplitude, order=order, ray_chunk=ray_chunk, devices=1)
     s = fan.samples
     # samples a ray never reached hold arbitrary numbers: make them harmless (their amplitude is zeroed)
