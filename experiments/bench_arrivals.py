@@ -156,6 +156,57 @@ def _munk_ray_steps(state, out):
     return int(np.sum(np.asarray(fan.steps_taken)))
 
 
+def _gradient_setup():
+    """The eigenray delay of a reflected path in a downward-refracting C-linear profile (3 nodes, fluid
+    bottom, 121-ray fan, 20 m step), as a function of (receiver range, receiver depth, source depth, the
+    surface sound speed): the compile of ``jit(grad)`` of it (issue 11: <= 15 s), with JAX's persistent
+    cache off so every run compiles."""
+    import jax
+
+    jax.config.update("jax_enable_x64", True)
+    jax.config.update("jax_enable_compilation_cache", False)
+    import jax.numpy as jnp
+
+    from acoustix.environment import make_environment, ssp as ssp_mod
+    from acoustix.environment.boundaries import boundary
+    from acoustix.rays.eigenrays import eigenrays
+    from acoustix.rays.trace import steps_needed
+
+    fan = jnp.radians(jnp.linspace(-60.0, 60.0, 121))
+    n_steps = steps_needed(600.0, 20.0, np.radians(60.0), 100.0, 1.03)
+
+    def delay(p):
+        r, z, zs, c_top = p
+        prof = ssp_mod.tabulated([0.0, 50.0, 100.0], jnp.stack([c_top, jnp.asarray(1505.0), jnp.asarray(1490.0)]), "c-linear")
+        env = make_environment(prof, 100.0, bottom=boundary("fluid", 1600.0, 1.8, 0.2), frequency_hz=10e3)
+        return eigenrays(env, zs, r, z, launch_angles_rad=fan, ds_m=20.0, n_steps=n_steps, n_max=6).delay_s[2]
+
+    return {"grad": jax.grad(delay), "p0": jnp.asarray([600.0, 40.0, 20.0, 1520.0])}
+
+
+def _gradient_compile(state):
+    """Trace, lower and compile a fresh ``jit(grad)`` (a new function object: nothing is reused), then
+    evaluate it once."""
+    import time
+
+    import jax
+
+    g = state["grad"]
+    t0, c0 = time.perf_counter(), bench.process_cpu_s()
+    lowered = jax.jit(lambda p: g(p)).lower(state["p0"])
+    t1, c1 = time.perf_counter(), bench.process_cpu_s()
+    compiled = lowered.compile()
+    t2, c2 = time.perf_counter(), bench.process_cpu_s()
+    out = jax.block_until_ready(compiled(state["p0"]))
+    state.setdefault("phases", []).append({"trace_lower_s": t1 - t0, "trace_lower_cpu_s": c1 - c0, "compile_s": t2 - t1, "compile_cpu_s": c2 - c1})
+    return out
+
+
+def _gradient_extra(state, out):
+    return {"phases": state.get("phases", []), "gradient": [float(v) for v in out], "finite": bool(np.all(np.isfinite(out))),
+            "target_s": 15.0}
+
+
 CASES = [
     bench.Case("thesis_rays_float64", f"ray-traced arrivals, thesis case, 3116 receivers x 2001 rays, ds {THESIS_STEP_M:g} m, float64",
                _thesis_setup("float64"), _run, accuracy=_thesis_accuracy, bellhop=("iso_bin_2001", "iso_A_2001"),
@@ -170,6 +221,9 @@ CASES = [
     bench.Case("munk_fine_one_device", "the same Munk case on one JAX device (one core for the traced loop)",
                _munk_setup(10001, MUNK_STEP_M, 80.0, devices=1), _run, ray_steps=_munk_ray_steps, bellhop=("munk_A_fine",),
                params={"n_rays": 10001, "ds_m": MUNK_STEP_M, "range_km": 100, "devices": 1}, n_warm=3),
+    bench.Case("eigenray_gradient_jit_compile", "jit(grad) of one eigenray delay w.r.t. receiver range and depth, source depth "
+               "and an SSP value (C-linear, 3 nodes, 121 rays): trace + lower + compile from nothing, each call",
+               _gradient_setup, _gradient_compile, extra=_gradient_extra, params={"n_rays": 121, "target_s": 15.0}, n_warm=1),
 ]
 
 if __name__ == "__main__":

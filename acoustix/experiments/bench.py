@@ -313,6 +313,10 @@ def main(cases: list[Case], file: str, finish: Callable[[list[dict], Path | None
         if args.case not in by_name:
             print(f"{module}: no case {args.case!r}; cases: {', '.join(names)}", file=sys.stderr)
             return 2
+        # XLA flags as every acoustix command and enable_compilation_cache() set them (before JAX starts)
+        from acoustix.cache import request_fast_cpu_compiles
+
+        request_fast_cpu_compiles()
         if by_name[args.case].host_devices:
             from acoustix.parallel import request_host_devices
 
