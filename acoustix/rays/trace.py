@@ -551,9 +551,11 @@ def count_sorted(table, values, *, strict: bool = False, sorted_axis: int = -1, 
     ``table`` [B, M] (or [M, B] with ``sorted_axis=0``) ascending along its sorted axis; ``values``
     [B, P], or any shape with ``rows`` (int, broadcastable to ``values``: the table row of each value).
     Returns int32 of ``values``' shape: how many entries of the row are ``<= value`` (``side='right'``;
-    ``strict``: ``< value``, ``side='left'``). ``log2(M) + 1`` gathers from the flat table, unrolled:
-    several times faster on CPU than a ``vmap`` of ``jnp.searchsorted``, whose loop gathers from a
-    batched table. NaN values count 0. No derivative (an integer result).
+    ``strict``: ``< value``, ``side='left'``). ``log2(M) + 1`` gathers from the flat table, one a
+    level of a compiled loop: several times faster on CPU than a ``vmap`` of ``jnp.searchsorted``,
+    whose loop gathers from a batched table; and, unlike the levels unrolled, a result XLA computes
+    once (an unrolled chain of compares and selects is fused into every consumer of the index, once
+    per gather that uses it). NaN values count 0. No derivative (an integer result).
     """
     table = jax.lax.stop_gradient(table)
     values = jax.lax.stop_gradient(values)
@@ -566,15 +568,16 @@ def count_sorted(table, values, *, strict: bool = False, sorted_axis: int = -1, 
         b, m = table.shape
     row = jnp.arange(b, dtype=jnp.int32)[:, None] if rows is None else jnp.asarray(rows, jnp.int32)
     index = (lambda k: (k - 1) * b + row) if sorted_axis == 0 else (lambda k: row * m + (k - 1))  # noqa: E731
-    pos = jnp.zeros(values.shape, jnp.int32)
-    step = 1 << (max(int(m), 1).bit_length() - 1)
-    while step:
+    levels = max(int(m), 1).bit_length()  # steps 2^(levels-1), ..., 2, 1
+
+    def level(i, pos):
+        step = jnp.left_shift(jnp.int32(1), levels - 1 - i)
         cand = pos + step
         v = flat[index(jnp.minimum(cand, m))]
         below = (v < values) if strict else (v <= values)
-        pos = jnp.where((cand <= m) & below, cand, pos)
-        step >>= 1
-    return pos
+        return jnp.where((cand <= m) & below, cand, pos)
+
+    return jax.lax.fori_loop(0, levels, level, jnp.zeros(jnp.broadcast_shapes(values.shape, row.shape), jnp.int32))
 
 
 # The knot layout of a sampled fan (:func:`trace_sampled`): every RayState field, then zeta and p at the
