@@ -465,11 +465,14 @@ def eigenrays(env: Environment, source_depth_m, receiver_range_m, receiver_depth
     """
     sg = jax.lax.stop_gradient
     th = jnp.asarray(launch_angles_rad)
+    # refined, the eigenrays' derivatives come from the refinement alone (the IFT rule): the fan search is
+    # traced on stopped inputs, so no derivative of it is ever formed (a differentiated program then holds
+    # one tracer fewer)
+    s_env, s_zs, s_rr = (sg(env), sg(source_depth_m), sg(receiver_range_m)) if refine else (env, source_depth_m, receiver_range_m)
     if seed_grazing and not isovelocity_flat(env):
-        th = seeded_fan(env, source_depth_m, th)
-    fan = trace_final(env, source_depth_m, th, ds_m, n_steps, stop_range_m=receiver_range_m, order=order,
-                      min_boundary_amplitude=min_boundary_amplitude)
-    st = jax.tree_util.tree_map(sg, fan.final) if refine else fan.final
+        th = seeded_fan(s_env, s_zs, th)
+    fan = trace_final(s_env, s_zs, th, ds_m, n_steps, stop_range_m=s_rr, order=order, min_boundary_amplitude=min_boundary_amplitude)
+    st = fan.final
     reached = st.active | (jnp.abs(st.range_m - receiver_range_m) < 1e-9 * (1.0 + receiver_range_m))
     st = RayState(**{**{k: getattr(st, k) for k in RayState.__dataclass_fields__}, "active": reached})
     env_b = sg(env) if refine else env
