@@ -327,6 +327,7 @@ def bellhop_delay_model(case, box: SearchBox, max_bounces: int):
     not the .env's STEP, which is an accuracy setting of Bellhop's integrator); else the ray-traced
     eigenray model (:func:`eigenray_delay_model`, at the .env's STEP). Beam span up to 80 deg, paths
     up to ``max_bounces`` reflections, out to the search box's far edge."""
+    from acoustix.localisation.layered import layered_applies, layered_delay_model
     from acoustix.localisation.models import ShootingDelayModel, shooting_step_m
     from acoustix.navigation import shoot
     from acoustix.rays.eigenrays import isovelocity_flat
@@ -342,6 +343,8 @@ def bellhop_delay_model(case, box: SearchBox, max_bounces: int):
     if np.ptp(depths) > 0:
         return eigenray_delay_model(env, zs, float(box.range_max_m), float(case.step_m), max_bounces=max_bounces, span_deg=span_deg)
     span = math.radians(span_deg)
+    if layered_applies(env):
+        return layered_delay_model(env, zs, span_rad=span, max_bounces=max_bounces, n_max=EIGENRAY_MODEL_SLOTS)
     ds = shooting_step_m(env)
     reach = float(box.range_max_m)
     c_min, c_max = sound_speed_extremes(env)

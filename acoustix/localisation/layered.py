@@ -1,0 +1,421 @@
+"""Eigenray delays in closed form: C-linear water (sound speed piecewise linear in depth) over a flat
+bottom, range independent.
+
+In a layer where ``c(z) = c_a + g (z - a)`` a ray of horizontal slowness (ray parameter) ``p`` is an
+arc of a circle, and its range and travel time across any part of the layer are closed forms
+(e.g. Jensen, Kuperman, Porter & Schmidt, *Computational Ocean Acoustics*, 2nd ed., sec. 3.3;
+Cerveny 2001, sec. 3.7). With ``s(c) = sqrt(1 - p^2 c^2)`` (the cosine of the ray's angle from the
+vertical) the ray between the depths where the speed is ``c_1`` and ``c_2`` advances
+
+    range  = (s_1 - s_2) / (p g) = p (z_2 - z_1) (c_1 + c_2) / (s_1 + s_2)
+    time   = (artanh s_1 - artanh s_2) / g = artanh(g y) / g,  y = p^2 (z_2 - z_1) (c_1 + c_2) / ((s_1 + s_2)(1 - s_1 s_2))
+
+(the right-hand forms hold for any ``g``, zero included, with no cancellation). A ray turns where
+``p c(z) = 1``; clamping ``c`` to ``1 / p`` makes the same formulas integrate a layer up to a turning
+depth and nothing beyond it, so :func:`_cumulative` (the range and time from the surface down to a
+depth, over the part of the water column the ray can reach) holds for every ``p``.
+
+A ray launched from the source at depth ``z_s`` oscillates between the depths ``z_top(p)`` (the
+surface, a reflection, or a turning depth) and ``z_bot(p)`` (the bottom or a turning depth) around
+``z_s`` (:func:`_region`). A path is its start direction (down or up) and its number of turns
+``k``; its range and travel time to a receiver depth are sums of :func:`_cumulative` differences
+(:func:`family`). The eigenrays to ``(r, z)`` are the roots ``R(theta) = r`` of every family on a
+fan of launch angles (brackets of sign changes, then bisection to the last bit), so the delays are
+exact to rounding (about 1e-12 s), not to a step size; the travel-time gradient of an eigenray is its
+slowness ``(p, +-sqrt(c(z)^-2 - p^2))`` (Fermat). No ray is traced and no loop runs over steps, so
+the compiled programs are small and fast to build.
+
+Scope: a ``c-linear`` table (Bellhop's ``C``) over a flat bottom. Paths with more than
+``max_turns`` turns (reflections and refraction turns together) are not listed: every path with at
+most ``max_bounces`` reflections is, unless it also turns by refraction more than
+``max_turns - max_bounces`` times (a duct around the source that no boundary closes). A launch angle
+within ``ANGLE_FLOOR_RAD`` of the horizontal is not resolved.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+__all__ = ["ANGLE_FLOOR_RAD", "LayeredDelayModel", "family", "layered_applies", "layered_delay_model", "layered_eigenrays",
+           "layered_profile"]
+
+# the smallest launch angle of the fan (from the horizontal, either way)
+ANGLE_FLOOR_RAD = 1e-7
+# bisection halvings of a bracket: a 1-degree bracket reaches float64's resolution of the angle
+_BISECTIONS = 60
+
+
+def layered_applies(env) -> bool:
+    """Whether ``env`` is C-linear water over a flat bottom (host-side): a ``c-linear`` table with no
+    curvature terms and one bottom depth."""
+    ssp = env.ssp
+    if ssp.kind != "c-linear":
+        return False
+    coef = np.asarray(ssp.coef, dtype=float)
+    depths = np.asarray(env.bathymetry.depth_m, dtype=float)
+    return bool(np.all(coef[:, 2:] == 0.0) and np.ptp(depths) == 0.0)
+
+
+def layered_profile(env) -> tuple[np.ndarray, np.ndarray]:
+    """The layers of a C-linear ``env`` between the surface (0) and its flat bottom: node depths
+    [L + 1] (0 first, the bottom last, the table's nodes between) and the sound speed at each
+    (the table's own segments, extrapolated past its ends as the tracer does)."""
+    if not layered_applies(env):
+        raise ValueError("layered_profile: expected a c-linear sound-speed table over a flat bottom")
+    nodes = np.asarray(env.ssp.depth_m, dtype=float)
+    coef = np.asarray(env.ssp.coef, dtype=float)
+    bottom = float(np.asarray(env.bathymetry.depth_m, dtype=float).ravel()[0])
+    z = np.unique(np.concatenate([[0.0, bottom], nodes[(nodes > 0.0) & (nodes < bottom)]]))
+    k = np.clip(np.searchsorted(nodes, z, side="right") - 1, 0, len(nodes) - 2)
+    c = coef[k, 0] + coef[k, 1] * (z - nodes[k])
+    if np.any(~np.isfinite(c)) or np.any(c <= 0):
+        raise ValueError(f"layered_profile: sound speeds must be finite and > 0, got {c}")
+    return z, c
+
+
+def _speed(zn, cn, z):
+    """c at depths ``z`` (any shape) on the layers (nodes ``zn``, speeds ``cn``)."""
+    k = jnp.clip(jnp.sum(jnp.asarray(z)[..., None] >= zn[1:-1], axis=-1), 0, zn.shape[0] - 2)
+    g = (cn[k + 1] - cn[k]) / (zn[k + 1] - zn[k])
+    return cn[k] + g * (z - zn[k])
+
+
+def _cumulative(zn, cn, p, z):
+    """(range, time) of a ray of ray parameter ``p [...]`` from the surface down to each depth
+    ``z [..., n]`` over the depths it can reach (see the module docstring): two [..., n] arrays."""
+    a, b, ca, cb = zn[:-1], zn[1:], cn[:-1], cn[1:]
+    g = (cb - ca) / (b - a)
+    p = p[..., None, None]
+    zz = jnp.clip(z[..., None], a, b)  # [..., n, L]
+    cz = ca + g * (zz - a)
+    # p c clamped to 1 (not c to 1 / p: p (1 / p) is not 1 in floating point, and s = sqrt(1 - p c)
+    # would be ~1e-8 at a turning depth instead of 0, 1e-4 m of range)
+    u1, u2 = jnp.minimum(p * ca, 1.0), jnp.minimum(p * cz, 1.0)
+    c1, c2 = u1 / p, u2 / p
+    s1 = jnp.sqrt((1.0 - u1) * (1.0 + u1))
+    s2 = jnp.sqrt((1.0 - u2) * (1.0 + u2))
+    flat = g == 0
+    # the reachable thickness between the layer's top and zz
+    dz = jnp.where(flat, jnp.where(u1 < 1.0, zz - a, 0.0), (c2 - c1) / jnp.where(flat, 1.0, g))
+    den = s1 + s2
+    ok = den > 0
+    den = jnp.where(ok, den, 1.0)
+    q = dz * (c1 + c2) / den
+    # 1 - s1 s2 without cancellation (both near 1 for steep rays)
+    one_m = 0.5 * (p * p * (c1 * c1 + c2 * c2) + (s1 - s2) ** 2)
+    y = jnp.where(ok, p * p * q / jnp.where(ok, one_m, 1.0), 0.0)
+    x = g * y
+    small = jnp.abs(x) < 1e-4
+    xs = jnp.where(small, 0.5, x)
+    ratio = jnp.where(small, 1.0 + x * x / 3.0, jnp.arctanh(xs) / xs)
+    return jnp.sum(jnp.where(ok, p * q, 0.0), axis=-1), jnp.sum(y * ratio, axis=-1)
+
+
+def _region(zn, cn, p, zs):
+    """The depths a ray of parameter ``p`` from ``zs`` oscillates between: (z_top, z_bot, top is the
+    surface (a reflection), bottom is the seabed (a reflection)). The blocked depths (``p c >= 1``)
+    of each layer are one interval, found in closed form."""
+    a, b, ca, cb = zn[:-1], zn[1:], cn[:-1], cn[1:]
+    g = (cb - ca) / (b - a)
+    p = p[..., None]
+    ba, bb = p * ca >= 1.0, p * cb >= 1.0
+    zc = a + (1.0 / p - ca) / jnp.where(g == 0, 1.0, g)
+    lo = jnp.where(ba, a, jnp.where(bb, zc, jnp.inf))
+    hi = jnp.where(bb, b, jnp.where(ba, zc, -jnp.inf))
+    top = jnp.max(jnp.where(lo <= zs, jnp.minimum(hi, zs), -jnp.inf), axis=-1)
+    bot = jnp.min(jnp.where(hi >= zs, jnp.maximum(lo, zs), jnp.inf), axis=-1)
+    top_reflects, bot_reflects = ~jnp.isfinite(top), ~jnp.isfinite(bot)
+    return jnp.where(top_reflects, zn[0], top), jnp.where(bot_reflects, zn[-1], bot), top_reflects, bot_reflects
+
+
+def _weights(up, k):
+    """A path's range (and time) is ``w . (G(z_s), G(z_top), G(z_bot), G(z_r))`` of the cumulative
+    :func:`_cumulative` ``G``: start direction ``up``, ``k`` turns (the far side first, alternating).
+    Returns the four integer weights (stacked last); the last is +1 where the path arrives going down."""
+    k0, odd = k == 0, (k % 2) == 1
+    km1 = jnp.maximum(k - 1, 0)
+    o, e = odd.astype(km1.dtype), (~odd).astype(km1.dtype)
+    ws = jnp.where(up, 1, -1)
+    wt = jnp.where(k0, 0, jnp.where(up, -1 - km1 - o, -km1 - e))
+    wb = jnp.where(k0, 0, jnp.where(up, km1 + e, 1 + km1 + o))
+    wr = jnp.where(k0, jnp.where(up, -1, 1), jnp.where(up, o - e, e - o))
+    return jnp.stack(jnp.broadcast_arrays(ws, wt, wb, wr), axis=-1)
+
+
+def family(model, theta, up, k, zr):
+    """Range, time and reflections of the path (start direction ``up``, ``k`` turns) launched at
+    ``|theta|`` from the horizontal, to receiver depth ``zr``; the arguments broadcast.
+
+    Returns:
+        dict of range_m, time_s, valid (the receiver depth is on the path), n_surface, n_bottom,
+        sign (+1: the path arrives going down, -1: up), p (ray parameter, s/m).
+    """
+    zn, cn, zs = model.node_depth_m, model.node_speed_m_s, model.source_depth_m
+    p = jnp.cos(theta) / _speed(zn, cn, zs)
+    shape = jnp.broadcast_shapes(p.shape, jnp.shape(up), jnp.shape(k), jnp.shape(zr))
+    p, zr = jnp.broadcast_to(p, shape), jnp.broadcast_to(zr, shape)
+    top, bot, top_r, bot_r = _region(zn, cn, p, zs)
+    # a turning depth is evaluated a hair inside the blocked depths, where p c is clamped to exactly 1
+    hair = 1e-9 * (1.0 + zn[-1])
+    z4 = jnp.stack([jnp.broadcast_to(zs, shape), jnp.where(top_r, top, top - hair), jnp.where(bot_r, bot, bot + hair), zr], axis=-1)
+    g_r, g_t = _cumulative(zn, cn, p, z4)
+    w = jnp.broadcast_to(_weights(up, k).astype(p.dtype), shape + (4,))
+    first, later = (k + 1) // 2, k // 2  # turns at the far side first, then the other
+    n_top, n_bot = jnp.where(up, first, later), jnp.where(up, later, first)
+    valid = (zr >= top) & (zr <= bot) & jnp.where(k == 0, jnp.where(up, zr <= zs, zr >= zs), True)
+    return dict(range_m=jnp.sum(w * g_r, axis=-1), time_s=jnp.sum(w * g_t, axis=-1), valid=valid,
+                n_surface=jnp.where(top_r, n_top, 0), n_bottom=jnp.where(bot_r, n_bot, 0), sign=w[..., 3], p=p)
+
+
+def _fan(model, zr):
+    """Every family on the model's fan at depth ``zr`` []: fields [2, K + 1, N] (up, turns, angle)."""
+    up = jnp.asarray([False, True])[:, None, None]
+    k = jnp.arange(model.max_turns + 1)[None, :, None]
+    return family(model, model.launch_rad[None, None, :], up, k, zr), (up, k)
+
+
+def _keep(model, f):
+    return f["n_surface"] + f["n_bottom"] <= model.max_bounces
+
+
+# the launch-angle offset of the central difference that gives d range / d theta at an eigenray
+_DTHETA = 1e-7
+
+
+def layered_eigenrays(model, range_m, depth_m):
+    """The eigenrays of ``model`` to one point (range from the source, depth): every family's
+    brackets on the fan, the ``2 n_max`` earliest (by the bracket's linear estimate) bisected to the
+    root, the ``n_max`` earliest kept, with their local travel-time field.
+
+    Returns:
+        dict of fields [n_max]: delay_s (0 where not valid), valid, xi, zeta (the slowness: d tau /
+        d range, d tau / d depth), t_rr, t_rz, t_zz (second derivatives), launch_rad (signed:
+        positive down), n_surface, n_bottom.
+    """
+    r = jnp.asarray(range_m, dtype=model.launch_rad.dtype)
+    zr = jnp.asarray(depth_m, dtype=model.launch_rad.dtype)
+    f, (up, k) = _fan(model, zr)
+    d = f["range_m"] - r
+    neg = d < 0
+    keep = _keep(model, f)
+    ok = f["valid"][..., :-1] & f["valid"][..., 1:] & (neg[..., :-1] != neg[..., 1:]) & (keep[..., :-1] | keep[..., 1:])
+    d0, d1 = d[..., :-1], d[..., 1:]
+    w = jnp.where(ok, d0 / jnp.where(ok, d0 - d1, 1.0), 0.0)
+    est = f["time_s"][..., :-1] + w * (f["time_s"][..., 1:] - f["time_s"][..., :-1])
+    _, idx = jax.lax.top_k(-jnp.where(ok, est, jnp.inf).ravel(), 2 * model.n_max)
+    found = ok.ravel()[idx]
+    iu, ik, ij = jnp.unravel_index(idx, ok.shape)
+    c_up, c_k = up[iu, 0, 0], k[0, ik, 0]
+    lo_neg = neg[iu, ik, ij]
+
+    def halve(_, c):
+        lo, hi = c
+        mid = 0.5 * (lo + hi)
+        same = (family(model, mid, c_up, c_k, zr)["range_m"] - r < 0) == lo_neg
+        return jnp.where(same, mid, lo), jnp.where(same, hi, mid)
+
+    lo, hi = jax.lax.fori_loop(0, _BISECTIONS, halve, (model.launch_rad[ij], model.launch_rad[ij + 1]))
+    # the root and its two neighbours (the central difference of range in launch angle) in one call
+    th = 0.5 * (lo + hi)[None, :] + jnp.asarray([0.0, -_DTHETA, _DTHETA])[:, None]
+    e3 = family(model, th, c_up, c_k, zr)
+    e = {n: v[0] for n, v in e3.items()}
+    good = found & e["valid"] & _keep(model, e) & (jnp.abs(e["range_m"] - r) <= 1e-6 * (1.0 + jnp.abs(r)))
+    order = jnp.argsort(jnp.where(good, e["time_s"], jnp.inf))[: model.n_max]
+    good = good[order]
+    pick = lambda a: a[..., order]  # noqa: E731
+    c, cz, _ = _speed_and_gradient(model, zr)
+    p, sign = pick(e["p"]), pick(e["sign"])
+    zeta_abs = jnp.sqrt(jnp.maximum(1.0 / (c * c) - p * p, 0.0))
+    zeta = sign * zeta_abs
+    # the local field: R(p, z) = r along the eigenray, dp/dr = 1 / R_p, dp/dz = -R_z / R_p with
+    # R_z = sign p / |zeta| (the range density at the receiver); d zeta / dz by the eikonal
+    dth = pick(e3["range_m"][2] - e3["range_m"][1]) / (2.0 * _DTHETA)
+    dp_dth = -jnp.sin(pick(th[0])) / _speed(model.node_depth_m, model.node_speed_m_s, model.source_depth_m)
+    r_p = dth / dp_dth
+    ok_f = good & (zeta_abs > 0) & (r_p != 0)
+    r_p = jnp.where(ok_f, r_p, 1.0)
+    za = jnp.where(ok_f, zeta, 1.0)
+    t_rr = 1.0 / r_p
+    t_rz = -(sign * p / jnp.where(ok_f, zeta_abs, 1.0)) / r_p
+    t_zz = (-cz / c**3 - p * t_rz) / za
+    z0 = lambda a: jnp.where(ok_f, a, 0.0)  # noqa: E731
+    return dict(delay_s=jnp.where(good, pick(e["time_s"]), 0.0), valid=good, xi=jnp.where(good, p, 0.0), zeta=jnp.where(good, zeta, 0.0),
+                t_rr=z0(t_rr), t_rz=z0(t_rz), t_zz=z0(t_zz), launch_rad=jnp.where(pick(c_up), -1.0, 1.0) * pick(th[0]),
+                n_surface=pick(e["n_surface"]), n_bottom=pick(e["n_bottom"]))
+
+
+def _speed_and_gradient(model, z):
+    zn, cn = model.node_depth_m, model.node_speed_m_s
+    k = jnp.clip(jnp.sum(jnp.asarray(z)[..., None] >= zn[1:-1], axis=-1), 0, zn.shape[0] - 2)
+    g = (cn[k + 1] - cn[k]) / (zn[k + 1] - zn[k])
+    return cn[k] + g * (z - zn[k]), g, k
+
+
+@jax.jit
+def _grid(model, ranges_m, depths_m):
+    """:meth:`LayeredDelayModel.grid_delays`' work, one compiled program: depth by depth, the first
+    and the last fan bracket of every family at every range (a family has one root at a point, or
+    three about a caustic), the delay by the cubic Hermite in range (its slope is the ray parameter:
+    ``d tau / d r = p`` along a depth), the ``n_max`` earliest kept."""
+    r = ranges_m - model.source_range_m
+
+    def column(zr):
+        f, _ = _fan(model, zr)
+        keep = _keep(model, f)
+        R, T, p = f["range_m"], f["time_s"], f["p"]
+        n = R.shape[-1]
+        ok = f["valid"][..., :-1] & f["valid"][..., 1:] & (keep[..., :-1] | keep[..., 1:])
+        below = R[..., None] < r  # [2, K+1, N, n_r]
+        cross = ok[..., None] & (below[..., :-1, :] != below[..., 1:, :])
+        has = jnp.any(cross, axis=2)  # [2, K+1, n_r]
+        first = jnp.argmax(cross, axis=2)
+        last = n - 2 - jnp.argmax(cross[:, :, ::-1, :], axis=2)
+        iu, ik = jnp.arange(2)[:, None, None], jnp.arange(R.shape[1])[None, :, None]
+        ts = []
+        for j in (first, last):
+            g = lambda a, o: a[iu, ik, j + o]  # noqa: E731
+            R0, R1, T0, T1, p0, p1 = g(R, 0), g(R, 1), g(T, 0), g(T, 1), g(p, 0), g(p, 1)
+            h = jnp.where(has, R1 - R0, 1.0)
+            u = jnp.where(has, (r - R0) / h, 0.0)
+            t = ((2 * u**3 - 3 * u**2 + 1) * T0 + (u**3 - 2 * u**2 + u) * p0 * h + (-2 * u**3 + 3 * u**2) * T1 + (u**3 - u**2) * p1 * h)
+            ts.append(jnp.where(has, t, jnp.inf))
+        # one root: first == last, listed once
+        ts[1] = jnp.where(last > first, ts[1], jnp.inf)
+        t = jnp.stack(ts, axis=2).reshape(-1, r.shape[0]).T  # [n_r, candidates]
+        t = jnp.sort(t, axis=-1)[:, : model.n_max]
+        return jnp.where(jnp.isfinite(t), t, 0.0), jnp.isfinite(t)
+
+    d, v = jax.lax.map(column, depths_m)  # [n_z, n_r, n_max]
+    return d.reshape(-1, model.n_max), v.reshape(-1, model.n_max)
+
+
+@jax.tree_util.register_dataclass
+@dataclass(frozen=True)
+class LayeredField:
+    """The local travel-time field of one point's eigenrays (:func:`layered_eigenrays`): the delays
+    about ``(range_m, depth_m)`` to second order, the Jacobian its gradient (the interface of
+    :class:`acoustix.navigation.shoot.ReceiverRays` that :class:`~acoustix.localisation.models.LocalFieldModel` uses)."""
+
+    range_m: jnp.ndarray
+    depth_m: jnp.ndarray
+    delay_s: jnp.ndarray
+    xi: jnp.ndarray
+    zeta: jnp.ndarray
+    t_rr: jnp.ndarray
+    t_rz: jnp.ndarray
+    t_zz: jnp.ndarray
+    valid: jnp.ndarray
+
+    @property
+    def n_paths(self) -> int:
+        return self.delay_s.shape[-1]
+
+    def delays(self, range_m, depth_m):
+        dr, dz = range_m - self.range_m, depth_m - self.depth_m
+        d = self.delay_s + self.xi * dr + self.zeta * dz + 0.5 * (self.t_rr * dr**2 + 2.0 * self.t_rz * dr * dz + self.t_zz * dz**2)
+        return jnp.where(self.valid, d, 0.0), self.valid
+
+    def slowness(self, range_m, depth_m):
+        dr, dz = range_m - self.range_m, depth_m - self.depth_m
+        g = jnp.stack([self.xi + self.t_rr * dr + self.t_rz * dz, self.zeta + self.t_rz * dr + self.t_zz * dz], axis=-1)
+        return jnp.where(self.valid[..., None], g, 0.0)
+
+
+@jax.tree_util.register_dataclass
+@dataclass(frozen=True)
+class LayeredDelayModel:
+    """Exact eigenray delays in C-linear water over a flat bottom (see the module docstring), as a
+    delay model for the gradient localiser.
+
+    Attributes:
+        node_depth_m [L + 1], node_speed_m_s [L + 1]: the layers (:func:`layered_profile`).
+        source_depth_m []: the source (at range ``source_range_m``).
+        launch_rad [N]: the fan's launch angles from the horizontal, increasing, in ``(0, span]``;
+            each is shot both up and down.
+        max_bounces: static; paths with at most this many reflections. n_max: static slots.
+        max_turns: static; families with up to this many turns (reflections and refraction turns).
+        source_range_m: static offset; candidate ranges are absolute.
+    """
+
+    node_depth_m: jnp.ndarray
+    node_speed_m_s: jnp.ndarray
+    source_depth_m: jnp.ndarray
+    launch_rad: jnp.ndarray
+    max_bounces: int = dataclasses.field(default=2, metadata=dict(static=True))
+    n_max: int = dataclasses.field(default=16, metadata=dict(static=True))
+    max_turns: int = dataclasses.field(default=8, metadata=dict(static=True))
+    source_range_m: float = dataclasses.field(default=0.0, metadata=dict(static=True))
+
+    @property
+    def n_paths(self) -> int:
+        return self.n_max
+
+    def eigenrays(self, range_m, depth_m) -> dict:
+        """:func:`layered_eigenrays` at an absolute position (no derivative)."""
+        m = jax.tree_util.tree_map(jax.lax.stop_gradient, self)
+        r = jax.lax.stop_gradient(jnp.asarray(range_m, dtype=self.launch_rad.dtype))
+        return layered_eigenrays(m, r - self.source_range_m, jax.lax.stop_gradient(jnp.asarray(depth_m, dtype=r.dtype)))
+
+    def local_field(self, range_m, depth_m):
+        """The eigenrays' second-order travel-time field about an absolute position, as a
+        :class:`~acoustix.localisation.models.LocalFieldModel` (the gradient localiser iterates on it
+        and solves again at its result: :func:`acoustix.localisation.gradient._refine_start`)."""
+        from acoustix.localisation.models import LocalFieldModel
+
+        e = self.eigenrays(range_m, depth_m)
+        r = jax.lax.stop_gradient(jnp.asarray(range_m, dtype=self.launch_rad.dtype))
+        z = jax.lax.stop_gradient(jnp.asarray(depth_m, dtype=r.dtype))
+        return LocalFieldModel(LayeredField(range_m=r, depth_m=z, **{n: e[n] for n in ("delay_s", "xi", "zeta", "t_rr", "t_rz", "t_zz", "valid")}))
+
+    def __call__(self, range_m, depth_m):
+        d, valid, _ = self.delays_and_jacobian(range_m, depth_m)
+        return d, valid
+
+    def delays_and_jacobian(self, range_m, depth_m):
+        """``(delay_s, valid [n_max], jacobian [n_max, 2])``: the eigenrays' delays and slowness
+        (exact: the travel-time gradient of an eigenray); differentiable in the position through the
+        slowness."""
+        r, z = jnp.asarray(range_m, dtype=self.launch_rad.dtype), jnp.asarray(depth_m, dtype=self.launch_rad.dtype)
+        e = self.eigenrays(r, z)
+        jac = jnp.stack([e["xi"], e["zeta"]], axis=-1)
+        d = e["delay_s"] + e["xi"] * (r - jax.lax.stop_gradient(r)) + e["zeta"] * (z - jax.lax.stop_gradient(z))
+        return jnp.where(e["valid"], d, 0.0), e["valid"], jac
+
+    def grid_delays(self, ranges_m, depths_m):
+        """The model on the grid ``depths_m [n_z] x ranges_m [n_r]`` (concrete), depth-major like
+        :meth:`SearchBox.grid <acoustix.localisation.gradient.SearchBox.grid>`, by each fan bracket's
+        cubic Hermite in range (no root solve: the grid only ranks starts). Returns delay_s, valid
+        [n_z * n_r, n_max]."""
+        from acoustix.cache import persistent_jit
+
+        global _grid_stored
+        if _grid_stored is None:
+            _grid_stored = persistent_jit(_grid.__wrapped__)
+        dt = self.launch_rad.dtype
+        return _grid_stored(self, jax.device_put(np.asarray(ranges_m, dt)), jax.device_put(np.asarray(depths_m, dt)))
+
+
+_grid_stored = None
+
+
+def layered_delay_model(env, source_depth_m: float, *, span_rad: float, n_rays: int = 256, max_bounces: int = 2,
+                        n_max: int = 16, max_turns: int | None = None, source_range_m: float = 0.0) -> LayeredDelayModel:
+    """:class:`LayeredDelayModel` of a C-linear ``env`` over a flat bottom (host-side; no compiled
+    program): a fan of ``n_rays`` launch angles per direction from :data:`ANGLE_FLOOR_RAD` to
+    ``span_rad``, families up to ``max_turns`` turns (default ``2 max_bounces + 4``)."""
+    zn, cn = layered_profile(env)
+    bottom = float(zn[-1])
+    if not 0.0 <= source_depth_m <= bottom:
+        raise ValueError(f"layered_delay_model: source depth {source_depth_m} m outside the water column [0, {bottom}] m")
+    th = np.linspace(0.0, float(span_rad), int(n_rays))
+    th[0] = ANGLE_FLOOR_RAD
+    dt = jnp.zeros(()).dtype
+    put = lambda a: jax.device_put(np.asarray(a, dtype=dt))  # noqa: E731
+    return LayeredDelayModel(node_depth_m=put(zn), node_speed_m_s=put(cn), source_depth_m=put(source_depth_m), launch_rad=put(th),
+                             max_bounces=int(max_bounces), n_max=int(n_max),
+                             max_turns=int(2 * max_bounces + 4 if max_turns is None else max_turns), source_range_m=float(source_range_m))
