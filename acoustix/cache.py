@@ -206,7 +206,7 @@ def _machine() -> str:
 _MACHINE: list[str] = []
 
 
-def persistent_jit(fun=None, *, static_argnames: tuple[str, ...] | str = ()):
+def persistent_jit(fun=None, *, static_argnames: tuple[str, ...] | str = (), compiler_options: dict | None = None):
     """``jax.jit(fun, static_argnames=...)`` whose compiled programs persist across processes.
 
     Called from host code (no argument is a tracer) with the compilation cache on
@@ -230,21 +230,27 @@ def persistent_jit(fun=None, *, static_argnames: tuple[str, ...] | str = ()):
     A file holds pickled tree structures and machine code: as with JAX's own cache, a folder others
     can write lets them run code as you; keep it private (it is created with mode 0700).
 
+    ``compiler_options``: XLA options of this program's compile (``jax.jit``'s ``compiler_options``,
+    part of the key), e.g. ``{"xla_backend_optimization_level": 0}`` for a program that runs briefly
+    but compiles long.
+
     Usable as a decorator: ``@persistent_jit`` or ``@partial(persistent_jit, static_argnames=("n",))``.
     """
     if fun is None:
-        return lambda f: persistent_jit(f, static_argnames=static_argnames)
-    return _PersistentJit(fun, (static_argnames,) if isinstance(static_argnames, str) else tuple(static_argnames))
+        return lambda f: persistent_jit(f, static_argnames=static_argnames, compiler_options=compiler_options)
+    return _PersistentJit(fun, (static_argnames,) if isinstance(static_argnames, str) else tuple(static_argnames), compiler_options)
 
 
 class _PersistentJit:
-    def __init__(self, fun, static_argnames: tuple[str, ...]):
+    def __init__(self, fun, static_argnames: tuple[str, ...], compiler_options: dict | None = None):
         import functools
         import inspect
 
         import jax
 
-        self._jitted = jax.jit(fun, static_argnames=static_argnames)
+        self._options = dict(compiler_options or {})
+        self._jitted = jax.jit(fun, static_argnames=static_argnames)  # inlined in the stored program's jit (no options there)
+        self._top = jax.jit(fun, static_argnames=static_argnames, compiler_options=self._options) if self._options else self._jitted
         self._static = frozenset(static_argnames)
         self._signature = inspect.signature(fun)
         self._name = f"{fun.__module__}.{fun.__qualname__}"
@@ -263,7 +269,7 @@ class _PersistentJit:
     def __call__(self, *args, **kwargs):
         program = self._program(args, kwargs)
         if program is None:
-            return self._jitted(*args, **kwargs)
+            return self._top(*args, **kwargs)
         import jax
 
         call, out_tree, leaves = program
@@ -275,7 +281,7 @@ class _PersistentJit:
         result is called with the dynamic arguments (static ones left out), like JAX's ``Compiled``."""
         program = self._program(args, kwargs)
         if program is None:
-            return self._jitted.lower(*args, **kwargs).compile()
+            return self._jitted.lower(*args, **kwargs).compile(compiler_options=self._options or None)
         import jax
 
         call, out_tree, _ = program
@@ -346,7 +352,7 @@ class _PersistentJit:
 
         from acoustix._version import __version__
 
-        texts = [str(tree), repr(sorted(static.items()))]
+        texts = [str(tree), repr(sorted(static.items())), repr(sorted(self._options.items()))]
         if any("..." in t or " at 0x" in t for t in texts):
             return None
         avals = []
@@ -408,10 +414,10 @@ class _PersistentJit:
             lowered = jax.jit(flat).lower(*leaves)
             marker = path.with_name(path.name + _FRESH)
             if marker.exists():  # its file was damaged: JAX's cache may hold the module, compile without it
-                compiled = _compile_fresh(lowered)
+                compiled = _compile_fresh(lowered, self._options)
                 marker.unlink(missing_ok=True)
             else:
-                compiled = lowered.compile()
+                compiled = lowered.compile(compiler_options=self._options or None)
             payload, compiled_in, compiled_out = se.serialize(compiled)
             data = _MAGIC + zlib.compress(pickle.dumps((tree, trees[-1], compiled_in, compiled_out, payload)), 1)
         except Exception:  # noqa: BLE001 - not serializable (e.g. captured constants, host callbacks): plain jit
@@ -439,7 +445,7 @@ def _replace(path: Path) -> None:
         pass
 
 
-def _compile_fresh(lowered):
+def _compile_fresh(lowered, options=None):
     """``lowered.compile()`` by XLA itself, never loaded from JAX's cache: an XLA:CPU executable that
     was loaded from JAX's cache serializes incompletely (a later load fails with "Function ...
     not found"), so what is stored must come from a real compile. JAX's cache is off meanwhile for
@@ -449,11 +455,11 @@ def _compile_fresh(lowered):
     from jax.experimental.compilation_cache import compilation_cache as cc
 
     if not jax.config.jax_enable_compilation_cache:
-        return lowered.compile()
+        return lowered.compile(compiler_options=options or None)
     cc.reset_cache()  # JAX decides once per process whether its cache is used: ask it again, with the cache off
     jax.config.update("jax_enable_compilation_cache", False)
     try:
-        return lowered.compile()
+        return lowered.compile(compiler_options=options or None)
     finally:
         jax.config.update("jax_enable_compilation_cache", True)
         cc.reset_cache()

@@ -131,14 +131,14 @@ def localise_delays(cfg, delays_s, *, method: str = "gradient", unsynchronised: 
                 shape = (box.n_range * box.n_depth, model.n_paths)
                 spec = (jax.ShapeDtypeStruct(shape, obs.dtype), jax.ShapeDtypeStruct(shape, jnp.bool_))
                 t0 = time.perf_counter()
-                compiled = stored_program(gr.localise_one_jit).compile(model, box, st, obs, mask, spec)
+                compiled = stored_program(gr.localise_one_jit, compiler_options=_options(model)).compile(model, box, st, obs, mask, spec)
                 compile_s = time.perf_counter() - t0
                 grid_pred, extra["coarse_grid_s"] = pending.result()
             t1 = time.perf_counter()
             fix = jax.block_until_ready(compiled(model, box, st, obs, mask, grid_pred))
             runtime = time.perf_counter() - t1
         else:
-            compile_s, runtime, fix = compile_and_run(gr.localise_one_jit, model, box, st, obs, mask)
+            compile_s, runtime, fix = compile_and_run(gr.localise_one_jit, model, box, st, obs, mask, compiler_options=_options(model))
         fix = jax.device_get(fix)  # numpy: indexing it below is no small compiled program per field
         solutions = []
         for k in np.nonzero(np.asarray(fix.valid))[0]:
@@ -214,19 +214,34 @@ def localise_delays(cfg, delays_s, *, method: str = "gradient", unsynchronised: 
 
 _STORED: dict = {}
 
+# XLA's options for the one-fix localiser of a delay model with no ray tracer inside (a closed form):
+# LLVM without optimisation compiles it about 3x faster (the shallow-downward .env's program: 3.2 s
+# -> 1.2 s of CPU) and runs it about 3x slower (0.04 s -> 0.12 s): one fix per process, so the compile
+# is what the user waits for. Models that trace rays keep XLA's default (their loops run long).
+FAST_COMPILE_OPTIONS = {"xla_backend_optimization_level": 0}
 
-def stored_program(jitted, static_argnames: tuple[str, ...] = ()):
+
+def _options(model) -> dict | None:
+    from acoustix.localisation.layered import LayeredDelayModel
+    from acoustix.localisation.models import ImageDelayModel
+
+    return FAST_COMPILE_OPTIONS if isinstance(model, (ImageDelayModel, LayeredDelayModel)) else None
+
+
+def stored_program(jitted, static_argnames: tuple[str, ...] = (), compiler_options: dict | None = None):
     """``jitted`` (a ``jax.jit`` function) as :func:`acoustix.cache.persistent_jit`, made once per
-    function: a later process loads its compiled program instead of tracing and compiling it."""
+    function (and XLA ``compiler_options``): a later process loads its compiled program instead of
+    tracing and compiling it."""
     from acoustix.cache import persistent_jit
 
-    key = (jitted, static_argnames)
+    key = (jitted, static_argnames, tuple(sorted((compiler_options or {}).items())))
     if key not in _STORED:
-        _STORED[key] = persistent_jit(getattr(jitted, "__wrapped__", jitted), static_argnames=static_argnames)
+        _STORED[key] = persistent_jit(getattr(jitted, "__wrapped__", jitted), static_argnames=static_argnames,
+                                      compiler_options=compiler_options)
     return _STORED[key]
 
 
-def compile_and_run(jitted, *args, **static):
+def compile_and_run(jitted, *args, compiler_options: dict | None = None, **static):
     """Compile ``jitted`` for ``args`` ahead of time (or load the program a previous process stored:
     :func:`stored_program`), then time the call alone.
 
@@ -236,7 +251,7 @@ def compile_and_run(jitted, *args, **static):
     import jax
 
     t0 = time.perf_counter()
-    compiled = stored_program(jitted, tuple(static)).compile(*args, **static)
+    compiled = stored_program(jitted, tuple(static), compiler_options).compile(*args, **static)
     t1 = time.perf_counter()
     out = jax.block_until_ready(compiled(*args))
     return t1 - t0, time.perf_counter() - t1, out

@@ -78,105 +78,138 @@ def layered_profile(env) -> tuple[np.ndarray, np.ndarray]:
     return z, c
 
 
-def _speed(zn, cn, z):
-    """c at depths ``z`` (any shape) on the layers (nodes ``zn``, speeds ``cn``)."""
-    k = jnp.clip(jnp.sum(jnp.asarray(z)[..., None] >= zn[1:-1], axis=-1), 0, zn.shape[0] - 2)
+def _speed(xp, zn, cn, z):
+    """(c, dc/dz) at depths ``z`` (any shape) on the layers (nodes ``zn``, speeds ``cn``); ``xp`` is
+    numpy (host-side) or jax.numpy."""
+    z = xp.asarray(z)
+    k = xp.clip(xp.sum(z[..., None] >= zn[1:-1], axis=-1), 0, zn.shape[0] - 2)
     g = (cn[k + 1] - cn[k]) / (zn[k + 1] - zn[k])
-    return cn[k] + g * (z - zn[k])
+    return cn[k] + g * (z - zn[k]), g
 
 
-def _cumulative(zn, cn, p, z):
+def _cumulative(xp, zn, cn, p, z):
     """(range, time) of a ray of ray parameter ``p [...]`` from the surface down to each depth
     ``z [..., n]`` over the depths it can reach (see the module docstring): two [..., n] arrays."""
     a, b, ca, cb = zn[:-1], zn[1:], cn[:-1], cn[1:]
     g = (cb - ca) / (b - a)
     p = p[..., None, None]
-    zz = jnp.clip(z[..., None], a, b)  # [..., n, L]
+    zz = xp.clip(z[..., None], a, b)  # [..., n, L]
     cz = ca + g * (zz - a)
     # p c clamped to 1 (not c to 1 / p: p (1 / p) is not 1 in floating point, and s = sqrt(1 - p c)
     # would be ~1e-8 at a turning depth instead of 0, 1e-4 m of range)
-    u1, u2 = jnp.minimum(p * ca, 1.0), jnp.minimum(p * cz, 1.0)
+    u1, u2 = xp.minimum(p * ca, 1.0), xp.minimum(p * cz, 1.0)
     c1, c2 = u1 / p, u2 / p
-    s1 = jnp.sqrt((1.0 - u1) * (1.0 + u1))
-    s2 = jnp.sqrt((1.0 - u2) * (1.0 + u2))
+    s1 = xp.sqrt((1.0 - u1) * (1.0 + u1))
+    s2 = xp.sqrt((1.0 - u2) * (1.0 + u2))
     flat = g == 0
     # the reachable thickness between the layer's top and zz
-    dz = jnp.where(flat, jnp.where(u1 < 1.0, zz - a, 0.0), (c2 - c1) / jnp.where(flat, 1.0, g))
+    dz = xp.where(flat, xp.where(u1 < 1.0, zz - a, 0.0), (c2 - c1) / xp.where(flat, 1.0, g))
     den = s1 + s2
     ok = den > 0
-    den = jnp.where(ok, den, 1.0)
+    den = xp.where(ok, den, 1.0)
     q = dz * (c1 + c2) / den
     # 1 - s1 s2 without cancellation (both near 1 for steep rays)
     one_m = 0.5 * (p * p * (c1 * c1 + c2 * c2) + (s1 - s2) ** 2)
-    y = jnp.where(ok, p * p * q / jnp.where(ok, one_m, 1.0), 0.0)
+    y = xp.where(ok, p * p * q / xp.where(ok, one_m, 1.0), 0.0)
     x = g * y
-    small = jnp.abs(x) < 1e-4
-    xs = jnp.where(small, 0.5, x)
-    ratio = jnp.where(small, 1.0 + x * x / 3.0, jnp.arctanh(xs) / xs)
-    return jnp.sum(jnp.where(ok, p * q, 0.0), axis=-1), jnp.sum(y * ratio, axis=-1)
+    small = xp.abs(x) < 1e-4
+    xs = xp.where(small, 0.5, x)
+    ratio = xp.where(small, 1.0 + x * x / 3.0, xp.arctanh(xs) / xs)
+    return xp.sum(xp.where(ok, p * q, 0.0), axis=-1), xp.sum(y * ratio, axis=-1)
 
 
-def _region(zn, cn, p, zs):
-    """The depths a ray of parameter ``p`` from ``zs`` oscillates between: (z_top, z_bot, top is the
-    surface (a reflection), bottom is the seabed (a reflection)). The blocked depths (``p c >= 1``)
-    of each layer are one interval, found in closed form."""
+def _region(xp, zn, cn, p, zs):
+    """The depths a ray of parameter ``p`` from ``zs`` oscillates between, evaluated a hair inside
+    the blocked depths where they are turning depths (there ``p c`` is clamped to exactly 1, see
+    :func:`_cumulative`): (z_top, z_bot, top is the surface (a reflection), bottom is the seabed (a
+    reflection)). The blocked depths (``p c >= 1``) of each layer are one interval, in closed form."""
     a, b, ca, cb = zn[:-1], zn[1:], cn[:-1], cn[1:]
     g = (cb - ca) / (b - a)
     p = p[..., None]
     ba, bb = p * ca >= 1.0, p * cb >= 1.0
-    zc = a + (1.0 / p - ca) / jnp.where(g == 0, 1.0, g)
-    lo = jnp.where(ba, a, jnp.where(bb, zc, jnp.inf))
-    hi = jnp.where(bb, b, jnp.where(ba, zc, -jnp.inf))
-    top = jnp.max(jnp.where(lo <= zs, jnp.minimum(hi, zs), -jnp.inf), axis=-1)
-    bot = jnp.min(jnp.where(hi >= zs, jnp.maximum(lo, zs), jnp.inf), axis=-1)
-    top_reflects, bot_reflects = ~jnp.isfinite(top), ~jnp.isfinite(bot)
-    return jnp.where(top_reflects, zn[0], top), jnp.where(bot_reflects, zn[-1], bot), top_reflects, bot_reflects
-
-
-def _weights(up, k):
-    """A path's range (and time) is ``w . (G(z_s), G(z_top), G(z_bot), G(z_r))`` of the cumulative
-    :func:`_cumulative` ``G``: start direction ``up``, ``k`` turns (the far side first, alternating).
-    Returns the four integer weights (stacked last); the last is +1 where the path arrives going down."""
-    k0, odd = k == 0, (k % 2) == 1
-    km1 = jnp.maximum(k - 1, 0)
-    o, e = odd.astype(km1.dtype), (~odd).astype(km1.dtype)
-    ws = jnp.where(up, 1, -1)
-    wt = jnp.where(k0, 0, jnp.where(up, -1 - km1 - o, -km1 - e))
-    wb = jnp.where(k0, 0, jnp.where(up, km1 + e, 1 + km1 + o))
-    wr = jnp.where(k0, jnp.where(up, -1, 1), jnp.where(up, o - e, e - o))
-    return jnp.stack(jnp.broadcast_arrays(ws, wt, wb, wr), axis=-1)
-
-
-def family(model, theta, up, k, zr):
-    """Range, time and reflections of the path (start direction ``up``, ``k`` turns) launched at
-    ``|theta|`` from the horizontal, to receiver depth ``zr``; the arguments broadcast.
-
-    Returns:
-        dict of range_m, time_s, valid (the receiver depth is on the path), n_surface, n_bottom,
-        sign (+1: the path arrives going down, -1: up), p (ray parameter, s/m).
-    """
-    zn, cn, zs = model.node_depth_m, model.node_speed_m_s, model.source_depth_m
-    p = jnp.cos(theta) / _speed(zn, cn, zs)
-    shape = jnp.broadcast_shapes(p.shape, jnp.shape(up), jnp.shape(k), jnp.shape(zr))
-    p, zr = jnp.broadcast_to(p, shape), jnp.broadcast_to(zr, shape)
-    top, bot, top_r, bot_r = _region(zn, cn, p, zs)
-    # a turning depth is evaluated a hair inside the blocked depths, where p c is clamped to exactly 1
+    zc = a + (1.0 / p - ca) / xp.where(g == 0, 1.0, g)
+    lo = xp.where(ba, a, xp.where(bb, zc, xp.inf))
+    hi = xp.where(bb, b, xp.where(ba, zc, -xp.inf))
+    top = xp.max(xp.where(lo <= zs, xp.minimum(hi, zs), -xp.inf), axis=-1)
+    bot = xp.min(xp.where(hi >= zs, xp.maximum(lo, zs), xp.inf), axis=-1)
+    top_r, bot_r = ~xp.isfinite(top), ~xp.isfinite(bot)
     hair = 1e-9 * (1.0 + zn[-1])
-    z4 = jnp.stack([jnp.broadcast_to(zs, shape), jnp.where(top_r, top, top - hair), jnp.where(bot_r, bot, bot + hair), zr], axis=-1)
-    g_r, g_t = _cumulative(zn, cn, p, z4)
-    w = jnp.broadcast_to(_weights(up, k).astype(p.dtype), shape + (4,))
-    first, later = (k + 1) // 2, k // 2  # turns at the far side first, then the other
-    n_top, n_bot = jnp.where(up, first, later), jnp.where(up, later, first)
-    valid = (zr >= top) & (zr <= bot) & jnp.where(k == 0, jnp.where(up, zr <= zs, zr >= zs), True)
-    return dict(range_m=jnp.sum(w * g_r, axis=-1), time_s=jnp.sum(w * g_t, axis=-1), valid=valid,
-                n_surface=jnp.where(top_r, n_top, 0), n_bottom=jnp.where(bot_r, n_bot, 0), sign=w[..., 3], p=p)
+    return xp.where(top_r, zn[0], top - hair), xp.where(bot_r, zn[-1], bot + hair), top_r, bot_r
+
+
+def _tables(max_turns: int):
+    """Per family (start direction up = 0/1, turns k = 0..max_turns): the integer weights ``w`` of
+    ``(G(z_s), G(z_top), G(z_bot), G(z_r))`` whose sum is the path's range (and time) [2, K+1, 4]
+    (the last is +1 where the path arrives going down, -1 going up), its turns at the top and at
+    the bottom [2, K+1] (the far side first, alternating). Host-side constants."""
+    w = np.zeros((2, max_turns + 1, 4), np.int64)
+    n_top = np.zeros((2, max_turns + 1), np.int64)
+    n_bot = np.zeros((2, max_turns + 1), np.int64)
+    for up in (0, 1):
+        for k in range(max_turns + 1):
+            first, later = (k + 1) // 2, k // 2
+            n_top[up, k], n_bot[up, k] = (first, later) if up else (later, first)
+            if k == 0:
+                w[up, k] = (1, 0, 0, -1) if up else (-1, 0, 0, 1)
+                continue
+            odd = k % 2
+            # up: zs -> top, (k - 1) half cycles, then down to zr (k odd) or up from the bottom (k even)
+            if up:
+                w[up, k] = (1, -1 - (k - 1) - odd, (k - 1) + (1 - odd), odd - (1 - odd))
+            else:
+                w[up, k] = (-1, -(k - 1) - (1 - odd), 1 + (k - 1) + odd, (1 - odd) - odd)
+    return w, n_top, n_bot
+
+
+def _fan_table(zn, cn, zs, theta):
+    """Host-side (numpy) per launch angle ``theta [N]``: p, the region (:func:`_region`) and the
+    cumulative range and time at (z_s, z_top, z_bot) [N, 3], none of which depends on the receiver."""
+    with np.errstate(all="ignore"):
+        p = np.cos(theta) / _speed(np, zn, cn, zs)[0]
+        top, bot, top_r, bot_r = _region(np, zn, cn, p, zs)
+        g_r, g_t = _cumulative(np, zn, cn, p, np.stack([np.full_like(p, zs), top, bot], axis=-1))
+    return dict(p=p, top=top, bot=bot, top_r=top_r, bot_r=bot_r, g_r=g_r, g_t=g_t)
+
+
+def _combine(model, t, g_r, g_t, zr, up, k):
+    """A family's range, time, validity and reflections from the per-angle table ``t`` (fields
+    broadcast against ``up``, ``k``), the cumulative at the receiver ``g_r``, ``g_t`` and ``zr``."""
+    w, n_top, n_bot = (jnp.asarray(a) for a in _tables(model.max_turns))
+    w = w[up, k].astype(g_r.dtype)  # [..., 4]
+    rng = jnp.sum(w[..., :3] * t["g_r"], axis=-1) + w[..., 3] * g_r
+    tim = jnp.sum(w[..., :3] * t["g_t"], axis=-1) + w[..., 3] * g_t
+    zs = model.source_depth_m
+    valid = (zr >= t["top"]) & (zr <= t["bot"]) & jnp.where(k == 0, jnp.where(up == 1, zr <= zs, zr >= zs), True)
+    return dict(range_m=rng, time_s=tim, valid=valid, n_surface=jnp.where(t["top_r"], n_top[up, k], 0),
+                n_bottom=jnp.where(t["bot_r"], n_bot[up, k], 0), sign=w[..., 3], p=t["p"])
 
 
 def _fan(model, zr):
-    """Every family on the model's fan at depth ``zr`` []: fields [2, K + 1, N] (up, turns, angle)."""
-    up = jnp.asarray([False, True])[:, None, None]
+    """Every family on the model's fan at depth ``zr`` []: fields [2, K + 1, N] (up, turns, angle);
+    only the cumulative at the receiver is computed here (the rest is the model's fan table)."""
+    g_r, g_t = _cumulative(jnp, model.node_depth_m, model.node_speed_m_s, model.fan_p, jnp.broadcast_to(zr, model.fan_p.shape)[:, None])
+    t = dict(p=model.fan_p, top=model.fan_top, bot=model.fan_bot, top_r=model.fan_top_r, bot_r=model.fan_bot_r,
+             g_r=model.fan_g_r, g_t=model.fan_g_t)
+    up = jnp.arange(2)[:, None, None]
     k = jnp.arange(model.max_turns + 1)[None, :, None]
-    return family(model, model.launch_rad[None, None, :], up, k, zr), (up, k)
+    return _combine(model, t, g_r[:, 0], g_t[:, 0], zr, up, k), (up, k)
+
+
+def family(model, theta, up, k, zr):
+    """Range, time and reflections of the paths (start direction ``up`` (1) or down (0), ``k``
+    turns) launched at ``|theta [n]|`` from the horizontal to receiver depth ``zr`` [].
+
+    Returns:
+        dict of [n] range_m, time_s, valid (the receiver depth is on the path), n_surface, n_bottom,
+        sign (+1: the path arrives going down, -1: up), p (ray parameter, s/m).
+    """
+    zn, cn, zs = model.node_depth_m, model.node_speed_m_s, model.source_depth_m
+    p = jnp.cos(theta) / _speed(jnp, zn, cn, zs)[0]
+    top, bot, top_r, bot_r = _region(jnp, zn, cn, p, zs)
+    z4 = jnp.stack([jnp.broadcast_to(zs, p.shape), top, bot, jnp.broadcast_to(zr, p.shape)], axis=-1)
+    g_r, g_t = _cumulative(jnp, zn, cn, p, z4)
+    t = dict(p=p, top=top, bot=bot, top_r=top_r, bot_r=bot_r, g_r=g_r[..., :3], g_t=g_t[..., :3])
+    return _combine(model, t, g_r[..., 3], g_t[..., 3], zr, up, k)
 
 
 def _keep(model, f):
@@ -199,7 +232,7 @@ def layered_eigenrays(model, range_m, depth_m):
     """
     r = jnp.asarray(range_m, dtype=model.launch_rad.dtype)
     zr = jnp.asarray(depth_m, dtype=model.launch_rad.dtype)
-    f, (up, k) = _fan(model, zr)
+    f, _ = _fan(model, zr)
     d = f["range_m"] - r
     neg = d < 0
     keep = _keep(model, f)
@@ -207,53 +240,50 @@ def layered_eigenrays(model, range_m, depth_m):
     d0, d1 = d[..., :-1], d[..., 1:]
     w = jnp.where(ok, d0 / jnp.where(ok, d0 - d1, 1.0), 0.0)
     est = f["time_s"][..., :-1] + w * (f["time_s"][..., 1:] - f["time_s"][..., :-1])
-    _, idx = jax.lax.top_k(-jnp.where(ok, est, jnp.inf).ravel(), 2 * model.n_max)
+    n_c = 2 * model.n_max
+    _, idx = jax.lax.top_k(-jnp.where(ok, est, jnp.inf).ravel(), n_c)
     found = ok.ravel()[idx]
     iu, ik, ij = jnp.unravel_index(idx, ok.shape)
-    c_up, c_k = up[iu, 0, 0], k[0, ik, 0]
     lo_neg = neg[iu, ik, ij]
+    # every pass evaluates the midpoint and its two neighbours at +-_DTHETA (the central difference of
+    # range in launch angle at the root), so the last pass is the answer: one copy of the path's closed form
+    up3, k3 = jnp.broadcast_to(iu, (3, n_c)), jnp.broadcast_to(ik, (3, n_c))
+    offset = jnp.asarray([0.0, -_DTHETA, _DTHETA])[:, None]
 
     def halve(_, c):
-        lo, hi = c
+        lo, hi, _ = c
         mid = 0.5 * (lo + hi)
-        same = (family(model, mid, c_up, c_k, zr)["range_m"] - r < 0) == lo_neg
-        return jnp.where(same, mid, lo), jnp.where(same, hi, mid)
+        e = family(model, mid[None, :] + offset, up3, k3, zr)
+        same = (e["range_m"][0] - r < 0) == lo_neg
+        return jnp.where(same, mid, lo), jnp.where(same, hi, mid), e
 
-    lo, hi = jax.lax.fori_loop(0, _BISECTIONS, halve, (model.launch_rad[ij], model.launch_rad[ij + 1]))
-    # the root and its two neighbours (the central difference of range in launch angle) in one call
-    th = 0.5 * (lo + hi)[None, :] + jnp.asarray([0.0, -_DTHETA, _DTHETA])[:, None]
-    e3 = family(model, th, c_up, c_k, zr)
+    lo0, hi0 = model.launch_rad[ij], model.launch_rad[ij + 1]
+    shapes = jax.eval_shape(lambda: family(model, jnp.zeros((3, n_c), r.dtype), up3, k3, zr))
+    e0 = jax.tree_util.tree_map(lambda a: jnp.zeros(a.shape, a.dtype), shapes)
+    lo, hi, e3 = jax.lax.fori_loop(0, _BISECTIONS, halve, (lo0, hi0, e0))
     e = {n: v[0] for n, v in e3.items()}
     good = found & e["valid"] & _keep(model, e) & (jnp.abs(e["range_m"] - r) <= 1e-6 * (1.0 + jnp.abs(r)))
     order = jnp.argsort(jnp.where(good, e["time_s"], jnp.inf))[: model.n_max]
     good = good[order]
     pick = lambda a: a[..., order]  # noqa: E731
-    c, cz, _ = _speed_and_gradient(model, zr)
-    p, sign = pick(e["p"]), pick(e["sign"])
+    c, cz = _speed(jnp, model.node_depth_m, model.node_speed_m_s, zr)
+    p, sign = pick(e["p"]), pick(e["sign"]).astype(r.dtype)
     zeta_abs = jnp.sqrt(jnp.maximum(1.0 / (c * c) - p * p, 0.0))
     zeta = sign * zeta_abs
     # the local field: R(p, z) = r along the eigenray, dp/dr = 1 / R_p, dp/dz = -R_z / R_p with
     # R_z = sign p / |zeta| (the range density at the receiver); d zeta / dz by the eikonal
-    dth = pick(e3["range_m"][2] - e3["range_m"][1]) / (2.0 * _DTHETA)
-    dp_dth = -jnp.sin(pick(th[0])) / _speed(model.node_depth_m, model.node_speed_m_s, model.source_depth_m)
-    r_p = dth / dp_dth
+    cs = _speed(jnp, model.node_depth_m, model.node_speed_m_s, model.source_depth_m)[0]
+    theta = pick(0.5 * (lo + hi))
+    r_p = pick(e3["range_m"][2] - e3["range_m"][1]) / (2.0 * _DTHETA) / (-jnp.sin(theta) / cs)
     ok_f = good & (zeta_abs > 0) & (r_p != 0)
     r_p = jnp.where(ok_f, r_p, 1.0)
-    za = jnp.where(ok_f, zeta, 1.0)
     t_rr = 1.0 / r_p
     t_rz = -(sign * p / jnp.where(ok_f, zeta_abs, 1.0)) / r_p
-    t_zz = (-cz / c**3 - p * t_rz) / za
+    t_zz = (-cz / c**3 - p * t_rz) / jnp.where(ok_f, zeta, 1.0)
     z0 = lambda a: jnp.where(ok_f, a, 0.0)  # noqa: E731
     return dict(delay_s=jnp.where(good, pick(e["time_s"]), 0.0), valid=good, xi=jnp.where(good, p, 0.0), zeta=jnp.where(good, zeta, 0.0),
-                t_rr=z0(t_rr), t_rz=z0(t_rz), t_zz=z0(t_zz), launch_rad=jnp.where(pick(c_up), -1.0, 1.0) * pick(th[0]),
+                t_rr=z0(t_rr), t_rz=z0(t_rz), t_zz=z0(t_zz), launch_rad=jnp.where(pick(iu) == 1, -1.0, 1.0) * theta,
                 n_surface=pick(e["n_surface"]), n_bottom=pick(e["n_bottom"]))
-
-
-def _speed_and_gradient(model, z):
-    zn, cn = model.node_depth_m, model.node_speed_m_s
-    k = jnp.clip(jnp.sum(jnp.asarray(z)[..., None] >= zn[1:-1], axis=-1), 0, zn.shape[0] - 2)
-    g = (cn[k + 1] - cn[k]) / (zn[k + 1] - zn[k])
-    return cn[k] + g * (z - zn[k]), g, k
 
 
 @jax.jit
@@ -267,7 +297,8 @@ def _grid(model, ranges_m, depths_m):
     def column(zr):
         f, _ = _fan(model, zr)
         keep = _keep(model, f)
-        R, T, p = f["range_m"], f["time_s"], f["p"]
+        R, T = f["range_m"], f["time_s"]
+        p = jnp.broadcast_to(f["p"], R.shape)
         n = R.shape[-1]
         ok = f["valid"][..., :-1] & f["valid"][..., 1:] & (keep[..., :-1] | keep[..., 1:])
         below = R[..., None] < r  # [2, K+1, N, n_r]
@@ -337,6 +368,10 @@ class LayeredDelayModel:
         source_depth_m []: the source (at range ``source_range_m``).
         launch_rad [N]: the fan's launch angles from the horizontal, increasing, in ``(0, span]``;
             each is shot both up and down.
+        fan_p, fan_top, fan_bot, fan_top_r, fan_bot_r [N], fan_g_r, fan_g_t [N, 3]: the fan's table
+            (host-side, :func:`layered_delay_model`): ray parameter, the depths each ray turns or
+            reflects at, whether those are the surface / the seabed, the cumulative range and time at
+            the source and at both turns.
         max_bounces: static; paths with at most this many reflections. n_max: static slots.
         max_turns: static; families with up to this many turns (reflections and refraction turns).
         source_range_m: static offset; candidate ranges are absolute.
@@ -346,6 +381,13 @@ class LayeredDelayModel:
     node_speed_m_s: jnp.ndarray
     source_depth_m: jnp.ndarray
     launch_rad: jnp.ndarray
+    fan_p: jnp.ndarray
+    fan_top: jnp.ndarray
+    fan_bot: jnp.ndarray
+    fan_top_r: jnp.ndarray
+    fan_bot_r: jnp.ndarray
+    fan_g_r: jnp.ndarray
+    fan_g_t: jnp.ndarray
     max_bounces: int = dataclasses.field(default=2, metadata=dict(static=True))
     n_max: int = dataclasses.field(default=16, metadata=dict(static=True))
     max_turns: int = dataclasses.field(default=8, metadata=dict(static=True))
@@ -414,8 +456,10 @@ def layered_delay_model(env, source_depth_m: float, *, span_rad: float, n_rays: 
         raise ValueError(f"layered_delay_model: source depth {source_depth_m} m outside the water column [0, {bottom}] m")
     th = np.linspace(0.0, float(span_rad), int(n_rays))
     th[0] = ANGLE_FLOOR_RAD
-    dt = jnp.zeros(()).dtype
-    put = lambda a: jax.device_put(np.asarray(a, dtype=dt))  # noqa: E731
-    return LayeredDelayModel(node_depth_m=put(zn), node_speed_m_s=put(cn), source_depth_m=put(source_depth_m), launch_rad=put(th),
+    dt = np.float64 if jax.config.jax_enable_x64 else np.float32
+    put = lambda a: jax.device_put(np.asarray(a, dtype=a.dtype if a.dtype == bool else dt))  # noqa: E731
+    t = _fan_table(zn, cn, float(source_depth_m), th)
+    return LayeredDelayModel(node_depth_m=put(zn), node_speed_m_s=put(cn), source_depth_m=put(np.asarray(source_depth_m)), launch_rad=put(th),
+                             **{"fan_" + n: put(np.asarray(v)) for n, v in t.items()},
                              max_bounces=int(max_bounces), n_max=int(n_max),
                              max_turns=int(2 * max_bounces + 4 if max_turns is None else max_turns), source_range_m=float(source_range_m))
