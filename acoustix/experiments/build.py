@@ -328,8 +328,6 @@ def bellhop_delay_model(case, box: SearchBox, max_bounces: int):
     eigenray model (:func:`eigenray_delay_model`, at the .env's STEP). Beam span up to 80 deg, paths
     up to ``max_bounces`` reflections, out to the search box's far edge."""
     from acoustix.localisation.layered import layered_applies, layered_delay_model
-    from acoustix.localisation.models import ShootingDelayModel, shooting_step_m
-    from acoustix.navigation import shoot
     from acoustix.rays.eigenrays import isovelocity_flat
 
     env = case.environment
@@ -339,12 +337,15 @@ def bellhop_delay_model(case, box: SearchBox, max_bounces: int):
         return ImageDelayModel(source_depth_m=jnp.asarray(zs, dtype=float), water_depth_m=jnp.asarray(depth_m, dtype=float),
                                sound_speed_m_s=jnp.asarray(c_m_s, dtype=float), max_bounces=max_bounces)
     span_deg = min(EIGENRAY_MODEL_SPAN_DEG, max(abs(case.angle_min_deg), abs(case.angle_max_deg)))
-    depths = np.asarray(env.bathymetry.depth_m, dtype=float)
-    if np.ptp(depths) > 0:
-        return eigenray_delay_model(env, zs, float(box.range_max_m), float(case.step_m), max_bounces=max_bounces, span_deg=span_deg)
     span = math.radians(span_deg)
     if layered_applies(env):
         return layered_delay_model(env, zs, span_rad=span, max_bounces=max_bounces, n_max=EIGENRAY_MODEL_SLOTS)
+    depths = np.asarray(env.bathymetry.depth_m, dtype=float)
+    if np.ptp(depths) > 0:
+        return eigenray_delay_model(env, zs, float(box.range_max_m), float(case.step_m), max_bounces=max_bounces, span_deg=span_deg)
+    from acoustix.localisation.models import ShootingDelayModel, shooting_step_m
+    from acoustix.navigation import shoot
+
     ds = shooting_step_m(env)
     reach = float(box.range_max_m)
     c_min, c_max = sound_speed_extremes(env)

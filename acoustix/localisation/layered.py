@@ -46,8 +46,9 @@ __all__ = ["ANGLE_FLOOR_RAD", "LayeredDelayModel", "family", "layered_applies", 
 
 # the smallest launch angle of the fan (from the horizontal, either way)
 ANGLE_FLOOR_RAD = 1e-7
-# bisection halvings of a bracket: a 1-degree bracket reaches float64's resolution of the angle
-_BISECTIONS = 60
+# safeguarded Newton passes per eigenray (from the fan bracket's linear estimate; bisection where a
+# Newton step would leave the bracket)
+_ITERATIONS = 16
 
 
 def layered_applies(env) -> bool:
@@ -184,12 +185,14 @@ def _combine(model, t, g_r, g_t, zr, up, k):
                 n_bottom=jnp.where(t["bot_r"], n_bot[up, k], 0), sign=w[..., 3], p=t["p"])
 
 
-def _fan(model, zr):
-    """Every family on the model's fan at depth ``zr`` []: fields [2, K + 1, N] (up, turns, angle);
-    only the cumulative at the receiver is computed here (the rest is the model's fan table)."""
-    g_r, g_t = _cumulative(jnp, model.node_depth_m, model.node_speed_m_s, model.fan_p, jnp.broadcast_to(zr, model.fan_p.shape)[:, None])
+def _fan(model, zr, stride: int = 1):
+    """Every family on the model's fan (every ``stride``-th angle) at depth ``zr`` []: fields
+    [2, K + 1, N] (up, turns, angle); only the cumulative at the receiver is computed here (the rest
+    is the model's fan table)."""
     t = dict(p=model.fan_p, top=model.fan_top, bot=model.fan_bot, top_r=model.fan_top_r, bot_r=model.fan_bot_r,
              g_r=model.fan_g_r, g_t=model.fan_g_t)
+    t = {n: v[::stride] for n, v in t.items()}
+    g_r, g_t = _cumulative(jnp, model.node_depth_m, model.node_speed_m_s, t["p"], jnp.broadcast_to(zr, t["p"].shape)[:, None])
     up = jnp.arange(2)[:, None, None]
     k = jnp.arange(model.max_turns + 1)[None, :, None]
     return _combine(model, t, g_r[:, 0], g_t[:, 0], zr, up, k), (up, k)
@@ -245,22 +248,31 @@ def layered_eigenrays(model, range_m, depth_m):
     found = ok.ravel()[idx]
     iu, ik, ij = jnp.unravel_index(idx, ok.shape)
     lo_neg = neg[iu, ik, ij]
-    # every pass evaluates the midpoint and its two neighbours at +-_DTHETA (the central difference of
-    # range in launch angle at the root), so the last pass is the answer: one copy of the path's closed form
+    # Safeguarded Newton on the launch angle: each pass evaluates the iterate and its two neighbours at
+    # +-_DTHETA (the central difference of range in launch angle: Newton's slope, and at the root the
+    # local field's), shrinks the bracket to the side of the root, and steps by Newton where that
+    # stays inside the bracket, else bisects. The last pass's evaluation is the answer: one copy of
+    # the path's closed form.
     up3, k3 = jnp.broadcast_to(iu, (3, n_c)), jnp.broadcast_to(ik, (3, n_c))
     offset = jnp.asarray([0.0, -_DTHETA, _DTHETA])[:, None]
 
-    def halve(_, c):
-        lo, hi, _ = c
-        mid = 0.5 * (lo + hi)
-        e = family(model, mid[None, :] + offset, up3, k3, zr)
-        same = (e["range_m"][0] - r < 0) == lo_neg
-        return jnp.where(same, mid, lo), jnp.where(same, hi, mid), e
+    def newton(_, c):
+        lo, hi, x, _, _ = c
+        e = family(model, x[None, :] + offset, up3, k3, zr)
+        fx = e["range_m"][0] - r
+        same = (fx < 0) == lo_neg
+        lo, hi = jnp.where(same, x, lo), jnp.where(same, hi, x)
+        slope = (e["range_m"][2] - e["range_m"][1]) / (2.0 * _DTHETA)
+        step = x - fx / jnp.where(slope != 0, slope, 1.0)
+        inside = (slope != 0) & (step > lo) & (step < hi)
+        return lo, hi, jnp.where(fx == 0, x, jnp.where(inside, step, 0.5 * (lo + hi))), e, x
 
     lo0, hi0 = model.launch_rad[ij], model.launch_rad[ij + 1]
+    x0 = lo0 + w.ravel()[idx] * (hi0 - lo0)  # the bracket's linear estimate
     shapes = jax.eval_shape(lambda: family(model, jnp.zeros((3, n_c), r.dtype), up3, k3, zr))
     e0 = jax.tree_util.tree_map(lambda a: jnp.zeros(a.shape, a.dtype), shapes)
-    lo, hi, e3 = jax.lax.fori_loop(0, _BISECTIONS, halve, (lo0, hi0, e0))
+    # e3: the last pass's evaluation, at x_eval
+    _, _, _, e3, x_eval = jax.lax.fori_loop(0, _ITERATIONS, newton, (lo0, hi0, x0, e0, x0))
     e = {n: v[0] for n, v in e3.items()}
     good = found & e["valid"] & _keep(model, e) & (jnp.abs(e["range_m"] - r) <= 1e-6 * (1.0 + jnp.abs(r)))
     order = jnp.argsort(jnp.where(good, e["time_s"], jnp.inf))[: model.n_max]
@@ -273,7 +285,7 @@ def layered_eigenrays(model, range_m, depth_m):
     # the local field: R(p, z) = r along the eigenray, dp/dr = 1 / R_p, dp/dz = -R_z / R_p with
     # R_z = sign p / |zeta| (the range density at the receiver); d zeta / dz by the eikonal
     cs = _speed(jnp, model.node_depth_m, model.node_speed_m_s, model.source_depth_m)[0]
-    theta = pick(0.5 * (lo + hi))
+    theta = pick(x_eval)
     r_p = pick(e3["range_m"][2] - e3["range_m"][1]) / (2.0 * _DTHETA) / (-jnp.sin(theta) / cs)
     ok_f = good & (zeta_abs > 0) & (r_p != 0)
     r_p = jnp.where(ok_f, r_p, 1.0)
@@ -286,6 +298,10 @@ def layered_eigenrays(model, range_m, depth_m):
                 n_surface=pick(e["n_surface"]), n_bottom=pick(e["n_bottom"]))
 
 
+# the coarse grid uses every second ray of the fan: it only ranks the starts (half the work)
+_GRID_STRIDE = 2
+
+
 @jax.jit
 def _grid(model, ranges_m, depths_m):
     """:meth:`LayeredDelayModel.grid_delays`' work, one compiled program: depth by depth, the first
@@ -295,7 +311,7 @@ def _grid(model, ranges_m, depths_m):
     r = ranges_m - model.source_range_m
 
     def column(zr):
-        f, _ = _fan(model, zr)
+        f, _ = _fan(model, zr, _GRID_STRIDE)
         keep = _keep(model, f)
         R, T = f["range_m"], f["time_s"]
         p = jnp.broadcast_to(f["p"], R.shape)
