@@ -235,7 +235,7 @@ def layered_eigenrays(model, range_m, depth_m):
     """
     r = jnp.asarray(range_m, dtype=model.launch_rad.dtype)
     zr = jnp.asarray(depth_m, dtype=model.launch_rad.dtype)
-    f, _ = _fan(model, zr)
+    f, (up, k) = _fan(model, zr)
     d = f["range_m"] - r
     neg = d < 0
     keep = _keep(model, f)
@@ -243,11 +243,34 @@ def layered_eigenrays(model, range_m, depth_m):
     d0, d1 = d[..., :-1], d[..., 1:]
     w = jnp.where(ok, d0 / jnp.where(ok, d0 - d1, 1.0), 0.0)
     est = f["time_s"][..., :-1] + w * (f["time_s"][..., 1:] - f["time_s"][..., :-1])
+    # The fold: the ray that turns exactly at the receiver depth (p = 1 / c(z_r)), where the families
+    # k and k + 1 of one start direction meet and end (the shallower rays do not reach z_r). A root
+    # between it and the first fan ray past it is bracketed by the fold ray itself.
+    zn, cn = model.node_depth_m, model.node_speed_m_s
+    ratio = _speed(jnp, zn, cn, model.source_depth_m)[0] / _speed(jnp, zn, cn, zr)[0]
+    th_f = jnp.arccos(jnp.minimum(ratio, 1.0))
+    n = model.launch_rad.shape[0]
+    jf = jnp.clip(jnp.searchsorted(model.launch_rad, th_f, side="right"), 1, n - 1)
+    ff = family(model, jnp.broadcast_to(th_f, (2, model.max_turns + 1)), up[..., 0], k[..., 0], zr)
+    df = ff["range_m"] - r
+    at = lambda a: a[..., jf]  # noqa: E731
+    ok_f = ((ratio < 1.0) & (th_f > model.launch_rad[0]) & ff["valid"] & at(f["valid"]) & ~f["valid"][..., jf - 1]
+            & ((df < 0) != at(neg)) & (_keep(model, ff) | at(keep)))
+    w_f = jnp.where(ok_f, df / jnp.where(ok_f, df - at(d), 1.0), 0.0)
+    est_f = ff["time_s"] + w_f * (at(f["time_s"]) - ff["time_s"])
     n_c = 2 * model.n_max
-    _, idx = jax.lax.top_k(-jnp.where(ok, est, jnp.inf).ravel(), n_c)
-    found = ok.ravel()[idx]
-    iu, ik, ij = jnp.unravel_index(idx, ok.shape)
-    lo_neg = neg[iu, ik, ij]
+    n_fan = ok.size
+    all_ok = jnp.concatenate([ok.ravel(), ok_f.ravel()])
+    all_w = jnp.concatenate([w.ravel(), w_f.ravel()])
+    _, idx = jax.lax.top_k(-jnp.where(all_ok, jnp.concatenate([est.ravel(), est_f.ravel()]), jnp.inf), n_c)
+    found = all_ok[idx]
+    fold = idx >= n_fan
+    iu, ik, ij = jnp.unravel_index(jnp.where(fold, 0, idx), ok.shape)
+    fu, fk = jnp.unravel_index(jnp.where(fold, idx - n_fan, 0), ok_f.shape)
+    iu, ik = jnp.where(fold, fu, iu), jnp.where(fold, fk, ik)
+    lo_neg = jnp.where(fold, df[fu, fk] < 0, neg[iu, ik, ij])
+    lo0 = jnp.where(fold, th_f, model.launch_rad[ij])
+    hi0 = jnp.where(fold, model.launch_rad[jf], model.launch_rad[ij + 1])
     # Safeguarded Newton on the launch angle: each pass evaluates the iterate and its two neighbours at
     # +-_DTHETA (the central difference of range in launch angle: Newton's slope, and at the root the
     # local field's), shrinks the bracket to the side of the root, and steps by Newton where that
@@ -267,8 +290,7 @@ def layered_eigenrays(model, range_m, depth_m):
         inside = (slope != 0) & (step > lo) & (step < hi)
         return lo, hi, jnp.where(fx == 0, x, jnp.where(inside, step, 0.5 * (lo + hi))), e, x
 
-    lo0, hi0 = model.launch_rad[ij], model.launch_rad[ij + 1]
-    x0 = lo0 + w.ravel()[idx] * (hi0 - lo0)  # the bracket's linear estimate
+    x0 = lo0 + all_w[idx] * (hi0 - lo0)  # the bracket's linear estimate
     shapes = jax.eval_shape(lambda: family(model, jnp.zeros((3, n_c), r.dtype), up3, k3, zr))
     e0 = jax.tree_util.tree_map(lambda a: jnp.zeros(a.shape, a.dtype), shapes)
     # e3: the last pass's evaluation, at x_eval
