@@ -320,13 +320,17 @@ def bellhop_search_box(case, grid_step_m: float, ranges_m: tuple[float, float] |
 def bellhop_delay_model(case, box: SearchBox, max_bounces: int):
     """The delay model of a Bellhop case (its environment and first source, at range 0), by the rule
     configs follow (:func:`image_model_applies`): the image method where it is exact (isovelocity
-    water over a flat bottom: reflection coefficients change amplitudes, not delays); else, over a
-    flat bottom, eigenrays by shooting
+    water over a flat bottom: reflection coefficients change amplitudes, not delays); C-linear water
+    over a flat bottom in float64: the closed-form layered model
+    (:func:`~acoustix.localisation.layered.layered_delay_model`: exact delays, no ray tracer); else,
+    over a flat bottom, eigenrays by shooting
     (:class:`~acoustix.localisation.models.ShootingDelayModel`: one fan for the coarse grid, a few
     Newton-shot traces per start, the step by :func:`~acoustix.localisation.models.shooting_step_m`,
     not the .env's STEP, which is an accuracy setting of Bellhop's integrator); else the ray-traced
     eigenray model (:func:`eigenray_delay_model`, at the .env's STEP). Beam span up to 80 deg, paths
     up to ``max_bounces`` reflections, out to the search box's far edge."""
+    import jax
+
     from acoustix.localisation.layered import layered_applies, layered_delay_model
     from acoustix.rays.eigenrays import isovelocity_flat
 
@@ -338,7 +342,7 @@ def bellhop_delay_model(case, box: SearchBox, max_bounces: int):
                                sound_speed_m_s=jnp.asarray(c_m_s, dtype=float), max_bounces=max_bounces)
     span_deg = min(EIGENRAY_MODEL_SPAN_DEG, max(abs(case.angle_min_deg), abs(case.angle_max_deg)))
     span = math.radians(span_deg)
-    if layered_applies(env):
+    if layered_applies(env) and jax.config.jax_enable_x64:  # (the closed forms need float64)
         return layered_delay_model(env, zs, span_rad=span, max_bounces=max_bounces, n_max=EIGENRAY_MODEL_SLOTS)
     depths = np.asarray(env.bathymetry.depth_m, dtype=float)
     if np.ptp(depths) > 0:

@@ -25,7 +25,8 @@ exact to rounding (about 1e-12 s), not to a step size; the travel-time gradient 
 slowness ``(p, +-sqrt(c(z)^-2 - p^2))`` (Fermat). No ray is traced and no loop runs over steps, so
 the compiled programs are small and fast to build.
 
-Scope: a ``c-linear`` table (Bellhop's ``C``) over a flat bottom. Paths with more than
+Scope: a ``c-linear`` table (Bellhop's ``C``) over a flat bottom, in float64 (the closed forms
+difference cumulative ranges of kilometres and ``1 - p c`` near turning depths). Paths with more than
 ``max_turns`` turns (reflections and refraction turns together) are not listed: every path with at
 most ``max_bounces`` reflections is, unless it also turns by refraction more than
 ``max_turns - max_bounces`` times (a duct around the source that no boundary closes). A launch angle
@@ -488,14 +489,16 @@ def layered_delay_model(env, source_depth_m: float, *, span_rad: float, n_rays: 
     """:class:`LayeredDelayModel` of a C-linear ``env`` over a flat bottom (host-side; no compiled
     program): a fan of ``n_rays`` launch angles per direction from :data:`ANGLE_FLOOR_RAD` to
     ``span_rad``, families up to ``max_turns`` turns (default ``2 max_bounces + 4``)."""
+    if not jax.config.jax_enable_x64:
+        raise ValueError("layered_delay_model: the closed forms need float64 (jax_enable_x64; "
+                         "acoustix.precision.set_precision('float64'))")
     zn, cn = layered_profile(env)
     bottom = float(zn[-1])
     if not 0.0 <= source_depth_m <= bottom:
         raise ValueError(f"layered_delay_model: source depth {source_depth_m} m outside the water column [0, {bottom}] m")
     th = np.linspace(0.0, float(span_rad), int(n_rays))
     th[0] = ANGLE_FLOOR_RAD
-    dt = np.float64 if jax.config.jax_enable_x64 else np.float32
-    put = lambda a: jax.device_put(np.asarray(a, dtype=a.dtype if a.dtype == bool else dt))  # noqa: E731
+    put = lambda a: jax.device_put(np.asarray(a, dtype=a.dtype if a.dtype == bool else np.float64))  # noqa: E731
     t = _fan_table(zn, cn, float(source_depth_m), th)
     return LayeredDelayModel(node_depth_m=put(zn), node_speed_m_s=put(cn), source_depth_m=put(np.asarray(source_depth_m)), launch_rad=put(th),
                              **{"fan_" + n: put(np.asarray(v)) for n, v in t.items()},

@@ -208,7 +208,7 @@ def test_bellhop_search_box_options(tmp_path):
 
 
 # A refracting Bellhop .env (c-linear, 1520 m/s at the surface to 1490 m/s at 100 m: downward
-# refraction, a flat bottom), source at 20 m, RBOX 0.3 km: the shooting delay model.
+# refraction, a flat bottom), source at 20 m, RBOX 0.3 km: the closed-form layered delay model.
 REFRACTING_ENV = ISO_ENV.replace("    0.0  1500.0 /\n  100.0  1500.0 /", "    0.0  1520.0 /\n  100.0  1490.0 /").replace(
     "1\n65.0 /", "1\n20.0 /").replace("0.0  110.0  0.2", "1.0  110.0  0.3")
 
@@ -221,17 +221,53 @@ def _linear_gradient_delay_s(r, zs, z, c0=1520.0, g=-0.3):
 
 
 def test_bellhop_refracting_env_fix_to_centimetres(tmp_path, cli):
-    """Refracting water: the shooting model's delays (its own step rule, not the .env's STEP) match
-    the closed-form direct path, and the CLI finds a receiver off the coarse grid from exact delays."""
+    """Refracting C-linear water: the layered model's delays match the closed-form direct path, and
+    the CLI finds a receiver off the coarse grid from exact delays."""
+    import jax
+
+    from acoustix.experiments.build import bellhop_delay_model, bellhop_search_box
+    from acoustix.io.bellhop import read_env
+    from acoustix.localisation.layered import LayeredDelayModel
+
+    assert "1490.0" in REFRACTING_ENV and "20.0 /" in REFRACTING_ENV and "0.3\n" in REFRACTING_ENV
+    path = tmp_path / "refr.env"
+    path.write_text(REFRACTING_ENV)
+    r, z = 212.7, 47.9
+    with jax.enable_x64(True):  # as the CLI runs a .env
+        case = read_env(path)
+        model = bellhop_delay_model(case, bellhop_search_box(case, 5.0), max_bounces=2)
+        assert isinstance(model, LayeredDelayModel)
+        rays = jax.jit(type(model).eigenrays)
+        for rr, zz in ((37.0, 61.0), (180.5, 33.3), (290.0, 8.0)):
+            e = jax.device_get(rays(model, rr, zz))
+            direct = e["valid"] & (e["n_surface"] == 0) & (e["n_bottom"] == 0)
+            assert direct.sum() == 1
+            assert abs(float(e["delay_s"][direct][0]) - _linear_gradient_delay_s(rr, 20.0, zz)) < 1e-11
+        e = jax.device_get(rays(model, r, z))
+    d = np.sort(e["delay_s"][e["valid"]])[:5].tolist()
+    assert len(d) == 5
+    delays = write(tmp_path, "d.json", {"delays_s": d})
+    res = cli("localise", str(path), "--delays", str(delays), cwd=tmp_path)
+    assert res.returncode == 0, res.stderr
+    data = json.loads(res.stdout)
+    assert data["converged"] is True and data["search_box"]["ranges_m"] == [1.0, 300.0]
+    best = data["solutions"][0]
+    assert abs(best["range_m"] - r) < 0.01 and abs(best["depth_m"] - z) < 0.01
+    assert data["coarse_grid_s"] > 0
+
+
+@pytest.mark.slow
+def test_bellhop_refracting_pchip_env_shooting_model(tmp_path):
+    """The same water as a PCHIP table ('P': two nodes, so c is still linear): not C-linear, so the
+    shooting model (its own step rule, not the .env's STEP), whose direct paths match the closed form."""
     import jax
 
     from acoustix.experiments.build import bellhop_delay_model, bellhop_search_box
     from acoustix.io.bellhop import read_env
     from acoustix.localisation.models import ShootingDelayModel, shooting_step_m
 
-    assert "1490.0" in REFRACTING_ENV and "20.0 /" in REFRACTING_ENV and "0.3\n" in REFRACTING_ENV
-    path = tmp_path / "refr.env"
-    path.write_text(REFRACTING_ENV)
+    path = tmp_path / "refr_pchip.env"
+    path.write_text(REFRACTING_ENV.replace("'CVW'", "'PVW'"))
     case = read_env(path)
     model = bellhop_delay_model(case, bellhop_search_box(case, 5.0), max_bounces=2)
     assert isinstance(model, ShootingDelayModel)
@@ -243,15 +279,3 @@ def test_bellhop_refracting_env_fix_to_centimetres(tmp_path, cli):
         direct = np.asarray(rr.valid & (rr.n_surface == 0) & (rr.n_bottom == 0))
         assert direct.sum() == 1
         assert abs(float(np.asarray(rr.delay_s)[direct][0]) - _linear_gradient_delay_s(r, 20.0, z)) < 1e-8
-    r, z = 212.7, 47.9
-    rr = rays(model, r, z)
-    d = np.sort(np.asarray(rr.delay_s)[np.asarray(rr.valid)])[:5].tolist()
-    assert len(d) == 5
-    delays = write(tmp_path, "d.json", {"delays_s": d})
-    res = cli("localise", str(path), "--delays", str(delays), cwd=tmp_path)
-    assert res.returncode == 0, res.stderr
-    data = json.loads(res.stdout)
-    assert data["converged"] is True and data["search_box"]["ranges_m"] == [1.0, 300.0]
-    best = data["solutions"][0]
-    assert abs(best["range_m"] - r) < 0.01 and abs(best["depth_m"] - z) < 0.01
-    assert data["coarse_grid_s"] > 0
