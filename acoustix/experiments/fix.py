@@ -214,18 +214,18 @@ def localise_delays(cfg, delays_s, *, method: str = "gradient", unsynchronised: 
 
 _STORED: dict = {}
 
-# XLA's options for the one-fix localiser of a delay model with no ray tracer inside (a closed form):
-# LLVM without optimisation compiles it about 3x faster (the shallow-downward .env's program: 3.2 s
-# -> 1.2 s of CPU) and runs it about 3x slower (0.04 s -> 0.12 s): one fix per process, so the compile
-# is what the user waits for. Models that trace rays keep XLA's default (their loops run long).
+# XLA's options for the one-fix localiser of the layered (closed-form) delay model: LLVM without
+# optimisation compiles it about 3x faster (the shallow-downward .env's program: 3.2 s -> 1.2 s of
+# CPU) and runs it about 2x slower (0.04 s -> 0.1 s): one fix per process, so the compile is what the
+# user waits for. The image model's program is small either way (there level 0 only made the stored
+# program slower to load); models that trace rays keep XLA's default (their loops run long).
 FAST_COMPILE_OPTIONS = {"xla_backend_optimization_level": 0}
 
 
 def _options(model) -> dict | None:
     from acoustix.localisation.layered import LayeredDelayModel
-    from acoustix.localisation.models import ImageDelayModel
 
-    return FAST_COMPILE_OPTIONS if isinstance(model, (ImageDelayModel, LayeredDelayModel)) else None
+    return FAST_COMPILE_OPTIONS if isinstance(model, LayeredDelayModel) else None
 
 
 def stored_program(jitted, static_argnames: tuple[str, ...] = (), compiler_options: dict | None = None):

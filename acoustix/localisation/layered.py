@@ -220,6 +220,9 @@ def _keep(model, f):
     return f["n_surface"] + f["n_bottom"] <= model.max_bounces
 
 
+# the fan's rays beside each node's critical angle are this far from it (rad)
+_NODE_OFFSET_RAD = 1e-9
+
 # the launch-angle offset of the central difference that gives d range / d theta at an eigenray
 _DTHETA = 1e-7
 
@@ -292,8 +295,8 @@ def layered_eigenrays(model, range_m, depth_m):
         return lo, hi, jnp.where(fx == 0, x, jnp.where(inside, step, 0.5 * (lo + hi))), e, x
 
     x0 = lo0 + all_w[idx] * (hi0 - lo0)  # the bracket's linear estimate
-    shapes = jax.eval_shape(lambda: family(model, jnp.zeros((3, n_c), r.dtype), up3, k3, zr))
-    e0 = jax.tree_util.tree_map(lambda a: jnp.zeros(a.shape, a.dtype), shapes)
+    zf, zi, zb = jnp.zeros((3, n_c), r.dtype), jnp.zeros((3, n_c), jnp.asarray(_tables(1)[1]).dtype), jnp.zeros((3, n_c), bool)
+    e0 = dict(range_m=zf, time_s=zf, valid=zb, n_surface=zi, n_bottom=zi, sign=zf, p=zf)
     # e3: the last pass's evaluation, at x_eval
     _, _, _, e3, x_eval = jax.lax.fori_loop(0, _ITERATIONS, newton, (lo0, hi0, x0, e0, x0))
     e = {n: v[0] for n, v in e3.items()}
@@ -496,8 +499,14 @@ def layered_delay_model(env, source_depth_m: float, *, span_rad: float, n_rays: 
     bottom = float(zn[-1])
     if not 0.0 <= source_depth_m <= bottom:
         raise ValueError(f"layered_delay_model: source depth {source_depth_m} m outside the water column [0, {bottom}] m")
-    th = np.linspace(0.0, float(span_rad), int(n_rays))
-    th[0] = ANGLE_FLOOR_RAD
+    # The uniform fan, plus the rays on both sides of each node's critical angle (the ray that turns
+    # exactly at a node, p = 1 / c(z_n)): where c has a local maximum there, the rays on one side pass it
+    # and those on the other turn at it, so a family's range jumps; the two rays bound the brackets on
+    # both sides of the jump (as the fold ray does for the receiver depth, in layered_eigenrays).
+    cs = float(_speed(np, zn, cn, float(source_depth_m))[0])
+    crit = np.arccos(np.minimum(cs / cn, 1.0))
+    th = np.concatenate([np.linspace(0.0, float(span_rad), int(n_rays)), crit - _NODE_OFFSET_RAD, crit + _NODE_OFFSET_RAD])
+    th = np.sort(np.clip(th, ANGLE_FLOOR_RAD, float(span_rad)))
     put = lambda a: jax.device_put(np.asarray(a, dtype=a.dtype if a.dtype == bool else np.float64))  # noqa: E731
     t = _fan_table(zn, cn, float(source_depth_m), th)
     return LayeredDelayModel(node_depth_m=put(zn), node_speed_m_s=put(cn), source_depth_m=put(np.asarray(source_depth_m)), launch_rad=put(th),

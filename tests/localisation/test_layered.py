@@ -130,3 +130,33 @@ def test_rejects_what_it_does_not_describe():
         layered_profile(env)
     with pytest.raises(ValueError, match="source depth"):
         layered_delay_model(_env([0.0, 100.0], [1500.0, 1490.0], 100.0), 120.0, span_rad=1.0)
+
+
+@pytest.mark.slow
+def test_multilayer_duct_matches_the_ray_tracer():
+    """Three C-linear layers with a sound-speed maximum at 30 m (a surface duct around the source at
+    25 m) and a deep minimum: every eigenray of the ray tracer (exact arcs, Newton-refined; at most two
+    reflections) is one of the closed-form model's, and the delays agree to 1e-11 s."""
+    from acoustix.rays.arrivals import receiver_arrivals
+    from acoustix.rays.trace import steps_for
+
+    env = _env([0.0, 30.0, 70.0, 100.0], [1500.0, 1505.0, 1490.0, 1496.0], 100.0)
+    zs = 25.0
+    model = layered_delay_model(env, zs, span_rad=math.radians(80.0), max_bounces=2)
+    r = np.array([1799.6, 1562.6, 1753.4, 420.0, 95.0])
+    z = np.array([45.1, 50.4, 76.3, 10.0, 88.0])
+    e = jax.device_get(_eigenrays(model, jnp.asarray(r), jnp.asarray(z)))
+    fan = np.radians(np.linspace(-80.0, 80.0, 2001))
+    eig, _ = receiver_arrivals(env, zs, r, z, launch_angles_rad=fan, ds_m=1.0, n_steps=steps_for(env, zs, float(r.max()), 1.0, fan[-1]),
+                               n_max=64, refine=True)
+    eig = jax.device_get(eig)
+    n = 0
+    for i in range(len(r)):
+        ours = {(int(a), int(b)): [] for a, b in zip(e["n_surface"][i], e["n_bottom"][i])}
+        for j in np.nonzero(e["valid"][i])[0]:
+            ours[(int(e["n_surface"][i][j]), int(e["n_bottom"][i][j]))].append(e["delay_s"][i][j])
+        for j in np.nonzero(eig.valid[i] & (eig.n_surface[i] + eig.n_bottom[i] <= 2))[0]:
+            mine = ours.get((int(eig.n_surface[i][j]), int(eig.n_bottom[i][j])), [])
+            assert mine and min(abs(d - eig.delay_s[i][j]) for d in mine) < 1e-11, (r[i], z[i], eig.n_surface[i][j], eig.n_bottom[i][j])
+            n += 1
+    assert n >= 15
