@@ -131,3 +131,25 @@ def test_a_static_value_without_an_identifying_repr_is_not_stored(tmp_path):
         assert not (tmp_path / "c" / "programs").exists()
     finally:
         cache.enable_compilation_cache(os.environ.get(cache.CACHE_DIR_ENV) or None)
+
+
+def test_compiler_options_are_applied_and_keyed(tmp_path):
+    """``compiler_options``: the program compiled with them (XLA's own value for the option), stored
+    under its own key beside the default one, and the same results; plain jit (a disabled cache)
+    uses them too."""
+    fast = cache.persistent_jit(_g, static_argnames="k", compiler_options={"xla_backend_optimization_level": 0})
+    plain = cache.persistent_jit(_g, static_argnames="k")
+    x, w = jnp.linspace(-1.0, 1.0, 5), jnp.asarray(0.7)
+    cache.enable_compilation_cache(tmp_path / "c", min_compile_time_s=0)
+    try:
+        assert np.allclose(fast(x, w, k=3), plain(x, w, k=3), rtol=1e-6)
+        assert len(list((tmp_path / "c" / "programs").iterdir())) == 2
+        with pytest.raises(Exception, match="no_such_option"):
+            cache.persistent_jit(_g, static_argnames="k", compiler_options={"xla_no_such_option": 1})(x, w, k=2)
+    finally:
+        cache.enable_compilation_cache(os.environ.get(cache.CACHE_DIR_ENV) or None)
+    cache.disable_compilation_cache()
+    try:
+        assert np.allclose(fast(x, w, k=2), plain(x, w, k=2), rtol=1e-6)
+    finally:
+        cache.enable_compilation_cache(os.environ.get(cache.CACHE_DIR_ENV) or None)
