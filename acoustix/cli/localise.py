@@ -29,7 +29,7 @@ def add_parser(sub) -> None:
     )
     p.add_argument("env", metavar="ENV_OR_CONFIG", help="experiment config (.toml: environment, transmitter, [localise] settings) "
                    "or a Bellhop 2-D .env (then the image method where it is exact: isovelocity water over a flat bottom; "
-                   "else the ray-traced eigenray delay model)")
+                   "C-linear water over a flat bottom: exact closed-form ray integrals; else the ray tracer's eigenrays)")
     src = p.add_mutually_exclusive_group(required=True)
     src.add_argument("--delays", type=Path, metavar="DELAYS.json", help='JSON file {"delays_s": [...]}')
     src.add_argument("--wav", type=Path, metavar="REC.wav",

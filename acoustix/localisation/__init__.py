@@ -1,7 +1,9 @@
 """Localisation: a receiver's position from its observed multipath delays.
 
 * :mod:`~acoustix.localisation.models`: delay models ``(range_m, depth_m) -> (delay_s, valid)``
-  (:class:`ImageDelayModel`, exact for isovelocity water; :class:`EigenrayDelayModel`, the ray tracer).
+  (:class:`ImageDelayModel`, exact for isovelocity water; :class:`EigenrayDelayModel`, the ray tracer);
+  :mod:`~acoustix.localisation.layered`: :class:`~acoustix.localisation.layered.LayeredDelayModel`,
+  exact closed-form eigenrays in C-linear water over a flat bottom.
 * :mod:`~acoustix.localisation.gradient`: the gradient-refined localiser (:func:`localise`; coarse
   grid, robust Levenberg-Marquardt, ambiguity test) in a :class:`SearchBox`.
 * :mod:`~acoustix.localisation.exhaustive`: the thesis's exhaustive ray matching (section 7.1).

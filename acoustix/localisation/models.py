@@ -192,6 +192,9 @@ def shooting_step_m(env, *, curvature_step: float = 0.02) -> float:
     ``ds^2 max|c''(z)| / c_min <= curvature_step``. At most a tenth of the shallowest water depth
     (Bellhop's own default step), so a ray takes several steps between the surface and the bottom.
     A Bellhop ``.env``'s STEP is an accuracy setting of Bellhop's integrator and is not used.
+    (C-linear water over a flat bottom in float64 needs no step: the .env localiser uses the
+    closed-form :class:`~acoustix.localisation.layered.LayeredDelayModel` there; and the tracer steps
+    C-linear tables in float64 along exact arcs, for which any step is exact.)
     """
     depth = float(np.min(np.asarray(env.bathymetry.depth_m)))
     ds = depth / 10.0
