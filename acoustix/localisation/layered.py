@@ -80,6 +80,20 @@ def layered_profile(env) -> tuple[np.ndarray, np.ndarray]:
     return z, c
 
 
+def _select(c, x, y):
+    """``jnp.where(c, x, y)`` as one ``lax.select`` (no nested jit: ~100 of them made the localiser's
+    program slower to trace and compile)."""
+    x, y = jnp.asarray(x), jnp.asarray(y)
+    dt = jnp.result_type(x, y)
+    shape = jnp.broadcast_shapes(jnp.shape(c), x.shape, y.shape)
+    b = lambda a, d: jnp.broadcast_to(a if a.dtype == d else jax.lax.convert_element_type(a, d), shape)  # noqa: E731
+    return jax.lax.select(b(jnp.asarray(c), jnp.bool_), b(x, dt), b(y, dt))
+
+
+def _where_of(xp):
+    return np.where if xp is np else _select
+
+
 def _speed(xp, zn, cn, z):
     """(c, dc/dz) at depths ``z`` (any shape) on the layers (nodes ``zn``, speeds ``cn``); ``xp`` is
     numpy (host-side) or jax.numpy."""
@@ -92,6 +106,7 @@ def _speed(xp, zn, cn, z):
 def _cumulative(xp, zn, cn, p, z):
     """(range, time) of a ray of ray parameter ``p [...]`` from the surface down to each depth
     ``z [..., n]`` over the depths it can reach (see the module docstring): two [..., n] arrays."""
+    where = _where_of(xp)
     a, b, ca, cb = zn[:-1], zn[1:], cn[:-1], cn[1:]
     g = (cb - ca) / (b - a)
     p = p[..., None, None]
@@ -105,19 +120,19 @@ def _cumulative(xp, zn, cn, p, z):
     s2 = xp.sqrt((1.0 - u2) * (1.0 + u2))
     flat = g == 0
     # the reachable thickness between the layer's top and zz
-    dz = xp.where(flat, xp.where(u1 < 1.0, zz - a, 0.0), (c2 - c1) / xp.where(flat, 1.0, g))
+    dz = where(flat, where(u1 < 1.0, zz - a, 0.0), (c2 - c1) / where(flat, 1.0, g))
     den = s1 + s2
     ok = den > 0
-    den = xp.where(ok, den, 1.0)
+    den = where(ok, den, 1.0)
     q = dz * (c1 + c2) / den
     # 1 - s1 s2 without cancellation (both near 1 for steep rays)
     one_m = 0.5 * (p * p * (c1 * c1 + c2 * c2) + (s1 - s2) ** 2)
-    y = xp.where(ok, p * p * q / xp.where(ok, one_m, 1.0), 0.0)
+    y = where(ok, p * p * q / where(ok, one_m, 1.0), 0.0)
     x = g * y
     small = xp.abs(x) < 1e-4
-    xs = xp.where(small, 0.5, x)
-    ratio = xp.where(small, 1.0 + x * x / 3.0, xp.arctanh(xs) / xs)
-    return xp.sum(xp.where(ok, p * q, 0.0), axis=-1), xp.sum(y * ratio, axis=-1)
+    xs = where(small, 0.5, x)
+    ratio = where(small, 1.0 + x * x / 3.0, xp.arctanh(xs) / xs)
+    return xp.sum(where(ok, p * q, 0.0), axis=-1), xp.sum(y * ratio, axis=-1)
 
 
 def _region(xp, zn, cn, p, zs):
@@ -125,18 +140,19 @@ def _region(xp, zn, cn, p, zs):
     the blocked depths where they are turning depths (there ``p c`` is clamped to exactly 1, see
     :func:`_cumulative`): (z_top, z_bot, top is the surface (a reflection), bottom is the seabed (a
     reflection)). The blocked depths (``p c >= 1``) of each layer are one interval, in closed form."""
+    where = _where_of(xp)
     a, b, ca, cb = zn[:-1], zn[1:], cn[:-1], cn[1:]
     g = (cb - ca) / (b - a)
     p = p[..., None]
     ba, bb = p * ca >= 1.0, p * cb >= 1.0
-    zc = a + (1.0 / p - ca) / xp.where(g == 0, 1.0, g)
-    lo = xp.where(ba, a, xp.where(bb, zc, xp.inf))
-    hi = xp.where(bb, b, xp.where(ba, zc, -xp.inf))
-    top = xp.max(xp.where(lo <= zs, xp.minimum(hi, zs), -xp.inf), axis=-1)
-    bot = xp.min(xp.where(hi >= zs, xp.maximum(lo, zs), xp.inf), axis=-1)
+    zc = a + (1.0 / p - ca) / where(g == 0, 1.0, g)
+    lo = where(ba, a, where(bb, zc, xp.inf))
+    hi = where(bb, b, where(ba, zc, -xp.inf))
+    top = xp.max(where(lo <= zs, xp.minimum(hi, zs), -xp.inf), axis=-1)
+    bot = xp.min(where(hi >= zs, xp.maximum(lo, zs), xp.inf), axis=-1)
     top_r, bot_r = ~xp.isfinite(top), ~xp.isfinite(bot)
     hair = 1e-9 * (1.0 + zn[-1])
-    return xp.where(top_r, zn[0], top - hair), xp.where(bot_r, zn[-1], bot + hair), top_r, bot_r
+    return where(top_r, zn[0], top - hair), where(bot_r, zn[-1], bot + hair), top_r, bot_r
 
 
 def _tables(max_turns: int):
@@ -173,17 +189,29 @@ def _fan_table(zn, cn, zs, theta):
     return dict(p=p, top=top, bot=bot, top_r=top_r, bot_r=bot_r, g_r=g_r, g_t=g_t)
 
 
-def _combine(model, t, g_r, g_t, zr, up, k):
-    """A family's range, time, validity and reflections from the per-angle table ``t`` (fields
-    broadcast against ``up``, ``k``), the cumulative at the receiver ``g_r``, ``g_t`` and ``zr``."""
+def _rows(model, zr, up=None, k=None):
+    """The families' constants at receiver depth ``zr``: weights [..., 4], turns at the top and at
+    the bottom [...], and whether a turn-free family reaches ``zr`` (down-going below the source,
+    up-going above it). Every family [2, K+1] when ``up``, ``k`` are None, else those of ``up``, ``k``."""
     w, n_top, n_bot = (jnp.asarray(a) for a in _tables(model.max_turns))
-    w = w[up, k].astype(g_r.dtype)  # [..., 4]
+    zs = model.source_depth_m
+    if up is None:
+        up, k = jnp.arange(2)[:, None], jnp.arange(model.max_turns + 1)[None, :]
+    else:
+        w, n_top, n_bot = w[up, k], n_top[up, k], n_bot[up, k]
+    reach = _select(k == 0, _select(up == 1, zr <= zs, zr >= zs), True)
+    return w.astype(zr.dtype), n_top, n_bot, jnp.broadcast_to(reach, n_top.shape)
+
+
+def _combine(t, g_r, g_t, zr, rows):
+    """A family's range, time, validity and reflections from the per-angle table ``t``, the
+    cumulative at the receiver ``g_r``, ``g_t``, ``zr`` and the families' :func:`_rows` (broadcast)."""
+    w, n_top, n_bot, reach = rows
     rng = jnp.sum(w[..., :3] * t["g_r"], axis=-1) + w[..., 3] * g_r
     tim = jnp.sum(w[..., :3] * t["g_t"], axis=-1) + w[..., 3] * g_t
-    zs = model.source_depth_m
-    valid = (zr >= t["top"]) & (zr <= t["bot"]) & jnp.where(k == 0, jnp.where(up == 1, zr <= zs, zr >= zs), True)
-    return dict(range_m=rng, time_s=tim, valid=valid, n_surface=jnp.where(t["top_r"], n_top[up, k], 0),
-                n_bottom=jnp.where(t["bot_r"], n_bot[up, k], 0), sign=w[..., 3], p=t["p"])
+    valid = (zr >= t["top"]) & (zr <= t["bot"]) & reach
+    return dict(range_m=rng, time_s=tim, valid=valid, n_surface=_select(t["top_r"], n_top, 0),
+                n_bottom=_select(t["bot_r"], n_bot, 0), sign=jnp.broadcast_to(w[..., 3], rng.shape), p=t["p"])
 
 
 def _fan(model, zr, stride: int = 1):
@@ -194,26 +222,27 @@ def _fan(model, zr, stride: int = 1):
              g_r=model.fan_g_r, g_t=model.fan_g_t)
     t = {n: v[::stride] for n, v in t.items()}
     g_r, g_t = _cumulative(jnp, model.node_depth_m, model.node_speed_m_s, t["p"], jnp.broadcast_to(zr, t["p"].shape)[:, None])
-    up = jnp.arange(2)[:, None, None]
-    k = jnp.arange(model.max_turns + 1)[None, :, None]
-    return _combine(model, t, g_r[:, 0], g_t[:, 0], zr, up, k), (up, k)
+    w, n_top, n_bot, reach = _rows(model, zr)
+    return _combine(t, g_r[:, 0], g_t[:, 0], zr, (w[:, :, None, :], n_top[..., None], n_bot[..., None], reach[..., None]))
 
 
-def family(model, theta, up, k, zr):
-    """Range, time and reflections of the paths (start direction ``up`` (1) or down (0), ``k``
-    turns) launched at ``|theta [n]|`` from the horizontal to receiver depth ``zr`` [].
+def family(model, theta, zr, rows, cs=None):
+    """Range, time and reflections of the paths of families ``rows`` (:func:`_rows`) launched at
+    ``|theta|`` from the horizontal to receiver depth ``zr`` [] (``cs``: the sound speed at the
+    source, when known).
 
     Returns:
-        dict of [n] range_m, time_s, valid (the receiver depth is on the path), n_surface, n_bottom,
+        dict of range_m, time_s, valid (the receiver depth is on the path), n_surface, n_bottom,
         sign (+1: the path arrives going down, -1: up), p (ray parameter, s/m).
     """
     zn, cn, zs = model.node_depth_m, model.node_speed_m_s, model.source_depth_m
-    p = jnp.cos(theta) / _speed(jnp, zn, cn, zs)[0]
+    cs = _speed(jnp, zn, cn, zs)[0] if cs is None else cs
+    p = jnp.cos(theta) / cs
     top, bot, top_r, bot_r = _region(jnp, zn, cn, p, zs)
     z4 = jnp.stack([jnp.broadcast_to(zs, p.shape), top, bot, jnp.broadcast_to(zr, p.shape)], axis=-1)
     g_r, g_t = _cumulative(jnp, zn, cn, p, z4)
     t = dict(p=p, top=top, bot=bot, top_r=top_r, bot_r=bot_r, g_r=g_r[..., :3], g_t=g_t[..., :3])
-    return _combine(model, t, g_r[..., 3], g_t[..., 3], zr, up, k)
+    return _combine(t, g_r[..., 3], g_t[..., 3], zr, rows)
 
 
 def _keep(model, f):
@@ -239,88 +268,89 @@ def layered_eigenrays(model, range_m, depth_m):
     """
     r = jnp.asarray(range_m, dtype=model.launch_rad.dtype)
     zr = jnp.asarray(depth_m, dtype=model.launch_rad.dtype)
-    f, (up, k) = _fan(model, zr)
+    f = _fan(model, zr)
     d = f["range_m"] - r
     neg = d < 0
     keep = _keep(model, f)
     ok = f["valid"][..., :-1] & f["valid"][..., 1:] & (neg[..., :-1] != neg[..., 1:]) & (keep[..., :-1] | keep[..., 1:])
     d0, d1 = d[..., :-1], d[..., 1:]
-    w = jnp.where(ok, d0 / jnp.where(ok, d0 - d1, 1.0), 0.0)
+    w = _select(ok, d0 / _select(ok, d0 - d1, 1.0), 0.0)
     est = f["time_s"][..., :-1] + w * (f["time_s"][..., 1:] - f["time_s"][..., :-1])
     # The fold: the ray that turns exactly at the receiver depth (p = 1 / c(z_r)), where the families
     # k and k + 1 of one start direction meet and end (the shallower rays do not reach z_r). A root
     # between it and the first fan ray past it is bracketed by the fold ray itself.
     zn, cn = model.node_depth_m, model.node_speed_m_s
-    ratio = _speed(jnp, zn, cn, model.source_depth_m)[0] / _speed(jnp, zn, cn, zr)[0]
+    cs = _speed(jnp, zn, cn, model.source_depth_m)[0]
+    c, cz = _speed(jnp, zn, cn, zr)
+    ratio = cs / c
     th_f = jnp.arccos(jnp.minimum(ratio, 1.0))
     n = model.launch_rad.shape[0]
     jf = jnp.clip(jnp.searchsorted(model.launch_rad, th_f, side="right"), 1, n - 1)
-    ff = family(model, jnp.broadcast_to(th_f, (2, model.max_turns + 1)), up[..., 0], k[..., 0], zr)
+    ff = family(model, jnp.broadcast_to(th_f, (2, model.max_turns + 1)), zr, _rows(model, zr), cs)
     df = ff["range_m"] - r
     at = lambda a: a[..., jf]  # noqa: E731
     ok_f = ((ratio < 1.0) & (th_f > model.launch_rad[0]) & ff["valid"] & at(f["valid"]) & ~f["valid"][..., jf - 1]
             & ((df < 0) != at(neg)) & (_keep(model, ff) | at(keep)))
-    w_f = jnp.where(ok_f, df / jnp.where(ok_f, df - at(d), 1.0), 0.0)
+    w_f = _select(ok_f, df / _select(ok_f, df - at(d), 1.0), 0.0)
     est_f = ff["time_s"] + w_f * (at(f["time_s"]) - ff["time_s"])
     n_c = 2 * model.n_max
     n_fan = ok.size
     all_ok = jnp.concatenate([ok.ravel(), ok_f.ravel()])
     all_w = jnp.concatenate([w.ravel(), w_f.ravel()])
-    _, idx = jax.lax.top_k(-jnp.where(all_ok, jnp.concatenate([est.ravel(), est_f.ravel()]), jnp.inf), n_c)
+    _, idx = jax.lax.top_k(-_select(all_ok, jnp.concatenate([est.ravel(), est_f.ravel()]), jnp.inf), n_c)
     found = all_ok[idx]
     fold = idx >= n_fan
-    iu, ik, ij = jnp.unravel_index(jnp.where(fold, 0, idx), ok.shape)
-    fu, fk = jnp.unravel_index(jnp.where(fold, idx - n_fan, 0), ok_f.shape)
-    iu, ik = jnp.where(fold, fu, iu), jnp.where(fold, fk, ik)
-    lo_neg = jnp.where(fold, df[fu, fk] < 0, neg[iu, ik, ij])
-    lo0 = jnp.where(fold, th_f, model.launch_rad[ij])
-    hi0 = jnp.where(fold, model.launch_rad[jf], model.launch_rad[ij + 1])
+    iu, ik, ij = jnp.unravel_index(_select(fold, 0, idx), ok.shape)
+    fu, fk = jnp.unravel_index(_select(fold, idx - n_fan, 0), ok_f.shape)
+    iu, ik = _select(fold, fu, iu), _select(fold, fk, ik)
+    lo_neg = _select(fold, df[fu, fk] < 0, neg[iu, ik, ij])
+    lo0 = _select(fold, th_f, model.launch_rad[ij])
+    hi0 = _select(fold, model.launch_rad[jf], model.launch_rad[ij + 1])
     # Safeguarded Newton on the launch angle: each pass evaluates the iterate and its two neighbours at
     # +-_DTHETA (the central difference of range in launch angle: Newton's slope, and at the root the
     # local field's), shrinks the bracket to the side of the root, and steps by Newton where that
     # stays inside the bracket, else bisects. The last pass's evaluation is the answer: one copy of
     # the path's closed form.
-    up3, k3 = jnp.broadcast_to(iu, (3, n_c)), jnp.broadcast_to(ik, (3, n_c))
+    rows = _rows(model, zr, iu, ik)  # each candidate's family, fixed through the passes
+    rows3 = (rows[0][None], rows[1][None], rows[2][None], rows[3][None])
     offset = jnp.asarray([0.0, -_DTHETA, _DTHETA])[:, None]
 
     def newton(_, c):
         lo, hi, x, _, _ = c
-        e = family(model, x[None, :] + offset, up3, k3, zr)
+        e = family(model, x[None, :] + offset, zr, rows3, cs)
         fx = e["range_m"][0] - r
         same = (fx < 0) == lo_neg
-        lo, hi = jnp.where(same, x, lo), jnp.where(same, hi, x)
+        lo, hi = _select(same, x, lo), _select(same, hi, x)
         slope = (e["range_m"][2] - e["range_m"][1]) / (2.0 * _DTHETA)
-        step = x - fx / jnp.where(slope != 0, slope, 1.0)
+        step = x - fx / _select(slope != 0, slope, 1.0)
         inside = (slope != 0) & (step > lo) & (step < hi)
-        return lo, hi, jnp.where(fx == 0, x, jnp.where(inside, step, 0.5 * (lo + hi))), e, x
+        return lo, hi, _select(fx == 0, x, _select(inside, step, 0.5 * (lo + hi))), e, x
 
     x0 = lo0 + all_w[idx] * (hi0 - lo0)  # the bracket's linear estimate
-    zf, zi, zb = jnp.zeros((3, n_c), r.dtype), jnp.zeros((3, n_c), jnp.asarray(_tables(1)[1]).dtype), jnp.zeros((3, n_c), bool)
+    zf, zi, zb = jnp.zeros((3, n_c), r.dtype), jnp.zeros((3, n_c), rows[1].dtype), jnp.zeros((3, n_c), bool)
     e0 = dict(range_m=zf, time_s=zf, valid=zb, n_surface=zi, n_bottom=zi, sign=zf, p=zf)
     # e3: the last pass's evaluation, at x_eval
     _, _, _, e3, x_eval = jax.lax.fori_loop(0, _ITERATIONS, newton, (lo0, hi0, x0, e0, x0))
     e = {n: v[0] for n, v in e3.items()}
     good = found & e["valid"] & _keep(model, e) & (jnp.abs(e["range_m"] - r) <= 1e-6 * (1.0 + jnp.abs(r)))
-    order = jnp.argsort(jnp.where(good, e["time_s"], jnp.inf))[: model.n_max]
+    order = jnp.argsort(_select(good, e["time_s"], jnp.inf))[: model.n_max]
     good = good[order]
     pick = lambda a: a[..., order]  # noqa: E731
-    c, cz = _speed(jnp, model.node_depth_m, model.node_speed_m_s, zr)
     p, sign = pick(e["p"]), pick(e["sign"]).astype(r.dtype)
     zeta_abs = jnp.sqrt(jnp.maximum(1.0 / (c * c) - p * p, 0.0))
     zeta = sign * zeta_abs
     # the local field: R(p, z) = r along the eigenray, dp/dr = 1 / R_p, dp/dz = -R_z / R_p with
     # R_z = sign p / |zeta| (the range density at the receiver); d zeta / dz by the eikonal
-    cs = _speed(jnp, model.node_depth_m, model.node_speed_m_s, model.source_depth_m)[0]
     theta = pick(x_eval)
     r_p = pick(e3["range_m"][2] - e3["range_m"][1]) / (2.0 * _DTHETA) / (-jnp.sin(theta) / cs)
     ok_f = good & (zeta_abs > 0) & (r_p != 0)
-    r_p = jnp.where(ok_f, r_p, 1.0)
+    r_p = _select(ok_f, r_p, 1.0)
     t_rr = 1.0 / r_p
-    t_rz = -(sign * p / jnp.where(ok_f, zeta_abs, 1.0)) / r_p
-    t_zz = (-cz / c**3 - p * t_rz) / jnp.where(ok_f, zeta, 1.0)
-    z0 = lambda a: jnp.where(ok_f, a, 0.0)  # noqa: E731
-    return dict(delay_s=jnp.where(good, pick(e["time_s"]), 0.0), valid=good, xi=jnp.where(good, p, 0.0), zeta=jnp.where(good, zeta, 0.0),
-                t_rr=z0(t_rr), t_rz=z0(t_rz), t_zz=z0(t_zz), launch_rad=jnp.where(pick(iu) == 1, -1.0, 1.0) * theta,
+    t_rz = -(sign * p / _select(ok_f, zeta_abs, 1.0)) / r_p
+    t_zz = (-cz / c**3 - p * t_rz) / _select(ok_f, zeta, 1.0)
+    z0 = lambda a: _select(ok_f, a, 0.0)  # noqa: E731
+    return dict(delay_s=_select(good, pick(e["time_s"]), 0.0), valid=good, xi=_select(good, p, 0.0), zeta=_select(good, zeta, 0.0),
+                t_rr=z0(t_rr), t_rz=z0(t_rz), t_zz=z0(t_zz), launch_rad=_select(pick(iu) == 1, -1.0, 1.0) * theta,
                 n_surface=pick(e["n_surface"]), n_bottom=pick(e["n_bottom"]))
 
 
@@ -337,7 +367,7 @@ def _grid(model, ranges_m, depths_m):
     r = ranges_m - model.source_range_m
 
     def column(zr):
-        f, _ = _fan(model, zr, _GRID_STRIDE)
+        f = _fan(model, zr, _GRID_STRIDE)
         keep = _keep(model, f)
         R, T = f["range_m"], f["time_s"]
         p = jnp.broadcast_to(f["p"], R.shape)
@@ -353,15 +383,15 @@ def _grid(model, ranges_m, depths_m):
         for j in (first, last):
             g = lambda a, o: a[iu, ik, j + o]  # noqa: E731
             R0, R1, T0, T1, p0, p1 = g(R, 0), g(R, 1), g(T, 0), g(T, 1), g(p, 0), g(p, 1)
-            h = jnp.where(has, R1 - R0, 1.0)
-            u = jnp.where(has, (r - R0) / h, 0.0)
+            h = _select(has, R1 - R0, 1.0)
+            u = _select(has, (r - R0) / h, 0.0)
             t = ((2 * u**3 - 3 * u**2 + 1) * T0 + (u**3 - 2 * u**2 + u) * p0 * h + (-2 * u**3 + 3 * u**2) * T1 + (u**3 - u**2) * p1 * h)
-            ts.append(jnp.where(has, t, jnp.inf))
+            ts.append(_select(has, t, jnp.inf))
         # one root: first == last, listed once
-        ts[1] = jnp.where(last > first, ts[1], jnp.inf)
+        ts[1] = _select(last > first, ts[1], jnp.inf)
         t = jnp.stack(ts, axis=2).reshape(-1, r.shape[0]).T  # [n_r, candidates]
         t = jnp.sort(t, axis=-1)[:, : model.n_max]
-        return jnp.where(jnp.isfinite(t), t, 0.0), jnp.isfinite(t)
+        return _select(jnp.isfinite(t), t, 0.0), jnp.isfinite(t)
 
     d, v = jax.lax.map(column, depths_m)  # [n_z, n_r, n_max]
     return d.reshape(-1, model.n_max), v.reshape(-1, model.n_max)
@@ -391,12 +421,12 @@ class LayeredField:
     def delays(self, range_m, depth_m):
         dr, dz = range_m - self.range_m, depth_m - self.depth_m
         d = self.delay_s + self.xi * dr + self.zeta * dz + 0.5 * (self.t_rr * dr**2 + 2.0 * self.t_rz * dr * dz + self.t_zz * dz**2)
-        return jnp.where(self.valid, d, 0.0), self.valid
+        return _select(self.valid, d, 0.0), self.valid
 
     def slowness(self, range_m, depth_m):
         dr, dz = range_m - self.range_m, depth_m - self.depth_m
         g = jnp.stack([self.xi + self.t_rr * dr + self.t_rz * dz, self.zeta + self.t_rz * dr + self.t_zz * dz], axis=-1)
-        return jnp.where(self.valid[..., None], g, 0.0)
+        return _select(self.valid[..., None], g, 0.0)
 
 
 @jax.tree_util.register_dataclass
@@ -468,7 +498,7 @@ class LayeredDelayModel:
         e = self.eigenrays(r, z)
         jac = jnp.stack([e["xi"], e["zeta"]], axis=-1)
         d = e["delay_s"] + e["xi"] * (r - jax.lax.stop_gradient(r)) + e["zeta"] * (z - jax.lax.stop_gradient(z))
-        return jnp.where(e["valid"], d, 0.0), e["valid"], jac
+        return _select(e["valid"], d, 0.0), e["valid"], jac
 
     def grid_delays(self, ranges_m, depths_m):
         """The model on the grid ``depths_m [n_z] x ranges_m [n_r]`` (concrete), depth-major like
