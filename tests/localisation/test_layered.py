@@ -132,31 +132,66 @@ def test_rejects_what_it_does_not_describe():
         layered_delay_model(_env([0.0, 100.0], [1500.0, 1490.0], 100.0), 120.0, span_rad=1.0)
 
 
-@pytest.mark.slow
-def test_multilayer_duct_matches_the_ray_tracer():
-    """Three C-linear layers with a sound-speed maximum at 30 m (a surface duct around the source at
-    25 m) and a deep minimum: every eigenray of the ray tracer (exact arcs, Newton-refined; at most two
-    reflections) is one of the closed-form model's, and the delays agree to 1e-11 s."""
-    from acoustix.rays.arrivals import receiver_arrivals
-    from acoustix.rays.trace import steps_for
+def _ode_shot(zn, cn, zs, theta, range_m):
+    """An independent check: the ray launched at ``theta`` (positive down) integrated by scipy
+    (DOP853) in arc length through the layers (c linear in each; a new integration at each node,
+    ``zeta`` flipped at the surface and the bottom; steps of at most 2 m, so that the short excursion
+    of a ray grazing past a sound-speed maximum is not stepped over) to ``range_m``. Returns (depth, time, surface
+    reflections, bottom reflections) there."""
+    from scipy.integrate import solve_ivp
 
-    env = _env([0.0, 30.0, 70.0, 100.0], [1500.0, 1505.0, 1490.0, 1496.0], 100.0)
+    c_s = np.interp(zs, zn, cn)
+    p = math.cos(theta) / c_s
+    y = np.array([0.0, zs, math.sin(theta) / c_s, 0.0])  # range, depth, zeta, time
+    n_s = n_b = 0
+    for _ in range(400):
+        down = y[2] > 0 or (y[2] == 0 and y[1] <= zn[0])
+        k = int(np.clip(np.searchsorted(zn, y[1], side="right" if down else "left") - 1, 0, len(zn) - 2))
+        a, b = zn[k], zn[k + 1]
+        g = (cn[k + 1] - cn[k]) / (b - a)
+
+        def rhs(_, v):
+            c = cn[k] + g * (v[1] - a)
+            return [c * p, c * v[2], -g / (c * c), 1.0 / c]
+
+        top = lambda _, v: v[1] - a  # noqa: E731
+        bot = lambda _, v: v[1] - b  # noqa: E731
+        far = lambda _, v: v[0] - range_m  # noqa: E731
+        for ev, d in ((top, -1), (bot, 1), (far, 1)):
+            ev.terminal, ev.direction = True, d
+        sol = solve_ivp(rhs, (0.0, 1e6), y, method="DOP853", rtol=1e-12, atol=1e-12, events=(top, bot, far), max_step=2.0)
+        hit = [len(t) > 0 for t in sol.t_events]
+        y = sol.y[:, -1].copy()
+        if hit[2]:
+            return y[1], y[3], n_s, n_b
+        if hit[0] and k == 0:
+            y[1], y[2], n_s = zn[0], -y[2], n_s + 1
+        elif hit[1] and k == len(zn) - 2:
+            y[1], y[2], n_b = zn[-1], -y[2], n_b + 1
+        elif hit[0]:
+            y[1] = a - 1e-12
+        elif hit[1]:
+            y[1] = b + 1e-12
+    raise AssertionError("no range reached")
+
+
+def test_multilayer_duct_paths_are_rays():
+    """Three C-linear layers with a sound-speed maximum at 30 m (a surface duct around the source at
+    25 m: rays that turn below it and rays that pass it) and a deep minimum: every eigenray of the
+    model, integrated from its launch angle by an independent ODE solver, arrives at the receiver
+    (1 mm) at its delay (1e-9 s) with its reflections. (experiments/heldout_layered.py also checks
+    that the ray tracer finds no other path.)"""
+    zn = np.array([0.0, 30.0, 70.0, 100.0])
+    cn = np.array([1500.0, 1505.0, 1490.0, 1496.0])
     zs = 25.0
-    model = layered_delay_model(env, zs, span_rad=math.radians(80.0), max_bounces=2)
-    r = np.array([1799.6, 1562.6, 1753.4, 420.0, 95.0])
-    z = np.array([45.1, 50.4, 76.3, 10.0, 88.0])
-    e = jax.device_get(_eigenrays(model, jnp.asarray(r), jnp.asarray(z)))
-    fan = np.radians(np.linspace(-80.0, 80.0, 2001))
-    eig, _ = receiver_arrivals(env, zs, r, z, launch_angles_rad=fan, ds_m=1.0, n_steps=steps_for(env, zs, float(r.max()), 1.0, fan[-1]),
-                               n_max=64, refine=True)
-    eig = jax.device_get(eig)
+    model = layered_delay_model(_env(zn, cn, 100.0), zs, span_rad=math.radians(89.0), max_bounces=2)
+    pts = np.array([[1799.6, 45.1], [1562.6, 50.4], [420.0, 10.0], [95.0, 88.0], [1210.9, 27.0]])
+    e = jax.device_get(_eigenrays(model, jnp.asarray(pts[:, 0]), jnp.asarray(pts[:, 1])))
     n = 0
-    for i in range(len(r)):
-        ours = {(int(a), int(b)): [] for a, b in zip(e["n_surface"][i], e["n_bottom"][i])}
+    for i, (r, z) in enumerate(pts):
         for j in np.nonzero(e["valid"][i])[0]:
-            ours[(int(e["n_surface"][i][j]), int(e["n_bottom"][i][j]))].append(e["delay_s"][i][j])
-        for j in np.nonzero(eig.valid[i] & (eig.n_surface[i] + eig.n_bottom[i] <= 2))[0]:
-            mine = ours.get((int(eig.n_surface[i][j]), int(eig.n_bottom[i][j])), [])
-            assert mine and min(abs(d - eig.delay_s[i][j]) for d in mine) < 1e-11, (r[i], z[i], eig.n_surface[i][j], eig.n_bottom[i][j])
+            depth, t, n_s, n_b = _ode_shot(zn, cn, zs, float(e["launch_rad"][i][j]), r)
+            assert abs(depth - z) < 1e-3 and abs(t - e["delay_s"][i][j]) < 1e-9, (r, z, j, depth, t, e["delay_s"][i][j])
+            assert (n_s, n_b) == (e["n_surface"][i][j], e["n_bottom"][i][j])
             n += 1
     assert n >= 15
