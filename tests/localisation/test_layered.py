@@ -105,8 +105,18 @@ def test_shallow_downward_matches_bellhop():
 
     rx = load_reference("shallow_downward_step1m.json.gz")["receivers"]
     case = read_env(reference_dir() / "bellhop" / "sdown_A_2001_step1.env")
-    model = layered_delay_model(case.environment, float(case.source_depths_m[0]), span_rad=math.radians(89.0), max_bounces=2)
-    e = jax.device_get(_eigenrays(model, jnp.asarray([r["range_m"] for r in rx]), jnp.asarray([r["depth_m"] for r in rx])))
+    zn, cn = layered_profile(case.environment)
+    np.testing.assert_allclose(zn, [0.0, 100.0])
+    np.testing.assert_allclose(cn, [1520.0, 1490.0])
+    # the same c(z) as three layers (the other tests' program shapes: one compiled program for the file)
+    nodes = np.array([0.0, 31.0, 64.5, 100.0])
+    model = layered_delay_model(_env(nodes, np.interp(nodes, zn, cn), 100.0), float(case.source_depths_m[0]),
+                                span_rad=math.radians(89.0), max_bounces=2)
+    rng, dep = np.array([r["range_m"] for r in rx]), np.array([r["depth_m"] for r in rx])
+    n_pad = -len(rx) % 5
+    rng, dep = np.concatenate([rng, np.full(n_pad, rng[-1])]), np.concatenate([dep, np.full(n_pad, dep[-1])])
+    parts = [jax.device_get(_eigenrays(model, jnp.asarray(a), jnp.asarray(b))) for a, b in zip(rng.reshape(-1, 5), dep.reshape(-1, 5))]
+    e = {k: np.concatenate([p[k] for p in parts])[: len(rx)] for k in parts[0]}
     grazing = math.degrees(math.acos((1520.0 - 0.3 * 20.0) / 1520.0))
     n_checked = 0
     for i, r in enumerate(rx):
