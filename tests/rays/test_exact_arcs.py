@@ -24,12 +24,14 @@ def x64():
     jax.config.update("jax_enable_x64", False)
 
 
-# (node depths, node speeds, source depth, receiver ranges): every profile has 4 nodes so the tracer
-# compiles once for all of them
+# (node depths, node speeds, source depth, receiver ranges): every profile has 4 nodes over 100 m, its
+# nodes at least 25 m apart, so every table has the same shape and lookup cell (static) and the tracer
+# compiles once for all of them (upward and downward are single linear gradients, their inner nodes only
+# lookup points; upward's once at 30 m, downward's over 80 m of water, table's over 90 m: one program each)
 CASES = {
-    "upward": ([0.0, 30.0, 60.0, 100.0], [1500.0, 1504.5, 1509.0, 1515.0], 30.0, [600.0, 1000.0]),
-    "downward": ([0.0, 20.0, 50.0, 80.0], [1520.0, 1512.5, 1501.25, 1490.0], 20.0, [500.0, 1000.0]),
-    "table": ([0.0, 25.0, 50.0, 90.0], [1503.0, 1500.0, 1496.0, 1501.0], 35.0, [700.0, 1200.0]),
+    "upward": ([0.0, 25.0, 60.0, 100.0], [1500.0, 1503.75, 1509.0, 1515.0], 30.0, [600.0, 1000.0]),
+    "downward": ([0.0, 25.0, 50.0, 100.0], [1520.0, 1510.625, 1501.25, 1482.5], 20.0, [500.0, 1000.0]),
+    "table": ([0.0, 25.0, 50.0, 100.0], [1503.0, 1500.0, 1496.0, 1502.25], 35.0, [700.0, 1200.0]),
     # a surface duct: the source in a mixed layer whose base (25 m) is the fastest water; the rays
     # grazing it split into a ducted and a refracted family (without rays seeded beside the grazing
     # ray, the 201-ray fan lost 4 eigenrays within 1e-3 rad of it)
