@@ -3,6 +3,7 @@ the device count is fixed when JAX starts)."""
 
 import json
 import os
+import re
 import subprocess
 import sys
 import textwrap
@@ -55,7 +56,9 @@ SCRIPT = textwrap.dedent(
 
 @pytest.mark.slow
 def test_two_host_devices_equal_one(tmp_path):
-    env = {k: v for k, v in os.environ.items() if k != "XLA_FLAGS"}
+    # the suite's other XLA flags stay (the same compile options as the rest of the run); only a device
+    # count set from outside would override the script's request
+    env = dict(os.environ, XLA_FLAGS=re.sub(r"--xla_force_host_platform_device_count=\d+", "", os.environ.get("XLA_FLAGS", "")).strip())
     proc = subprocess.run([sys.executable, "-c", SCRIPT], capture_output=True, text=True, env=env, timeout=600)
     assert proc.returncode == 0, proc.stderr[-3000:]
     res = json.loads(proc.stdout.strip().splitlines()[-1])
