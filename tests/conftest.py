@@ -59,6 +59,53 @@ def _xla_opt_level(value: str) -> None:
         os.environ["XLA_FLAGS"] = f"{flags} {_XLA_OPT_FLAG}={value}".strip()
 
 
+# The costliest test files, seconds of CPU each on a quiet core (measured, `--durations`): under
+# pytest-xdist (`--dist loadfile`) they are handed out first, so no worker starts a long file while the
+# other runs out of work. Files not listed follow in collection order. A stale entry only costs
+# balance, never a test.
+HEAVY_FILES = {
+    "tests/rays/test_arrivals.py": 98,
+    "tests/rays/test_eigenrays.py": 91,
+    "tests/cli/test_localise.py": 71,
+    "tests/localisation/test_models.py": 50,
+    "tests/io/test_bellhop_dropin.py": 47,
+    "tests/rays/test_exact_arcs.py": 45,
+    "tests/hdl/test_top.py": 40,
+    "tests/localisation/test_exhaustive.py": 37,
+    "tests/navigation/test_navigation.py": 30,
+    "tests/hdl/test_blocks.py": 29,
+    "tests/rays/test_trace.py": 29,
+    "tests/parallel/test_devices.py": 25,
+    "tests/experiments/test_executors.py": 25,
+    "tests/experiments/test_localise_job.py": 25,
+    "tests/cli/test_main.py": 22,
+    "tests/cli/test_arrivals_rays.py": 21,
+    "tests/localisation/test_joint.py": 21,
+    "tests/tl/test_field.py": 17,
+    "tests/cli/test_signals_cli.py": 17,
+    "tests/hdl/test_end_to_end.py": 17,
+    "tests/signals/test_peaks.py": 16,
+    "tests/localisation/test_joint_refracting.py": 16,
+    "tests/experiments/test_tl_job.py": 16,
+}
+
+
+def pytest_collection_modifyitems(session, config, items):
+    """Under pytest-xdist: the files of :data:`HEAVY_FILES` first, the heaviest first (a stable sort:
+    the tests of a file keep their order). Every worker sorts alike, so the collections still agree;
+    a run without xdist keeps pytest's order."""
+    if not hasattr(config, "workerinput"):
+        return
+    rank = {path: -cost for path, cost in HEAVY_FILES.items()}
+    items.sort(key=lambda item: rank.get(item.nodeid.split("::", 1)[0], 0))
+
+
+def pytest_xdist_setupnodes(config, specs):
+    """xdist's ``--dist loadfile`` hands out files by test count unless told to keep the collection's
+    order (``--no-loadscope-reorder``): keep it, so :func:`pytest_collection_modifyitems`'s order holds."""
+    config.option.loadscopereorder = False
+
+
 def pytest_unconfigure(config):
     folder = getattr(config, _OWNED_CACHE, None)
     if folder:
