@@ -25,16 +25,29 @@ FAN = np.radians(np.linspace(-60.0, 60.0, 121))
 ISO_DS_M = 1000.0
 
 
-def test_refined_eigenrays_match_image_method_once_each():
+# One compiled program for the isovelocity checks below (a receiver batch under jit(vmap)): the refined
+# eigenrays of one receiver and the batch over candidate positions.
+BATCH_R_M, BATCH_Z_M = np.array([100.0, 150.0, 200.0]), np.array([20.0, 30.0, 80.0])
+
+
+@pytest.fixture(scope="module")
+def iso_batch():
+    jax.config.update("jax_enable_x64", True)
     env = isovelocity_waveguide(100.0, 1500.0, bottom=boundary("fluid", 1600.0, 1.8, 0.2))
-    ns = steps_needed(150.0, ISO_DS_M, np.radians(60.0), 100.0)
-    e = eigenrays(env, 65.0, 150.0, 30.0, launch_angles_rad=jnp.asarray(FAN), ds_m=ISO_DS_M, n_steps=ns, n_max=12)
+    ns = steps_needed(200.0, ISO_DS_M, np.radians(60.0), 100.0)
+    f = jax.jit(jax.vmap(lambda r, z: eigenrays(env, 65.0, r, z, launch_angles_rad=jnp.asarray(FAN), ds_m=ISO_DS_M, n_steps=ns, n_max=12)))
+    e = f(jnp.asarray(BATCH_R_M), jnp.asarray(BATCH_Z_M))
+    return {k: np.asarray(getattr(e, k)) for k in ("delay_s", "valid")}
+
+
+def test_refined_eigenrays_match_image_method_once_each(iso_batch):
+    """(150 m, 30 m): every image-method path launched inside the fan found once, delays to 1e-12 s."""
     img = image_arrivals(65.0, 150.0, 30.0, 100.0, 1500.0, max_bounces=8)
-    v = np.asarray(e.valid)
+    v = iso_batch["valid"][1]
     inside = np.abs(np.asarray(img.launch_angle_rad)) < np.radians(60.0)
     want = np.sort(np.asarray(img.delay_s)[inside])
     assert v.sum() == len(want)  # no duplicates, none missing
-    np.testing.assert_allclose(np.asarray(e.delay_s)[v], want, atol=1e-12)
+    np.testing.assert_allclose(iso_batch["delay_s"][1][v], want, atol=1e-12)
 
 
 def test_too_few_slots_keep_the_earliest_eigenrays():
@@ -89,15 +102,10 @@ def test_delay_gradients_reverse_forward_and_central_differences():
             assert jac[idx, i] == pytest.approx(fd[idx], rel=1e-4, abs=1e-12), (idx, i, jac[idx, i], fd[idx])
 
 
-def test_vmap_over_candidate_positions():
-    env = isovelocity_waveguide(100.0, 1500.0)
-    ns = steps_needed(200.0, ISO_DS_M, np.radians(60.0), 100.0)
-    f = jax.jit(jax.vmap(lambda r, z: eigenrays(env, 65.0, r, z, launch_angles_rad=jnp.asarray(FAN), ds_m=ISO_DS_M, n_steps=ns, n_max=8).delay_s))
-    r = jnp.asarray([100.0, 150.0, 200.0])
-    z = jnp.asarray([20.0, 50.0, 80.0])
-    got = np.asarray(f(r, z))
-    img = np.sort(np.asarray(image_arrivals(65.0, r, z, 100.0, 1500.0, max_bounces=2).delay_s), axis=1)
-    np.testing.assert_allclose(got[:, :4], img[:, :4], atol=1e-12)  # the 5th of the nearest receiver lies outside the fan
+def test_vmap_over_candidate_positions(iso_batch):
+    """The batch's first four arrivals (earliest first) at each receiver are the image method's."""
+    img = np.sort(np.asarray(image_arrivals(65.0, jnp.asarray(BATCH_R_M), jnp.asarray(BATCH_Z_M), 100.0, 1500.0, max_bounces=2).delay_s), axis=1)
+    np.testing.assert_allclose(iso_batch["delay_s"][:, :4], img[:, :4], atol=1e-12)  # the 5th of the nearest receiver lies outside the fan
 
 
 def test_receive_radius_method_finds_the_direct_ray():
