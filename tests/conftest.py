@@ -59,7 +59,7 @@ def _xla_opt_level(value: str) -> None:
         os.environ["XLA_FLAGS"] = f"{flags} {_XLA_OPT_FLAG}={value}".strip()
 
 
-# The costliest test files, seconds of CPU each on a quiet core (measured, `--durations`): under
+# The costliest test files, about their seconds on a quiet core (measured, `--durations`): under
 # pytest-xdist (`--dist loadfile`) they are handed out first, so no worker starts a long file while the
 # other runs out of work. Files not listed follow in collection order. A stale entry only costs
 # balance, never a test.
@@ -68,6 +68,7 @@ HEAVY_FILES = {
     "tests/rays/test_eigenrays.py": 91,
     "tests/cli/test_localise.py": 71,
     "tests/localisation/test_models.py": 50,
+    "tests/localisation/test_joint_refracting.py": 48,  # runs long: at -O0 (make test) 35 -> 55 s
     "tests/io/test_bellhop_dropin.py": 47,
     "tests/rays/test_exact_arcs.py": 45,
     "tests/hdl/test_top.py": 40,
@@ -85,7 +86,6 @@ HEAVY_FILES = {
     "tests/cli/test_signals_cli.py": 17,
     "tests/hdl/test_end_to_end.py": 17,
     "tests/signals/test_peaks.py": 16,
-    "tests/localisation/test_joint_refracting.py": 16,
     "tests/experiments/test_tl_job.py": 16,
 }
 
