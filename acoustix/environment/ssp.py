@@ -130,9 +130,11 @@ class SoundSpeedProfile:
     """A depth-only sound-speed profile c(z).
 
     Array fields (differentiable): ``depth_m [n]`` table nodes, ``coef [n-1, 4]`` the cubic of each
-    segment in ``u = z - depth_m[k]``, ``lookup [n_cells]`` first segment of each lookup cell,
-    ``munk [4]`` (axis depth, scale depth, axis speed, epsilon) for the Munk kind.
-    Static: ``kind`` (one of ``SSP_KINDS``), ``cell_m`` lookup cell size.
+    segment in ``u = z - depth_m[k]``, ``lookup [n_cells]`` first segment of each lookup cell (padded
+    to a power of two with the last segment, so tables of one node count share compiled programs),
+    ``grid [2]`` the lookup grid's first depth and cell size (m; arrays, not static values, for the
+    same reason), ``munk [4]`` (axis depth, scale depth, axis speed, epsilon) for the Munk kind.
+    Static: ``kind`` (one of ``SSP_KINDS``).
     Build with :func:`tabulated` or :func:`munk`; evaluate with :func:`evaluate`.
     """
 
@@ -140,9 +142,8 @@ class SoundSpeedProfile:
     coef: jnp.ndarray
     lookup: jnp.ndarray
     munk: jnp.ndarray
+    grid: jnp.ndarray
     kind: str = field(metadata=dict(static=True), default="c-linear")
-    cell_m: float = field(metadata=dict(static=True), default=1.0)
-    z0_m: float = field(metadata=dict(static=True), default=0.0)
 
 
 def _pchip_slopes(h, delta):
@@ -227,17 +228,19 @@ def tabulated(depth_m, sound_speed_m_s, kind: str = "c-linear") -> SoundSpeedPro
                             f"{cells:.3g}-cell lookup grid (at most {_MAX_LOOKUP_CELLS:,}); merge nodes closer than "
                             f"{2 * (z_np[-1] - z_np[0]) / _MAX_LOOKUP_CELLS:.3g} m")
     n_cells = int(np.ceil(cells)) + 2
+    n_cells = 1 << (n_cells - 1).bit_length()  # a power of two: few lookup shapes (cells past the table's end hold its last segment)
     starts = z_np[0] + cell * np.arange(n_cells)
     lookup = np.clip(np.searchsorted(z_np, starts, side="right") - 1, 0, z_np.size - 2)
     # (host arrays by device_put: no compiled conversion program each)
-    return SoundSpeedProfile(z, coef, jax.device_put(lookup.astype(np.int32)), jax.device_put(np.zeros(4, z.dtype)), kind, cell, float(z_np[0]))
+    return SoundSpeedProfile(z, coef, jax.device_put(lookup.astype(np.int32)), jax.device_put(np.zeros(4, z.dtype)),
+                             jax.device_put(np.array([z_np[0], cell], z.dtype)), kind)
 
 
 def munk(axis_depth_m=1300.0, scale_depth_m=1300.0, c_axis_m_s=1500.0, epsilon=0.00737) -> SoundSpeedProfile:
     """The analytic Munk profile (see :func:`munk_sound_speed`); its parameters are differentiable."""
     dt = jnp.result_type(float)
     params = jnp.stack([jnp.asarray(v, dtype=dt) for v in (axis_depth_m, scale_depth_m, c_axis_m_s, epsilon)])
-    return SoundSpeedProfile(jnp.zeros(2, dt), jnp.zeros((1, 4), dt), jnp.zeros(1, jnp.int32), params, "munk", 1.0, 0.0)
+    return SoundSpeedProfile(jnp.zeros(2, dt), jnp.zeros((1, 4), dt), jnp.zeros(1, jnp.int32), params, jax.device_put(np.array([0.0, 1.0], dt)), "munk")
 
 
 def from_temperature_salinity(depth_m, temperature_c, salinity_ppt, formula: str = "mackenzie", kind: str = "c-linear",
@@ -267,7 +270,7 @@ def segment_index(ssp: SoundSpeedProfile, depth_m):
     if ssp.kind == "munk" or one_segment(ssp):
         return jnp.zeros(z.shape, jnp.int32)
     n_seg = ssp.coef.shape[0]
-    cell = jnp.clip(((z - ssp.z0_m) / ssp.cell_m).astype(jnp.int32), 0, ssp.lookup.shape[0] - 1)
+    cell = jnp.clip(((z - ssp.grid[0]) / ssp.grid[1]).astype(jnp.int32), 0, ssp.lookup.shape[0] - 1)
     k = ssp.lookup[cell]
     return jnp.where((k < n_seg - 1) & (z >= ssp.depth_m[jnp.minimum(k + 1, n_seg)]), k + 1, k)
 
