@@ -357,19 +357,25 @@ def read_env(path) -> BellhopCase:
     return case
 
 
-def _arrival_columns(eig):
-    """(valid count [n], per field a list over receivers of Python numbers, each receiver's valid slots
-    first in delay order): every field converted in one call (not one NumPy scalar per value)."""
+def _sorted_arrival_fields(eig):
+    """(valid slots [n, slots] in delay order, the seven JSON fields [n, slots] each in that order):
+    each receiver's valid slots first, by delay (stable)."""
     d = {k: np.asarray(getattr(eig, k)) for k in ("delay_s", "amplitude", "phase_rad", "launch_angle_rad", "arrival_angle_rad",
                                                   "n_surface", "n_bottom", "valid")}
     valid = d["valid"]
     order = np.argsort(np.where(valid, d["delay_s"], np.inf), axis=1, kind="stable")
-    count = valid.sum(axis=1).tolist()
     fields = (d["delay_s"], d["amplitude"], d["phase_rad"], np.degrees(d["launch_angle_rad"]), np.degrees(d["arrival_angle_rad"]),
               d["n_surface"].astype(np.int64), d["n_bottom"].astype(np.int64))
-    sel = np.take_along_axis(valid, order, axis=1)
-    finite = all(bool(np.isfinite(np.take_along_axis(f, order, axis=1)[sel]).all()) for f in fields[:5])
-    return count, [np.take_along_axis(f, order, axis=1).tolist() for f in fields], finite
+    return np.take_along_axis(valid, order, axis=1), [np.take_along_axis(f, order, axis=1) for f in fields]
+
+
+def _arrival_columns(eig):
+    """(valid count [n], per field a list over receivers of Python numbers, each receiver's valid slots
+    first in delay order): every field converted in one call (not one NumPy scalar per value)."""
+    sel, fields = _sorted_arrival_fields(eig)
+    count = sel.sum(axis=1).tolist()
+    finite = all(bool(np.isfinite(f[sel]).all()) for f in fields[:5])
+    return count, [f.tolist() for f in fields], finite
 
 
 _ARRIVAL_KEYS = ("delay_s", "amplitude", "phase_rad", "launch_angle_deg", "arrival_angle_deg", "n_surface", "n_bottom")
@@ -395,24 +401,33 @@ def arrivals_json_lines(eig, ranges_m, depths_m, n_found=None) -> list[str]:
     text :func:`write_arrivals_json` writes, one string per receiver, byte for byte what ``json.dumps``
     writes for the records; formatted straight from the arrays (several times faster on a grid of
     thousands of receivers than building the dicts and encoding them)."""
-    count, cols, finite = _arrival_columns(eig)
-    ranges, depths = np.asarray(ranges_m, float).tolist(), np.asarray(depths_m, float).tolist()
-    found = None if n_found is None else np.asarray(n_found).ravel().tolist()
-    if not (finite and all(map(math.isfinite, ranges)) and all(map(math.isfinite, depths))):
+    sel, fields = _sorted_arrival_fields(eig)
+    ranges, depths = np.asarray(ranges_m, float).ravel(), np.asarray(depths_m, float).ravel()
+    n, slots = sel.shape
+    if not (all(bool(np.isfinite(f[sel]).all()) for f in fields[:5]) and np.isfinite(ranges).all() and np.isfinite(depths).all()):
         # json's NaN/Infinity spelling: the general encoder
         recs = arrivals_to_records(eig, ranges, depths)
-        if found is not None:
-            for rec, k in zip(recs, found):
+        if n_found is not None:
+            for rec, k in zip(recs, np.asarray(n_found).ravel().tolist()):
                 rec["n_found"] = int(k)
         return [json.dumps(r) for r in recs]
-    fmt = _ARRIVAL_JSON.__mod__
-    lines = []
-    for i, (r, z) in enumerate(zip(ranges, depths)):
-        k = count[i]
-        inner = ", ".join(map(fmt, zip(*(c[i][:k] for c in cols))))
-        tail = "" if found is None else ', "n_found": %d' % found[i]
-        lines.append('{"range_m": %r, "depth_m": %r, "arrivals": [%s]%s}' % (r, z, inner, tail))
-    return lines
+    # One row per receiver: range, depth, its slots' seven fields (slot-major), n_found; the kept entries
+    # (padding slots dropped) in row order are the values of the receiver lines in text order, formatted
+    # by one %-operation on a template made of per-count line templates. Every value goes in as a float64
+    # (a float32 field widens exactly, so its repr is that of the float32's Python float; the counts are
+    # exact integers, written by %d); the lines hold no newline, so the text splits back into lines.
+    cols = [ranges[:, None], depths[:, None], np.stack([f.astype(np.float64) for f in fields], axis=-1).reshape(n, slots * 7)]
+    keep = [np.ones((n, 2), bool), np.repeat(sel, 7, axis=1)]
+    if n_found is not None:
+        cols.append(np.asarray(n_found, np.float64).ravel()[:, None])
+        keep.append(np.ones((n, 1), bool))
+    values = np.concatenate(cols, axis=1)[np.concatenate(keep, axis=1)].tolist()
+    tail = "" if n_found is None else ', "n_found": %d'
+    templates = {}
+    for k in set(sel.sum(axis=1).tolist()):
+        templates[k] = '{"range_m": %r, "depth_m": %r, "arrivals": [' + ", ".join([_ARRIVAL_JSON] * k) + "]" + tail + "}"
+    text = "\n".join([templates[k] for k in sel.sum(axis=1).tolist()]) % tuple(values)
+    return text.split("\n") if n else []
 
 
 def write_arrivals_json(path, frequency_hz: float, source_depth_m: float, receivers: list, warnings: list[str] | None = None) -> None:
