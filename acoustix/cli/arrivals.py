@@ -29,10 +29,9 @@ def load_case(path: Path) -> dict:
 
     if path.suffix.lower() == ".env":
         from acoustix.experiments import build
-        from acoustix.experiments.config import default_config
         from acoustix.io.bellhop import read_env
 
-        set_precision(default_config().run.precision)
+        set_precision("float64")  # Bellhop's precision (a config's run.precision default; not the config layer's import)
         case = read_env(path)
         return dict(env=case.environment, source_depth_m=float(case.source_depths_m[0]), ranges_m=case.receiver_ranges_m,
                     depths_m=case.receiver_depths_m, tracer=build.bellhop_tracer_settings(case),

@@ -36,12 +36,11 @@ import numpy as np
 
 from acoustix.environment import Environment, absorption, bathymetry, boundaries, make_environment, sound_speed_extremes, ssp
 from acoustix.errors import ConfigError
-from acoustix.experiments.config import image_model_applies  # defined there (no JAX), so that config validation can use it
-from acoustix.localisation import exhaustive as _ex
-from acoustix.localisation.gradient import GradientSettings, SearchBox
-from acoustix.localisation.gradient import search_box as _search_box
-from acoustix.localisation.models import EigenrayDelayModel, ImageDelayModel
 from acoustix.rays.trace import steps_for
+
+# The config layer (``image_model_applies``, defined there without JAX so that config validation can use
+# it) and the localisation package are imported where a builder needs them: a Bellhop .env's
+# ``acoustix arrivals`` imports neither (~0.1 s of a warm run).
 
 __all__ = [
     "EIGENRAY_MODEL_RAYS", "EIGENRAY_MODEL_SPAN_DEG", "EIGENRAY_MODEL_SLOTS", "TracerSettings", "bellhop_delay_model", "boundary_pair",
@@ -140,6 +139,7 @@ def step_budget(env: Environment, source_depth_m: float, ds_m: float, max_angle_
     if max_range_m is not None:
         return steps_for(env, source_depth_m, max_range_m, ds_m, max_angle_rad)
     _, c_max = sound_speed_extremes(env)
+    from acoustix.localisation import exhaustive as _ex
     return _ex.fan_steps(max_delay_s, ds_m, c_max, float(np.min(np.asarray(env.bathymetry.depth_m))), max_angle_rad)
 
 
@@ -198,6 +198,7 @@ def arrivals_method(cfg) -> str:
     exactly where :func:`image_model_applies`, the ray tracer otherwise."""
     method = cfg.arrivals.method
     if method == "auto":
+        from acoustix.experiments.config import image_model_applies
         return "image" if image_model_applies(cfg) else "rays"
     return method
 
@@ -206,6 +207,7 @@ def image_delay_model(cfg, max_bounces: int | None = None) -> ImageDelayModel:
     """The image-method delay model of ``cfg`` (paths up to ``max_bounces``, default
     ``arrivals.max_bounces``); candidate ranges absolute, like receiver ranges in configs."""
     env = cfg.environment
+    from acoustix.localisation.models import ImageDelayModel
     return ImageDelayModel(
         source_depth_m=jnp.asarray(cfg.source.depth_m, dtype=float),
         water_depth_m=jnp.asarray(env.water_depth_m, dtype=float),
@@ -223,6 +225,7 @@ def eigenray_delay_model(env: Environment, source_depth_m: float, max_range_m: f
     eigenrays with the slowness Jacobian (one trace per evaluation and no derivative of the tracer
     to compile; the coarse grid is one batched fan, ``grid_delays``)."""
     span = math.radians(span_deg)
+    from acoustix.localisation.models import EigenrayDelayModel
     return EigenrayDelayModel(
         env=env, source_depth_m=jnp.asarray(source_depth_m, dtype=float), launch_angles_rad=jnp.linspace(-span, span, EIGENRAY_MODEL_RAYS),
         ds_m=jnp.asarray(ds_m, dtype=float), n_steps=step_budget(env, source_depth_m, ds_m, span, max_range_m=max_range_m),
@@ -248,6 +251,7 @@ def search_box(cfg) -> SearchBox:
     with a coarse grid of ``localise.grid_step_m``."""
     loc = cfg.localise
     depths = loc.search_depths_m or (0.0, max(cfg.environment.water_depth_m, max(cfg.environment.bathymetry.depths_m, default=0.0)))
+    from acoustix.localisation.gradient import search_box as _search_box
     return _search_box(loc.search_ranges_m, depths, loc.grid_step_m)
 
 
@@ -255,6 +259,7 @@ def gradient_settings(cfg, sigma_s: float | None = None) -> GradientSettings:
     """The gradient localiser's settings of ``cfg.localise`` (delay noise ``sigma_s``, default
     ``localise.sigma_s``)."""
     loc = cfg.localise
+    from acoustix.localisation.gradient import GradientSettings
     return GradientSettings(
         sigma_s=loc.sigma_s if sigma_s is None else sigma_s, gate_sigmas=loc.gate_sigmas, n_starts=loc.n_starts,
         n_iterations=loc.n_iterations, max_outliers=loc.max_outliers, unsynchronised=loc.unsynchronised,
@@ -270,6 +275,7 @@ def exhaustive_settings(cfg, slowest_m_s: float) -> _ex.ExhaustiveSettings:
     slowest sound speed, ``exhaustive_ds_m / (2 c_min)``)."""
     loc = cfg.localise
     d_t = loc.delay_threshold_s if loc.delay_threshold_s is not None else loc.exhaustive_ds_m / (2.0 * slowest_m_s)
+    from acoustix.localisation import exhaustive as _ex
     return _ex.ExhaustiveSettings(intersection_threshold_m=jnp.asarray(loc.intersection_threshold_m), delay_threshold_s=jnp.asarray(d_t),
                                   mirror_separation_m=jnp.asarray(10.0))
 
@@ -289,6 +295,8 @@ def exhaustive_fan(cfg, max_delay_s: float, env: Environment | None = None, sour
 
     loc = cfg.localise
     span = tuple(math.radians(a) for a in loc.angle_span_deg)
+    from acoustix.experiments.config import image_model_applies
+    from acoustix.localisation import exhaustive as _ex
     ang, valid = _ex.launch_fan(loc.exhaustive_ray_amount, span, pad_to=max(loc.exhaustive_ray_amount, loc.pad_rays_to))
     if env is None and image_model_applies(cfg):
         e = cfg.environment
@@ -317,6 +325,7 @@ def bellhop_search_box(case, grid_step_m: float, ranges_m: tuple[float, float] |
     env = case.environment
     r = ranges_m if ranges_m is not None else (1.0, float(case.rbox_m))
     z = depths_m if depths_m is not None else (0.0, float(np.max(np.asarray(env.bathymetry.depth_m))))
+    from acoustix.localisation.gradient import search_box as _search_box
     return _search_box(r, z, grid_step_m)
 
 
@@ -341,6 +350,7 @@ def bellhop_delay_model(case, box: SearchBox, max_bounces: int):
     zs = float(case.source_depths_m[0])
     if isovelocity_flat(env):
         depth_m, c_m_s = float(np.asarray(env.bathymetry.depth_m)[0]), float(np.asarray(env.ssp.coef)[0, 0])
+        from acoustix.localisation.models import ImageDelayModel
         return ImageDelayModel(source_depth_m=jnp.asarray(zs, dtype=float), water_depth_m=jnp.asarray(depth_m, dtype=float),
                                sound_speed_m_s=jnp.asarray(c_m_s, dtype=float), max_bounces=max_bounces)
     span_deg = min(EIGENRAY_MODEL_SPAN_DEG, max(abs(case.angle_min_deg), abs(case.angle_max_deg)))
@@ -363,3 +373,12 @@ def bellhop_delay_model(case, box: SearchBox, max_bounces: int):
         max_steps=shoot.step_budget(reach, float(depths[0]), ds, max_bounces, c_ratio=c_max / c_min, n_ssp_nodes=n_nodes),
         n_max=EIGENRAY_MODEL_SLOTS, max_bounces=max_bounces,
     )
+
+
+def __getattr__(name: str):
+    # ``build.image_model_applies`` (in __all__), imported on first use
+    if name == "image_model_applies":
+        from acoustix.experiments.config import image_model_applies
+
+        return image_model_applies
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
