@@ -29,7 +29,10 @@ START_S = time.perf_counter()
 COMMANDS = ("demo", "run", "validate", "arrivals", "rays", "tl", "bellhop", "sequence", "analyse", "localise")
 
 
-def build_parser() -> argparse.ArgumentParser:
+def build_parser(command: str | None = None) -> argparse.ArgumentParser:
+    """The ``acoustix`` parser; with ``command`` (one of :data:`COMMANDS`), only that command's
+    sub-parser is built (the other command modules are not imported: ~0.07 s of a warm run). The
+    parse of a command line that names ``command`` first is the same either way."""
     import acoustix
 
     parser = argparse.ArgumentParser(
@@ -38,7 +41,7 @@ def build_parser() -> argparse.ArgumentParser:
     )
     parser.add_argument("--version", action="version", version=f"acoustix {acoustix.__version__}")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND", title="commands")
-    for name in COMMANDS:
+    for name in COMMANDS if command is None else (command,):
         importlib.import_module(f"acoustix.cli.{name}").add_parser(sub)
     return parser
 
@@ -67,8 +70,9 @@ def main(argv: list[str] | None = None) -> int:
     from acoustix.errors import AcoustixError
 
     configure_logging()
-    parser = build_parser()
-    args = parser.parse_args(argv)
+    given = sys.argv[1:] if argv is None else list(argv)
+    parser = build_parser(given[0] if given and given[0] in COMMANDS else None)
+    args = parser.parse_args(given)
     if not getattr(args, "func", None):
         parser.print_help()
         return 2

@@ -70,3 +70,21 @@ def test_run_help_lists_the_jobs(cli):
     assert res.returncode == 0, res.stderr
     for job in ("arrivals:", "signal_study:", "localise:"):
         assert job in res.stdout
+
+
+def test_a_named_command_builds_only_its_parser_with_the_same_parse():
+    """A command line naming its command first builds that command's sub-parser only (the other
+    command modules stay unimported) and parses as the full parser does, help text included."""
+    import subprocess
+    import sys
+
+    code = ("import sys; from acoustix.cli.main import build_parser, COMMANDS\n"
+            "argv = ['arrivals', 'a.env', '--json', 'o.json', '--max-arrivals', '8']\n"
+            "one = build_parser('arrivals')\n"
+            "print(sorted(m for m in sys.modules if m.startswith('acoustix.cli.') and m != 'acoustix.cli.main'))\n"
+            "assert vars(one.parse_args(argv)) == vars(build_parser().parse_args(argv))\n"
+            "sub = lambda p: p._subparsers._group_actions[0].choices['arrivals'].format_help()\n"
+            "assert sub(one) == sub(build_parser())\n")
+    res = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=False)
+    assert res.returncode == 0, res.stderr
+    assert res.stdout.strip() == "['acoustix.cli.arrivals']"

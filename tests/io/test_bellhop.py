@@ -100,6 +100,12 @@ def test_arrivals_json_lines_are_json_dumps_of_the_records():
     assert all(json.loads(s)["arrivals"] == r["arrivals"] for s, r in zip(arrivals_json_lines(eig, ranges, depths), recs))
     for rec in recs:
         assert [a["delay_s"] for a in rec["arrivals"]] == sorted(a["delay_s"] for a in rec["arrivals"])
+    # float32 fields (a float32 run): each value's repr is that of its float32's Python float
+    e32 = Eigenrays(**{key: v.astype(np.float32) if v.dtype == np.float64 else v for key, v in f.items()})
+    assert arrivals_json_lines(e32, ranges, depths, found) == [json.dumps(dict(r, n_found=int(m)))
+                                                              for r, m in zip(arrivals_to_records(e32, ranges, depths), found)]
+    none = Eigenrays(**{key: v[:0] for key, v in f.items()})
+    assert arrivals_json_lines(none, ranges[:0], depths[:0], found[:0]) == []
     f2 = dict(f, amplitude=np.where(valid, np.nan, 0.0))
     eig2 = Eigenrays(**f2)
     lines = arrivals_json_lines(eig2, ranges, depths)
