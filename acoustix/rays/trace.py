@@ -358,11 +358,18 @@ def _arcs(env: Environment, like) -> bool:
     return env.ssp.kind == "c-linear" and jnp.asarray(like).dtype == jnp.float64
 
 
-def _ratio(f, x, series):
-    """f(x) / x, by ``series`` (its Taylor polynomial) near 0, with a double where so no NaN derivative."""
+def _ratio(f, x, series, dummy=1.0):
+    """f(x) / x, by ``series`` (its Taylor polynomial) near 0, with a double where so no NaN derivative
+    (``dummy``: the argument f sees where the series is used, inside f's domain)."""
     small = jnp.abs(x) < 1e-4
-    xs = jnp.where(small, 1.0, x)
+    xs = jnp.where(small, dummy, x)
     return jnp.where(small, series(x), f(xs) / xs)
+
+
+def _atanh(x):
+    """atanh(x) for |x| < 1 as ``log1p(2x / (1 - x)) / 2``: one log1p (XLA's atanh takes two), the same to
+    rounding."""
+    return 0.5 * jnp.log1p(2.0 * x / (1.0 - x))
 
 
 def _arc_advance(env: Environment, ds, target, st: dict):
@@ -465,25 +472,26 @@ def _arc_layer(ssp, xi, zeta, z0):
     return seg, z_a, z_b, xi * c0, zeta * c0, xi * g
 
 
-def _arc_move(st: dict, cos0, sin0, kap, w):
+def _arc_move(st: dict, cos0, sin0, kap, w, length: bool = True):
     """The state ``st`` (a dict of RayState fields) moved ``w = tan(kappa s / 2) / kappa`` along its arc
-    (see :func:`_arc_advance`): range, depth, zeta, time, q, length; and sin of the new angle."""
+    (see :func:`_arc_advance`): range, depth, zeta, time, q, length (``length`` static, False: left as
+    it is, no arctan); and sin of the new angle."""
     xi = st["xi"]
     kw = kap * w
     den = 1.0 + kw * kw
     dz = 2.0 * w * (sin0 - cos0 * kw) / den
     dr = 2.0 * w * (sin0 * kw + cos0) / den
     cos1, sin1 = cos0 + kap * dz, sin0 - kap * dr
-    s = 2.0 * w * _ratio(jnp.arctan, kw, lambda x: 1.0 - x * x / 3.0)
     one_m = 1.0 - sin0 * sin1
-    dt = xi * dr / one_m * _ratio(jnp.arctanh, kap * dr / one_m, lambda x: 1.0 + x * x / 3.0)
+    dt = xi * dr / one_m * _ratio(_atanh, kap * dr / one_m, lambda x: 1.0 + x * x / 3.0, dummy=0.5)
     new = dict(st)
     new["range_m"] = st["range_m"] + dr
     new["depth_m"] = st["depth_m"] + dz
     new["zeta"] = xi * sin1 / cos1
     new["time_s"] = st["time_s"] + dt
     new["q"] = st["q"] + st["p"] * dr / xi
-    new["length_m"] = st["length_m"] + s
+    if length:
+        new["length_m"] = st["length_m"] + 2.0 * w * _ratio(jnp.arctan, kw, lambda x: 1.0 - x * x / 3.0)
     return new, sin1
 
 
@@ -607,7 +615,35 @@ def unpack_rays(rows, axis: int = 0, n_extra: int = 0):
     return (RayState(**fields), *(col(n + k) for k in range(n_extra)))
 
 
-def _sample_knots(env: Environment, knots, n_rows, sample_ranges_m) -> RayState:
+def _knots_before(knot_r, sample_ranges_m):
+    """For knot ranges ``knot_r`` [n_rows, n_rays] (non-decreasing down each ray) and increasing sample
+    ranges [n_ranges]: int32 [n_rays, n_ranges], how many of a ray's knots lie strictly before each range
+    (``searchsorted(..., side='left')`` ray by ray). Each knot is placed among the sample ranges (one binary
+    search over the ranges, ``n_rows x n_rays`` of them, not one per sample) and a cumulative count over the
+    ranges does the rest: a knot before range ``j`` is before every later one. No derivative."""
+    knot_r = jax.lax.stop_gradient(knot_r)
+    sr = jax.lax.stop_gradient(sample_ranges_m)
+    n_rows, n_rays = knot_r.shape
+    first_after = jnp.searchsorted(sr, knot_r, side="right").astype(jnp.int32)  # the first range beyond the knot
+    hist = jnp.zeros((n_rays, sr.shape[0] + 1), jnp.int32).at[jnp.arange(n_rays, dtype=jnp.int32)[None, :], first_after].add(1)
+    return jnp.cumsum(hist, axis=1)[:, :-1]
+
+
+def _gather_knots(knots, k, ray, n_extra: int = 0):
+    """(RayState, *extra) of knot rows ``k`` of rays ``ray`` (broadcast together) from the packed table
+    ``knots`` [n_rows, F, n_rays]: one scalar gather per field from its [n_rows, n_rays] plane, so the
+    fields a caller never reads are never gathered (a gather of whole F-rows, strided across the rays,
+    cost twice as much)."""
+    col = lambda j: knots[:, j][k, ray]  # noqa: E731
+    fields = {}
+    for j, f in enumerate(_FIELDS):
+        v = col(j)
+        fields[f] = v.astype(jnp.int32) if f in _INT_FIELDS else (v > 0.5 if f == "active" else v)
+    n = len(_FIELDS)
+    return (RayState(**fields), *(col(n + j) for j in range(n_extra)))
+
+
+def _sample_knots(env: Environment, knots, n_rows, sample_ranges_m, path_length: bool = True) -> RayState:
     """Dense output of traced rays at exact ranges.
 
     ``knots`` [n_rows_max, F, n_rays]: the state after every step (:func:`pack_rays`, with zeta and p at
@@ -617,20 +653,21 @@ def _sample_knots(env: Environment, knots, n_rows, sample_ranges_m) -> RayState:
     one arc of one layer, and the sample is the knot before the range moved along its arc; otherwise the
     state at range ``r`` is the cubic Hermite interpolant in arc length through both knots' values and
     ray-equation derivatives (4th-order accurate, exact for straight rays), at the fraction where the
-    range cubic equals ``r`` (Newton). Returns [n_rays, n_ranges]; ``active`` marks samples the ray reached.
+    range cubic equals ``r`` (Newton). ``path_length`` (static) False: the caller reads no ``length_m``; on
+    arcs it is then not computed (zeros: an arctan a sample saved; the Hermite path needs it anyway). Returns [n_rays, n_ranges]; ``active`` marks
+    samples the ray reached.
     """
     sr = sample_ranges_m
     n_max, _, n_rays = knots.shape
     knot_r = knots[:, _FIELDS.index("range_m")]  # [rows, rays]
-    # k1: the first knot at or beyond each range (knot ranges are non-decreasing along a ray, xi > 0), by a
-    # binary search per ray and range (log2(rows) gathers; a [rows, rays, ranges] comparison would cost the whole budget)
+    # k1: the first knot at or beyond each range (knot ranges are non-decreasing along a ray, xi > 0)
     # (rows at and past n_rows hold range +inf, so counting over every row is counting over the written ones)
-    k1 = count_sorted(knot_r, jnp.broadcast_to(sr, (n_rays,) + sr.shape), strict=True, sorted_axis=0)
+    k1 = _knots_before(knot_r, sr)
     ok = (k1 >= 1) & (k1 < n_rows)
     k1 = jnp.clip(k1, 1, n_max - 1)
     k0 = k1 - 1
     ray = jnp.arange(n_rays)[:, None]
-    a, _, _ = unpack_rays(knots[k0, :, ray], axis=-1, n_extra=_KNOT_EXTRA)  # [n_rays, n_ranges]: one gather of whole rows
+    a, _, _ = _gather_knots(knots, k0, ray, n_extra=_KNOT_EXTRA)  # [n_rays, n_ranges]
     if _arcs(env, a.depth_m):
         # exact: between two knots a ray is one arc of one layer (every node and boundary ends a step), so
         # the sample is the knot before it moved along its arc to the range (no Hermite, no root iteration)
@@ -641,12 +678,14 @@ def _sample_knots(env: Environment, knots, n_rows, sample_ranges_m) -> RayState:
         dr = sr - a.range_m
         w = jnp.where(dr > 0, _arc_range_w(cos0, sin0, kap, dr), 0.0)
         w = jnp.where(reached & jnp.isfinite(w), w, 0.0)
-        out, _ = _arc_move(st0, cos0, sin0, kap, w)
+        out, _ = _arc_move(st0, cos0, sin0, kap, w, length=path_length)
         out["range_m"] = jnp.broadcast_to(sr, w.shape)
         out["n_caustic"] = a.n_caustic + (a.q * out["q"] < 0).astype(a.n_caustic.dtype)
         out["active"] = reached
+        if not path_length:
+            out["length_m"] = jnp.zeros_like(w)
         return RayState(**out)
-    b, b_zeta, b_p = unpack_rays(knots[k1, :, ray], axis=-1, n_extra=_KNOT_EXTRA)
+    b, b_zeta, b_p = _gather_knots(knots, k1, ray, n_extra=_KNOT_EXTRA)
     b_vals = {f: getattr(b, f) for f in _VARS}
     b_vals["zeta"], b_vals["p"] = b_zeta, b_p
     xi = a.xi
@@ -748,10 +787,10 @@ def trace_final(env: Environment, source_depth_m, launch_angles_rad, ds_m, n_ste
     return _finish(launch_angles_rad, final, stop)
 
 
-@partial(jax.jit, static_argnames=("n_steps", "order", "min_boundary_amplitude", "ray_chunk", "devices"))
+@partial(jax.jit, static_argnames=("n_steps", "order", "min_boundary_amplitude", "ray_chunk", "devices", "path_length"))
 def trace_sampled(env: Environment, source_depth_m, launch_angles_rad, ds_m, n_steps: int, sample_ranges_m, *, stop_range_m=None,
                   min_boundary_amplitude: float = 0.0, order: int = 4, ray_chunk: int | None = None,
-                  devices: int | None = None) -> RayFan:
+                  devices: int | None = None, path_length: bool = True) -> RayFan:
     """A fan of rays recorded exactly at ``sample_ranges_m`` (increasing [n_ranges]): ``RayFan.samples``
     [n_rays, n_ranges] (``active`` marks the samples a ray reached), with the final state and each
     ray's step count. Sample ranges cost no steps: dense output between the steps
@@ -766,6 +805,9 @@ def trace_sampled(env: Environment, source_depth_m, launch_angles_rad, ds_m, n_s
             ``(n_steps + 1) x ray_chunk``. None: one chunk.
         devices: static; several chunks are split over this many local devices
             (:mod:`acoustix.parallel`; default all, 1 = single-device).
+        path_length: static; False: the samples' ``length_m`` (arc length) may be left uncomputed
+            (zeros), for a caller that never reads it (transmission loss without volume absorption).
+            The final state's ``length_m`` is always exact.
         others: as :func:`trace_fan`.
     """
     state, stop, step3 = _start(env, source_depth_m, launch_angles_rad, ds_m, stop_range_m, min_boundary_amplitude, order)
@@ -796,7 +838,7 @@ def trace_sampled(env: Environment, source_depth_m, launch_angles_rad, ds_m, n_s
 
         taken0 = jnp.zeros(st0.range_m.shape, jnp.int32)
         i, row, kn, taken = jax.lax.while_loop(cond, body, (jnp.asarray(0), row0, knots, taken0))
-        return unpack_rays(row, n_extra=_KNOT_EXTRA)[0], _sample_knots(env, kn, i + 1, sr), taken
+        return unpack_rays(row, n_extra=_KNOT_EXTRA)[0], _sample_knots(env, kn, i + 1, sr, path_length), taken
 
     chunk = n_rays if ray_chunk is None else max(1, min(int(ray_chunk), n_rays))
     n_chunks = -(-n_rays // chunk)
