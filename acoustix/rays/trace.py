@@ -472,10 +472,9 @@ def _arc_layer(ssp, xi, zeta, z0):
     return seg, z_a, z_b, xi * c0, zeta * c0, xi * g
 
 
-def _arc_move(st: dict, cos0, sin0, kap, w, length: bool = True):
+def _arc_move(st: dict, cos0, sin0, kap, w):
     """The state ``st`` (a dict of RayState fields) moved ``w = tan(kappa s / 2) / kappa`` along its arc
-    (see :func:`_arc_advance`): range, depth, zeta, time, q, length (``length`` static, False: left as
-    it is, no arctan); and sin of the new angle."""
+    (see :func:`_arc_advance`): range, depth, zeta, time, q, length; and sin of the new angle."""
     xi = st["xi"]
     kw = kap * w
     den = 1.0 + kw * kw
@@ -490,9 +489,32 @@ def _arc_move(st: dict, cos0, sin0, kap, w, length: bool = True):
     new["zeta"] = xi * sin1 / cos1
     new["time_s"] = st["time_s"] + dt
     new["q"] = st["q"] + st["p"] * dr / xi
-    if length:
-        new["length_m"] = st["length_m"] + 2.0 * w * _ratio(jnp.arctan, kw, lambda x: 1.0 - x * x / 3.0)
+    new["length_m"] = st["length_m"] + 2.0 * w * _ratio(jnp.arctan, kw, lambda x: 1.0 - x * x / 3.0)
     return new, sin1
+
+
+def _arc_to_range(st: dict, cos0, sin0, kap, dr, length: bool = True):
+    """The state ``st`` moved along its arc (see :func:`_arc_advance`) by a range offset ``dr`` it reaches
+    within the arc (dense output): as :func:`_arc_move`, without the root for w. On a circle the sine of
+    the angle falls linearly in range, ``sin1 = sin0 - kappa dr``, and ``cos1 = sqrt(1 - sin1^2) > 0``
+    (xi > 0: a ray never turns back in range), so ``dz = dr (sin0 + sin1) / (cos0 + cos1)`` (the chord's
+    slope, exact as kappa -> 0) and the time is :func:`_arc_move`'s. ``length`` (static): also the arc
+    length, ``2 atan(kappa w) / kappa`` with ``w = (sin0 dz + cos0 dr) / (1 + cos(theta0 - theta1))``."""
+    xi = st["xi"]
+    sin1 = sin0 - kap * dr
+    cos1 = jnp.sqrt(jnp.maximum((1.0 - sin1) * (1.0 + sin1), 0.0))
+    dz = dr * (sin0 + sin1) / (cos0 + cos1)
+    one_m = 1.0 - sin0 * sin1
+    new = dict(st)
+    new["range_m"] = st["range_m"] + dr
+    new["depth_m"] = st["depth_m"] + dz
+    new["zeta"] = xi * sin1 / cos1
+    new["time_s"] = st["time_s"] + xi * dr / one_m * _ratio(_atanh, kap * dr / one_m, lambda x: 1.0 + x * x / 3.0, dummy=0.5)
+    new["q"] = st["q"] + st["p"] * dr / xi
+    if length:
+        w = (sin0 * dz + cos0 * dr) / (1.0 + cos0 * cos1 + sin0 * sin1)
+        new["length_m"] = st["length_m"] + 2.0 * w * _ratio(jnp.arctan, kap * w, lambda x: 1.0 - x * x / 3.0)
+    return new
 
 
 def _finish_step(env: Environment, min_amp, target, st: dict, new: dict, hit: dict, z_node, slope_hit, z1, seg=None):
@@ -615,20 +637,6 @@ def unpack_rays(rows, axis: int = 0, n_extra: int = 0):
     return (RayState(**fields), *(col(n + k) for k in range(n_extra)))
 
 
-def _knots_before(knot_r, sample_ranges_m):
-    """For knot ranges ``knot_r`` [n_rows, n_rays] (non-decreasing down each ray) and increasing sample
-    ranges [n_ranges]: int32 [n_rays, n_ranges], how many of a ray's knots lie strictly before each range
-    (``searchsorted(..., side='left')`` ray by ray). Each knot is placed among the sample ranges (one binary
-    search over the ranges, ``n_rows x n_rays`` of them, not one per sample) and a cumulative count over the
-    ranges does the rest: a knot before range ``j`` is before every later one. No derivative."""
-    knot_r = jax.lax.stop_gradient(knot_r)
-    sr = jax.lax.stop_gradient(sample_ranges_m)
-    n_rows, n_rays = knot_r.shape
-    first_after = jnp.searchsorted(sr, knot_r, side="right").astype(jnp.int32)  # the first range beyond the knot
-    hist = jnp.zeros((n_rays, sr.shape[0] + 1), jnp.int32).at[jnp.arange(n_rays, dtype=jnp.int32)[None, :], first_after].add(1)
-    return jnp.cumsum(hist, axis=1)[:, :-1]
-
-
 def _gather_knots(knots, k, ray, n_extra: int = 0):
     """(RayState, *extra) of knot rows ``k`` of rays ``ray`` (broadcast together) from the packed table
     ``knots`` [n_rows, F, n_rays]: one scalar gather per field from its [n_rows, n_rays] plane, so the
@@ -660,9 +668,11 @@ def _sample_knots(env: Environment, knots, n_rows, sample_ranges_m, path_length:
     sr = sample_ranges_m
     n_max, _, n_rays = knots.shape
     knot_r = knots[:, _FIELDS.index("range_m")]  # [rows, rays]
-    # k1: the first knot at or beyond each range (knot ranges are non-decreasing along a ray, xi > 0)
+    # k1: the first knot at or beyond each range (knot ranges are non-decreasing along a ray, xi > 0), by a
+    # binary search per ray and range (log2(rows) gathers; a [rows, rays, ranges] comparison would cost the whole
+    # budget; placing each knot among the ranges and counting cumulatively cost the same for Munk's 441 x 501)
     # (rows at and past n_rows hold range +inf, so counting over every row is counting over the written ones)
-    k1 = _knots_before(knot_r, sr)
+    k1 = count_sorted(knot_r, jnp.broadcast_to(sr, (n_rays,) + sr.shape), strict=True, sorted_axis=0)
     ok = (k1 >= 1) & (k1 < n_rows)
     k1 = jnp.clip(k1, 1, n_max - 1)
     k0 = k1 - 1
@@ -676,14 +686,13 @@ def _sample_knots(env: Environment, knots, n_rows, sample_ranges_m, path_length:
         st0 = {f: getattr(a, f) for f in _FIELDS}
         _, _, _, cos0, sin0, kap = _arc_layer(env.ssp, a.xi, a.zeta, a.depth_m)
         dr = sr - a.range_m
-        w = jnp.where(dr > 0, _arc_range_w(cos0, sin0, kap, dr), 0.0)
-        w = jnp.where(reached & jnp.isfinite(w), w, 0.0)
-        out, _ = _arc_move(st0, cos0, sin0, kap, w, length=path_length)
-        out["range_m"] = jnp.broadcast_to(sr, w.shape)
+        dr = jnp.where(reached & (dr > 0), dr, 0.0)
+        out = _arc_to_range(st0, cos0, sin0, kap, dr, length=path_length)
+        out["range_m"] = jnp.broadcast_to(sr, dr.shape)
         out["n_caustic"] = a.n_caustic + (a.q * out["q"] < 0).astype(a.n_caustic.dtype)
         out["active"] = reached
         if not path_length:
-            out["length_m"] = jnp.zeros_like(w)
+            out["length_m"] = jnp.zeros_like(dr)
         return RayState(**out)
     b, b_zeta, b_p = _gather_knots(knots, k1, ray, n_extra=_KNOT_EXTRA)
     b_vals = {f: getattr(b, f) for f in _VARS}

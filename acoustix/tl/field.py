@@ -228,16 +228,28 @@ def _contributions(env: Environment, settings: FieldSettings, d_alpha, t, zr, us
     return jax.lax.complex(amp * cos, amp * sin)
 
 
-def _trace_samples(env, source_depth_m, launch, ranges_m, ds_m, n_steps, min_boundary_amplitude, ray_chunk, order):
+def _lossless(env: Environment) -> bool:
+    """Whether ``env`` is known (host-side) to have no volume absorption: then the beams never read the
+    samples' path length. False where the absorption is traced (under ``jit`` or ``jvp``: its derivative
+    needs the length even at zero)."""
+    a = env.absorption_db_per_km
+    return not isinstance(a, jax.core.Tracer) and bool(np.all(np.asarray(a) == 0))
+
+
+def _trace_samples(env, source_depth_m, launch, ranges_m, ds_m, n_steps, min_boundary_amplitude, ray_chunk, order,
+                   path_length=True):
     """Trace the fan and sample it at the receiver ranges: (samples, unfinished rays). The samples are
     a dict of the :data:`_SAMPLE_FIELDS` [n_rays, n_r] (only those: XLA then drops the dense output of
     the tracer's other fields) and ``sample_range_m`` [n_r]. Samples a ray never reached (and ranges
-    <= 0, which get zero pressure, as in Bellhop) are inactive."""
+    <= 0, which get zero pressure, as in Bellhop) are inactive. ``path_length`` (static) False: only for
+    an environment without volume absorption (:func:`_lossless`): the samples' path length is not
+    computed (zeros), which saves an arctan a sample in C-linear water."""
     pos = ranges_m > 0
     tiny = 1e-6 * jnp.maximum(jnp.max(ranges_m), 1.0)
     sample_r = jnp.where(pos, ranges_m, tiny)
     fan = trace_sampled(env, source_depth_m, launch, ds_m, n_steps, sample_r, stop_range_m=jnp.max(sample_r),
-                        min_boundary_amplitude=min_boundary_amplitude, order=order, ray_chunk=ray_chunk, devices=1)
+                        min_boundary_amplitude=min_boundary_amplitude, order=order, ray_chunk=ray_chunk, devices=1,
+                        path_length=path_length)
     s = fan.samples
     # samples a ray never reached hold arbitrary numbers: make them harmless (their amplitude is zeroed)
     ok = s.active & pos[None, :]
@@ -374,7 +386,7 @@ def _accumulate(env, settings, smp, source_depth_m, ray_factor, lo, count, d_alp
 
 
 # stored programs (acoustix.cache.persistent_jit): a later process loads them without tracing or lowering
-_traced = persistent_jit(_trace_samples, static_argnames=("n_steps", "min_boundary_amplitude", "ray_chunk", "order"))
+_traced = persistent_jit(_trace_samples, static_argnames=("n_steps", "min_boundary_amplitude", "ray_chunk", "order", "path_length"))
 _prepared = persistent_jit(_prepare, static_argnames=("settings", "uniform"))
 
 
@@ -551,12 +563,13 @@ def pressure_field(env: Environment, source_depth_m, launch_angles_rad, depths_m
     ds_m = jnp.asarray(ds_m, dt)
     n_rays = int(launch.shape[0])
     if window is None or n_wide is None:
+        lossless = _lossless(env)
         budget = n_steps if trial_steps is None else max(1, min(int(trial_steps), n_steps))
         while True:
             chunk = settings.ray_chunk or _chunk_for(budget, n_rays)
             smp, unfinished = _traced(env, source_depth_m, launch, ranges_m, ds_m, n_steps=budget,
                                       min_boundary_amplitude=settings.min_boundary_amplitude, ray_chunk=chunk,
-                                      order=settings.order)
+                                      order=settings.order, path_length=not lossless)
             if budget >= n_steps or int(unfinished) == 0:
                 break
             budget = min(4 * budget, n_steps)
