@@ -82,6 +82,14 @@ def test_linear_gradient_matches_closed_form_circle(order):
     tol_t = 2e-9 if order == 4 else 5e-8
     np.testing.assert_allclose(np.asarray(s.time_s)[direct], t[direct], atol=tol_t)
     np.testing.assert_allclose(np.asarray(s.depth_m)[direct], z[direct], atol=1e-4)
+    # the arc length: dtheta/ds = -g a
+    np.testing.assert_allclose(np.asarray(s.length_m)[direct], ((th0[:, None] - th) / (g * a[:, None]))[direct], atol=1e-6)
+    if order == 4:
+        # path_length=False: the same samples, their length not computed (zeros)
+        lean = trace_sampled(env, zs, jnp.asarray(th0), 1.0, 1000, jnp.asarray(ranges), stop_range_m=400.0, path_length=False).samples
+        for k in ("range_m", "depth_m", "time_s", "q", "zeta", "n_caustic", "active"):
+            np.testing.assert_allclose(np.asarray(getattr(lean, k)), np.asarray(getattr(s, k)), rtol=1e-14, atol=1e-12)
+        assert not np.any(np.asarray(lean.length_m))
 
 
 def test_float32_runs():
