@@ -115,8 +115,7 @@ def _chunk_for_memory(n_rays: int, ray_chunk, n_steps: int, itemsize: int, devic
     return want if want <= fit else 1 << (fit.bit_length() - 1)
 
 
-@partial(persistent_jit, static_argnames=("n_steps", "order", "min_boundary_amplitude", "ray_chunk", "devices", "n_mirror_slots"))
-def _fan_columns(env, source_depth_m, launch, ds_m, column_ranges, column_depths, *, n_steps, order, min_boundary_amplitude,
+def _fan_columns_impl(env, source_depth_m, launch, ds_m, column_ranges, column_depths, *, n_steps, order, min_boundary_amplitude,
                  ray_chunk, devices, n_mirror_slots):
     """Trace the fan, sample it at every column range, and find which receivers each bracket covers.
 
@@ -143,6 +142,16 @@ def _fan_columns(env, source_depth_m, launch, ds_m, column_ranges, column_depths
     # rays still travelling when the step budget ran out (their later samples are missing)
     unfinished = jnp.sum(fan.final.active & (fan.final.range_m < column_ranges[-1]))
     return s, a, start, total, pair, unfinished, jnp.max(n_mirror)
+
+
+_FAN_STATIC = ("n_steps", "order", "min_boundary_amplitude", "ray_chunk", "devices", "n_mirror_slots")
+# Two stored programs of one function: XLA:CPU's older fusion emitters (the process default,
+# acoustix.cache.request_fast_cpu_compiles) compile a tracer program ~30 % faster, its newer ones run a long
+# trace ~30 % faster (Munk's 10001-ray fan on two devices 0.71-0.95 s -> 0.50-0.64 s). A fan whose step
+# budget holds more than FAST_RUN_RAY_STEPS ray steps is compiled for its run, a smaller one for its compile.
+_fan_columns = persistent_jit(_fan_columns_impl, static_argnames=_FAN_STATIC)
+_fan_columns_for_run = persistent_jit(_fan_columns_impl, static_argnames=_FAN_STATIC, compiler_options={"xla_cpu_use_fusion_emitters": True})
+FAST_RUN_RAY_STEPS = 1 << 21
 
 
 @partial(persistent_jit, static_argnames=("n_entries",))
@@ -406,7 +415,8 @@ def receiver_arrivals(env: Environment, source_depth_m, receiver_range_m, receiv
     for attempt in range(3):
         chunk = _chunk_for_memory(launch.shape[0], ray_chunk, budget, np.dtype(dt).itemsize, devices, memory_budget_bytes)
         while True:
-            s, a, start, total, pair, unfinished, n_mirror = _fan_columns(
+            fan_columns = _fan_columns_for_run if launch.shape[0] * budget > FAST_RUN_RAY_STEPS else _fan_columns
+            s, a, start, total, pair, unfinished, n_mirror = fan_columns(
                 env, source_depth_m, launch, np.asarray(ds_m, dt), jax.device_put(np.asarray(cols, dt)), depths, n_steps=budget, order=order,
                 min_boundary_amplitude=min_boundary_amplitude, ray_chunk=chunk, devices=devices, n_mirror_slots=mirror_slots)
             if int(n_mirror) <= mirror_slots:
