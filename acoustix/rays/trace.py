@@ -613,7 +613,8 @@ def count_sorted(table, values, *, strict: bool = False, sorted_axis: int = -1, 
 # The knot layout of a sampled fan (:func:`trace_sampled`): every RayState field, then zeta and p at the
 # step's end before the reflection or node kick there, as one float row per ray (integer counts and the
 # active flag as exact floats). One [F, n_rays] carry and one [n_rows, F, n_rays] table: a step writes
-# one row slice (one update, not one per field) and a sample reads one F-vector per knot (one gather).
+# one row slice (one update, not one per field); a sample gathers each field it reads from that field's
+# [n_rows, n_rays] plane (:func:`_gather_knots`).
 _FIELDS = tuple(RayState.__dataclass_fields__)
 _INT_FIELDS = frozenset({"n_surface", "n_bottom", "n_caustic"})
 _KNOT_EXTRA = 2  # zeta_end, p_end
