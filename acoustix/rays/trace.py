@@ -623,8 +623,9 @@ _KNOT_EXTRA = 2  # zeta_end, p_end
 def pack_rays(st: RayState, *extra, axis: int = 0):
     """The fields of ``st`` (then the arrays ``extra``, each of its shape) stacked along ``axis`` in the
     float dtype of its ranges (counts and the active flag as exact floats), so that one gather or one
-    slice update moves every field of a ray (:func:`unpack_rays` is the inverse). Along the leading
-    axis XLA:CPU fuses the stack with its operands where it can; along the minor axis it copies each."""
+    slice update moves every field of a ray (:func:`unpack_rays` is the inverse). XLA:CPU does not fuse
+    the stack with the fields' producers (each field is one small kernel, then one copy), so a pack pays
+    where it replaces one update or gather per field in a loop, not elsewhere."""
     dt = st.range_m.dtype
     return jnp.stack([getattr(st, f).astype(dt) for f in _FIELDS] + [e.astype(dt) for e in extra], axis=axis)
 
