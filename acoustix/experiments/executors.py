@@ -202,6 +202,8 @@ class DaskExecutor:
             return self.client
         import logging
 
+        _quiet_interrupted_sync()
+
         try:
             from distributed import Client, LocalCluster
         except ImportError:
@@ -315,6 +317,33 @@ class DaskExecutor:
         if self.client is not None:
             info["scheduler_address"] = self.client.scheduler.address
         return info
+
+
+class _InterruptedSyncFilter:
+    """Drops the traceback distributed's ``utils.sync`` makes tornado log when Ctrl-C interrupts a blocking
+    client call at the wrong moment (its ``cancel`` callback reads a ``future`` not yet assigned: a
+    NameError inside distributed, seen once in a CI run). The run's own one-line Ctrl-C message stays."""
+
+    def filter(self, record) -> bool:
+        exc = record.exc_info[1] if record.exc_info else None
+        if not isinstance(exc, NameError):
+            return True
+        tb = exc.__traceback__
+        while tb is not None and tb.tb_next is not None:
+            tb = tb.tb_next
+        code = tb.tb_frame.f_code if tb is not None else None
+        return not (code is not None and code.co_name == "cancel" and code.co_filename.replace("\\", "/").endswith("distributed/utils.py"))
+
+
+_SYNC_FILTER = _InterruptedSyncFilter()
+
+
+def _quiet_interrupted_sync() -> None:
+    import logging
+
+    log = logging.getLogger("tornado.application")
+    if _SYNC_FILTER not in log.filters:
+        log.addFilter(_SYNC_FILTER)
 
 
 def _acoustix_version() -> str:

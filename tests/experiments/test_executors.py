@@ -259,3 +259,26 @@ def test_local_cluster_listens_on_loopback_only():
         ports = {a.port for a in listening}
         assert int(client.scheduler.address.rsplit(":", 1)[1]) in ports
         assert listening and all(a.ip == "127.0.0.1" for a in listening), listening
+
+
+def test_interrupted_sync_traceback_is_dropped_and_nothing_else():
+    """The one traceback distributed's utils.sync makes tornado log when Ctrl-C lands at the wrong moment
+    (a NameError in its ``cancel`` callback) is filtered out of the client's log; other errors are not."""
+    import logging
+
+    from acoustix.experiments.executors import _InterruptedSyncFilter
+
+    def record_of(filename, name):
+        scope: dict = {}
+        exec(compile(f"def {name}():\n    return future\n", filename, "exec"), scope)
+        try:
+            scope[name]()
+        except NameError:
+            info = sys.exc_info()
+        return logging.LogRecord("tornado.application", logging.ERROR, __file__, 1, "Exception in callback", None, info)
+
+    f = _InterruptedSyncFilter()
+    assert not f.filter(record_of("/site-packages/distributed/utils.py", "cancel"))
+    assert f.filter(record_of("/site-packages/distributed/utils.py", "other"))
+    assert f.filter(record_of("/site-packages/tornado/ioloop.py", "cancel"))
+    assert f.filter(logging.LogRecord("tornado.application", logging.ERROR, __file__, 1, "plain", None, None))
