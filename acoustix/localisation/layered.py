@@ -42,6 +42,8 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from acoustix.navigation.shoot import second_order_delays
+
 __all__ = ["ANGLE_FLOOR_RAD", "LayeredDelayModel", "family", "layered_applies", "layered_delay_model", "layered_eigenrays",
            "layered_profile"]
 
@@ -419,9 +421,7 @@ class LayeredField:
         return self.delay_s.shape[-1]
 
     def delays(self, range_m, depth_m):
-        dr, dz = range_m - self.range_m, depth_m - self.depth_m
-        d = self.delay_s + self.xi * dr + self.zeta * dz + 0.5 * (self.t_rr * dr**2 + 2.0 * self.t_rz * dr * dz + self.t_zz * dz**2)
-        return _select(self.valid, d, 0.0), self.valid
+        return _select(self.valid, second_order_delays(self, range_m, depth_m), 0.0), self.valid
 
     def slowness(self, range_m, depth_m):
         dr, dz = range_m - self.range_m, depth_m - self.depth_m

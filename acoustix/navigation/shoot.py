@@ -42,6 +42,14 @@ from acoustix.rays.trace import RayState, initial_state, step_rays
 _static = dict(static=True)
 
 
+def second_order_delays(f, range_m, depth_m):
+    """Delays [n] at a nearby point by the second-order expansion of a travel-time field ``f`` about
+    ``(f.range_m, f.depth_m)``: delay ``f.delay_s``, slowness ``(f.xi, f.zeta)``, second derivatives
+    ``f.t_rr, f.t_rz, f.t_zz`` (unmasked; :class:`ReceiverRays`, the layered model's field)."""
+    dr, dz = range_m - f.range_m, depth_m - f.depth_m
+    return f.delay_s + f.xi * dr + f.zeta * dz + 0.5 * (f.t_rr * dr**2 + 2.0 * f.t_rz * dr * dz + f.t_zz * dz**2)
+
+
 @jax.tree_util.register_dataclass
 @dataclass(frozen=True)
 class ReceiverRays:
@@ -84,9 +92,7 @@ class ReceiverRays:
     def delays(self, range_m, depth_m):
         """Delays [n] at a nearby point by the second-order expansion (0 where not valid), and
         ``valid``. Differentiable (the gradient is that of the expansion)."""
-        dr, dz = range_m - self.range_m, depth_m - self.depth_m
-        d = self.delay_s + self.xi * dr + self.zeta * dz + 0.5 * (self.t_rr * dr**2 + 2.0 * self.t_rz * dr * dz + self.t_zz * dz**2)
-        return jnp.where(self.valid, d, 0.0), self.valid
+        return jnp.where(self.valid, second_order_delays(self, range_m, depth_m), 0.0), self.valid
 
     def slowness(self, range_m, depth_m):
         """The expansion's gradient ``(d tau/d range, d tau/d depth)`` [n, 2] at a nearby point."""
@@ -368,4 +374,4 @@ def step_budget(max_range_m: float, water_depth_m: float, ds_m: float, max_bounc
 
 
 __all__ = ["ReceiverRays", "ShootSettings", "carry_eigenrays", "dedupe_slots", "empty_rays", "fan_guesses", "newton_shoot",
-           "predicted_guesses", "range_derivatives", "receiver_rays", "shoot_rays", "sort_slots", "step_budget"]
+           "predicted_guesses", "range_derivatives", "receiver_rays", "second_order_delays", "shoot_rays", "sort_slots", "step_budget"]

@@ -633,7 +633,12 @@ def pack_rays(st: RayState, *extra, axis: int = 0):
 def unpack_rays(rows, axis: int = 0, n_extra: int = 0):
     """(RayState, *extra) of rows packed by :func:`pack_rays` along ``axis`` with ``n_extra`` extra arrays
     (slices: XLA fuses each into its consumers, no copy)."""
-    col = lambda k: jnp.take(rows, k, axis=axis)  # noqa: E731
+    return _unpacked(lambda k: jnp.take(rows, k, axis=axis), n_extra)
+
+
+def _unpacked(col, n_extra: int):
+    """(RayState, *extra) from ``col(k)``, the k-th packed column (:func:`pack_rays`): counts back to
+    int32, the active flag to bool."""
     fields = {}
     for k, f in enumerate(_FIELDS):
         v = col(k)
@@ -647,13 +652,7 @@ def _gather_knots(knots, k, ray, n_extra: int = 0):
     ``knots`` [n_rows, F, n_rays]: one scalar gather per field from its [n_rows, n_rays] plane, so the
     fields a caller never reads are never gathered (a gather of whole F-rows, strided across the rays,
     cost twice as much)."""
-    col = lambda j: knots[:, j][k, ray]  # noqa: E731
-    fields = {}
-    for j, f in enumerate(_FIELDS):
-        v = col(j)
-        fields[f] = v.astype(jnp.int32) if f in _INT_FIELDS else (v > 0.5 if f == "active" else v)
-    n = len(_FIELDS)
-    return (RayState(**fields), *(col(n + j) for j in range(n_extra)))
+    return _unpacked(lambda j: knots[:, j][k, ray], n_extra)
 
 
 def _sample_knots(env: Environment, knots, n_rows, sample_ranges_m, path_length: bool = True) -> RayState:
