@@ -116,7 +116,7 @@ def _chunk_for_memory(n_rays: int, ray_chunk, n_steps: int, itemsize: int, devic
 
 
 def _fan_columns_impl(env, source_depth_m, launch, ds_m, column_ranges, column_depths, *, n_steps, order, min_boundary_amplitude,
-                 ray_chunk, devices, n_mirror_slots):
+                      ray_chunk, devices, n_mirror_slots, straight=False):
     """Trace the fan, sample it at every column range, and find which receivers each bracket covers.
 
     Per column, a candidate bracket (an adjacent ray pair (i, i+1) with one bounce signature, or one of
@@ -129,7 +129,8 @@ def _fan_columns_impl(env, source_depth_m, launch, ds_m, column_ranges, column_d
     C = n_rays - 1 + 2 ``n_mirror_slots``.
     """
     fan = trace_sampled(env, source_depth_m, launch, ds_m, n_steps, column_ranges, stop_range_m=column_ranges[-1],
-                        order=order, min_boundary_amplitude=min_boundary_amplitude, ray_chunk=ray_chunk, devices=devices)
+                        order=order, min_boundary_amplitude=min_boundary_amplitude, ray_chunk=ray_chunk, devices=devices,
+                        straight=straight)
     s = fan.samples
     z0, z1, sig, pair, n_mirror = _candidates(env, s, n_mirror_slots)  # [C, J]
     lo, hi = jnp.minimum(z0, z1), jnp.maximum(z0, z1)
@@ -144,7 +145,7 @@ def _fan_columns_impl(env, source_depth_m, launch, ds_m, column_ranges, column_d
     return s, a, start, total, pair, unfinished, jnp.max(n_mirror)
 
 
-_FAN_STATIC = ("n_steps", "order", "min_boundary_amplitude", "ray_chunk", "devices", "n_mirror_slots")
+_FAN_STATIC = ("n_steps", "order", "min_boundary_amplitude", "ray_chunk", "devices", "n_mirror_slots", "straight")
 # Two stored programs of one function: XLA:CPU's older fusion emitters (the process default,
 # acoustix.cache.request_fast_cpu_compiles) compile a tracer program ~30 % faster, its newer ones run a long
 # trace ~30 % faster (Munk's 10001-ray fan on two devices 0.71-0.95 s -> 0.50-0.64 s). A fan whose step
@@ -307,13 +308,14 @@ def straight_ray_step(env: Environment, max_range_m: float, ds_m: float, launch_
     """The step and step budget of a fan in isovelocity water over a flat bottom (host-side).
 
     There the rays are straight lines between boundary hits and every tracer step is exact whatever its
-    length, so the step only sets the cost: it is lengthened to the domain's diagonal
-    (``2 (max_range_m + water depth)``), so every step ends at an event (a reflection, a table node or
-    the last range). The budget is then the events of the ray that has most of them: its boundary hits
+    length (the fan is traced ``straight``: :func:`~acoustix.rays.trace.trace_sampled`), so the step
+    only sets the cost: it is lengthened to the domain's diagonal (``2 (max_range_m + water depth)``),
+    so every step ends at an event (a reflection or the last range; table nodes of one sound speed are
+    no events there). The budget is then the events of the ray that has most of them: its boundary hits
     before ``max_range_m`` (its vertical travel ``max_range_m tan|theta|`` over the depth, plus one), or,
     with ``min_boundary_amplitude``, the hit at which its product of |R| drops below that (where the
     tracer stops it: the same angle at every bounce, so the count is closed-form, from the tracer's own
-    reflection losses), plus its table-node crossings and the last range; rounded up to a power of two
+    reflection losses), plus the last range; rounded up to a power of two
     (few compiled shapes), never above ``n_steps``. ``launch_angles_rad``: the fan (or one angle, its
     steepest). Returns ``(ds_m, n_steps)``; the results are those of the given step to rounding (dense
     output between the events is exact for straight rays, as is the Hermite root in launch angle)."""
@@ -326,9 +328,7 @@ def straight_ray_step(env: Environment, max_range_m: float, ds_m: float, launch_
     if min_boundary_amplitude > 0:
         la_top, la_bot = (np.asarray(v, dtype=float) for v in _boundary_log_amps(env, jax.device_put(th)))
         hits = np.minimum(hits, _hits_to_stop(la_top, la_bot, math.log(min_boundary_amplitude)))
-    z = np.asarray(env.ssp.depth_m, dtype=float)
-    n_nodes = int(np.sum((z > 0.0) & (z < depth)))  # interior table nodes: each crossing ends a step
-    need = float(np.max(hits + (hits + 1.0) * n_nodes)) + 3.0  # + the last range, slack
+    need = float(np.max(hits)) + 3.0  # + the last range, slack
     return step, min(int(n_steps), 1 << max(int(need) - 1, 1).bit_length())
 
 
@@ -418,7 +418,8 @@ def receiver_arrivals(env: Environment, source_depth_m, receiver_range_m, receiv
             fan_columns = _fan_columns_for_run if launch.shape[0] * budget > FAST_RUN_RAY_STEPS else _fan_columns
             s, a, start, total, pair, unfinished, n_mirror = fan_columns(
                 env, source_depth_m, launch, np.asarray(ds_m, dt), jax.device_put(np.asarray(cols, dt)), depths, n_steps=budget, order=order,
-                min_boundary_amplitude=min_boundary_amplitude, ray_chunk=chunk, devices=devices, n_mirror_slots=mirror_slots)
+                min_boundary_amplitude=min_boundary_amplitude, ray_chunk=chunk, devices=devices, n_mirror_slots=mirror_slots,
+                straight=plain)
             if int(n_mirror) <= mirror_slots:
                 break
             # more mirrored pairs in a column than listed: again with room for all of them (remembered for this fan size)

@@ -272,18 +272,27 @@ def _reflect(env: Environment, st: dict, at_top, at_bot, slope):
     return out
 
 
-def step_rays(env: Environment, ds, order, min_amp, target, state: RayState):
+def step_rays(env: Environment, ds, order, min_amp, target, state: RayState, straight: bool = False, losses=None):
     """Advance one ray by one step, or up to its next event (boundary hit, or reaching ``target``
     range, where it waits). Rays that are not ``active`` or already at the target do not move.
     Elementwise over a batch of rays (any shape), so batch-level branches (``lax.cond``) work inside.
     The tracing modes loop over it; so does a caller with its own loop (e.g. the navigation's
     shooting, :mod:`acoustix.navigation.shoot`, which stops when its rays reach their ranges).
 
+    ``straight`` (static): the caller knows the water is isovelocity over a flat bottom
+    (:func:`~acoustix.rays.eigenrays.isovelocity_flat`, concrete values only): every ray is a straight
+    line between boundary hits and the step is closed-form (:func:`_straight_advance`); ``losses``: its
+    rays' reflection losses (:func:`straight_losses`; default: computed here).
+
     Returns ``(new_state, zeta_end, p_end)``: the state after the step, and ``zeta`` and ``p`` at the
     step's end *before* the reflection and node kick there (the end of the smooth segment the step
     traced, for dense output; every other integrated variable is continuous at an event).
     """
     st = {k: getattr(state, k) for k in RayState.__dataclass_fields__}
+    if straight:
+        new, hit, slope_hit = _straight_advance(env, ds, target, st)
+        losses = straight_losses(env, state) if losses is None else losses
+        return _finish_step(env, min_amp, target, st, new, hit, None, slope_hit, None, straight=True, losses=losses)
     if _arcs(env, st["depth_m"]):
         new, hit, z_node, slope_hit, z1, seg = _arc_advance(env, ds, target, st)
         return _finish_step(env, min_amp, target, st, new, hit, z_node, slope_hit, z1, seg)
@@ -434,6 +443,62 @@ def _arc_advance(env: Environment, ds, target, st: dict):
     return new, hit, jnp.where(ev_na, z_a, z_b), slope0, z0 + jnp.sign(sin1), seg
 
 
+def _straight_advance(env: Environment, ds, target, st: dict):
+    """One step of rays in isovelocity water over a flat bottom (the caller's static ``straight``): a
+    straight line of direction ``c (xi, zeta)``, ``c`` the table's one sound speed, to the first of the
+    surface, the bottom, the target range or the full step ``ds`` -- each an arc length in closed form
+    (``s = -z / sin``, ``(D - z) / sin``, ``(target - r) / cos``). Travel time ``s / c``, ``q`` grows by
+    ``c p s`` (``p`` is constant), ``zeta`` is unchanged. Exact to rounding whatever the step; the
+    same results as the C-linear arcs (:func:`_arc_advance`) with zero curvature, without their
+    tangents and logarithms. Returns (state at the step's end, on its event; event flags top / bot /
+    node; the bottom slope: zero) for :func:`_finish_step`."""
+    c = env.ssp.coef[0, 0]
+    xi, zeta = st["xi"], st["zeta"]
+    r0, z0 = st["range_m"], st["depth_m"]
+    cos0, sin0 = xi * c, zeta * c
+    d0 = env.bathymetry.depth_m[0]
+    inf = jnp.asarray(jnp.inf, z0.dtype)
+    zero = jnp.zeros_like(z0)
+
+    def along(offset, rate):  # the arc length at which offset + rate s reaches 0 going forward (inf if never)
+        ok = rate != 0
+        s = -offset / jnp.where(ok, rate, 1.0)
+        return jnp.where(ok & (s > 0), s, inf)
+
+    # (a ray already on the surface or the bottom and heading out of the water reflects now: s = 0)
+    ss = jnp.stack([
+        jnp.where((z0 <= 0) & (sin0 < 0), zero, jnp.where(sin0 < 0, along(z0, sin0), inf)),  # the surface
+        jnp.where((z0 >= d0) & (sin0 > 0), zero, jnp.where(sin0 > 0, along(z0 - d0, sin0), inf)),  # the bottom
+        along(r0 - target, cos0),
+        jnp.broadcast_to(jnp.asarray(ds, z0.dtype), z0.shape),  # last: an event that ends where the full step would is still the event
+    ])
+    pick = jnp.argmin(ss, axis=0)
+    # the chosen event's s by a gather, not jnp.min (see _arc_advance)
+    s = jnp.take_along_axis(ss, pick[None], axis=0)[0]
+    ev_top, ev_bot, ev_rng = (pick == k for k in range(3))
+    dr = s * cos0
+    new = dict(st)
+    new["range_m"] = jnp.where(ev_rng, target, r0 + dr)
+    new["depth_m"] = jnp.where(ev_top, 0.0, jnp.where(ev_bot, d0, z0 + s * sin0))
+    new["time_s"] = st["time_s"] + s / c
+    new["q"] = st["q"] + st["p"] * (c * s)
+    new["length_m"] = st["length_m"] + s
+    hit = dict(top=ev_top, bot=ev_bot, node=jnp.zeros_like(ev_top))
+    return new, hit, zero
+
+
+def straight_losses(env: Environment, state: RayState):
+    """(ln|R|, arg R) at the surface and at the bottom, ``[4, ...]``, of rays in isovelocity water over a
+    flat bottom (``straight``, :func:`_straight_advance`): there a ray meets both boundaries at its one
+    grazing angle ``asin(c |zeta|)`` every time, so its losses are computed once (the tracer's own
+    :func:`~acoustix.environment.boundaries.reflection_log_amp_phase`), not at every step."""
+    c = env.ssp.coef[0, 0]
+    grazing = jnp.arcsin(jnp.clip(c * jnp.abs(state.zeta), 0.0, 1.0))
+    la_top, ph_top = _bnd.reflection_log_amp_phase(env.surface, grazing, c, env.frequency_hz, env.water_density_g_cm3)
+    la_bot, ph_bot = _bnd.reflection_log_amp_phase(env.bottom, grazing, c, env.frequency_hz, env.water_density_g_cm3)
+    return jnp.stack(jnp.broadcast_arrays(la_top, ph_top, la_bot, ph_bot))
+
+
 def _next_vertex(bathy, range_m):
     """(range of the first bathymetry point beyond ``range_m``, whether the slope changes there -- an
     event of the step -- and it exists)."""
@@ -517,16 +582,19 @@ def _arc_to_range(st: dict, cos0, sin0, kap, dr, length: bool = True):
     return new
 
 
-def _finish_step(env: Environment, min_amp, target, st: dict, new: dict, hit: dict, z_node, slope_hit, z1, seg=None):
+def _finish_step(env: Environment, min_amp, target, st: dict, new: dict, hit: dict, z_node, slope_hit, z1, seg=None,
+                 straight: bool = False, losses=None):
     """The end of a step shared by both integrators: the nudge past a sound-speed node, the C-linear p
     kick there, caustics, the reflection at a boundary and the rays that stop. ``new``: the state at
     the step's end (on the event), ``hit``: its top / bot / node flags, ``z1``: where the unshortened
     step would have ended (its side of a node tells the direction), ``seg``: the table segment the step
-    travelled in (default: the one holding its start depth)."""
+    travelled in (default: the one holding its start depth); ``straight`` (static, :func:`_straight_advance`):
+    no nodes to cross, and a reflection is a mirror of zeta with the ray's ``losses`` (:func:`straight_losses`;
+    flat boundaries in isovelocity water: no curvature jump, p unchanged)."""
     ev_top, ev_bot, ev_node = hit["top"], hit["bot"], hit["node"]
     xi = st["xi"]
     y0 = (st["range_m"], st["depth_m"])
-    if env.ssp.kind != "munk":
+    if env.ssp.kind != "munk" and not straight:
         # just past the node (a few ulp), so the next step sees the segment it is entering; a larger nudge
         # moves the ray without moving its clock (1e-9 z once cost -25 ns over 20 km of Munk water)
         # (float64 only: in float32 a few ulp at depth is too coarse a step in the root finding, and the
@@ -538,7 +606,7 @@ def _finish_step(env: Environment, min_amp, target, st: dict, new: dict, hit: di
     zeta_end, p_end = new["zeta"], new["p"]
     # Crossing C-linear nodes: c_zz holds delta functions there, which kick p by
     # -jump (c xi)^2 q / c^2 / |dz/ds| = -jump xi^2 q / (c |zeta|) (integral of dp/ds across the node).
-    if env.ssp.kind == "c-linear":
+    if env.ssp.kind == "c-linear" and not straight:
         # between the layer the step travelled in (``seg``: a ray that starts exactly on a node heading up
         # travels in the layer above it, not the one segment_index gives its depth) and the one it ends in
         jump = _ssp.gradient_jump(env.ssp, y0[1], new["depth_m"], segment_a=seg)
@@ -553,7 +621,16 @@ def _finish_step(env: Environment, min_amp, target, st: dict, new: dict, hit: di
         out = _reflect(env, d, ev_top, ev_bot, slope_hit)  # (once: not once per field)
         return {k: out[k] for k in refl}
 
-    new.update(jax.lax.cond(jnp.any(ev_top | ev_bot), reflected, lambda d: {k: d[k] for k in refl}, new))
+    if straight:
+        la_top, ph_top, la_bot, ph_bot = losses
+        hit_any = ev_top | ev_bot
+        new["zeta"] = jnp.where(hit_any, -new["zeta"], new["zeta"])
+        new["n_surface"] = new["n_surface"] + ev_top.astype(new["n_surface"].dtype)
+        new["n_bottom"] = new["n_bottom"] + ev_bot.astype(new["n_bottom"].dtype)
+        new["log_amp"] = new["log_amp"] + jnp.where(ev_top, la_top, jnp.where(ev_bot, la_bot, 0.0))
+        new["phase_rad"] = new["phase_rad"] + jnp.where(ev_top, ph_top, jnp.where(ev_bot, ph_bot, 0.0))
+    else:
+        new.update(jax.lax.cond(jnp.any(ev_top | ev_bot), reflected, lambda d: {k: d[k] for k in refl}, new))
 
     moving = st["active"] & (st["range_m"] < target)
     keep = new["xi"] > 0
@@ -655,7 +732,7 @@ def _gather_knots(knots, k, ray, n_extra: int = 0):
     return _unpacked(lambda j: knots[:, j][k, ray], n_extra)
 
 
-def _sample_knots(env: Environment, knots, n_rows, sample_ranges_m, path_length: bool = True) -> RayState:
+def _sample_knots(env: Environment, knots, n_rows, sample_ranges_m, path_length: bool = True, straight: bool = False) -> RayState:
     """Dense output of traced rays at exact ranges.
 
     ``knots`` [n_rows_max, F, n_rays]: the state after every step (:func:`pack_rays`, with zeta and p at
@@ -666,8 +743,9 @@ def _sample_knots(env: Environment, knots, n_rows, sample_ranges_m, path_length:
     state at range ``r`` is the cubic Hermite interpolant in arc length through both knots' values and
     ray-equation derivatives (4th-order accurate, exact for straight rays), at the fraction where the
     range cubic equals ``r`` (Newton). ``path_length`` (static) False: the caller reads no ``length_m``; on
-    arcs it is then not computed (zeros: an arctan a sample saved; the Hermite path needs it anyway). Returns [n_rays, n_ranges]; ``active`` marks
-    samples the ray reached.
+    arcs it is then not computed (zeros: an arctan a sample saved; the Hermite path needs it anyway).
+    ``straight`` (static; :func:`_straight_advance`'s rays): the knot before the range moved along its
+    straight line. Returns [n_rays, n_ranges]; ``active`` marks samples the ray reached.
     """
     sr = sample_ranges_m
     n_max, _, n_rays = knots.shape
@@ -682,6 +760,22 @@ def _sample_knots(env: Environment, knots, n_rows, sample_ranges_m, path_length:
     k0 = k1 - 1
     ray = jnp.arange(n_rays)[:, None]
     a, _, _ = _gather_knots(knots, k0, ray, n_extra=_KNOT_EXTRA)  # [n_rays, n_ranges]
+    if straight:
+        # a straight line from the knot before the range: depth by the slope zeta / xi, time s / c
+        reached = ok & a.active & (knot_r[k1, ray] >= sr)
+        c = env.ssp.coef[0, 0]
+        dr = sr - a.range_m
+        dr = jnp.where(reached & (dr > 0), dr, 0.0)
+        s = dr / (c * a.xi)  # arc length (xi > 0)
+        out = {f: getattr(a, f) for f in _FIELDS}
+        out["range_m"] = jnp.broadcast_to(sr, dr.shape)
+        out["depth_m"] = a.depth_m + dr * (a.zeta / a.xi)
+        out["time_s"] = a.time_s + s / c
+        out["q"] = a.q + a.p * (c * s)
+        out["length_m"] = a.length_m + s if path_length else jnp.zeros_like(dr)
+        out["n_caustic"] = a.n_caustic + (a.q * out["q"] < 0).astype(a.n_caustic.dtype)
+        out["active"] = reached
+        return RayState(**out)
     if _arcs(env, a.depth_m):
         # exact: between two knots a ray is one arc of one layer (every node and boundary ends a step), so
         # the sample is the knot before it moved along its arc to the range (no Hermite, no root iteration)
@@ -721,7 +815,7 @@ def _sample_knots(env: Environment, knots, n_rows, sample_ranges_m, path_length:
     return RayState(**out)
 
 
-def _start(env: Environment, source_depth_m, launch_angles_rad, ds_m, stop_range_m, min_boundary_amplitude, order):
+def _start(env: Environment, source_depth_m, launch_angles_rad, ds_m, stop_range_m, min_boundary_amplitude, order, straight=False):
     """What every tracing mode starts from: the launch state [n_rays], the stop range of each ray [n_rays]
     and the step (``(state, target) -> (state, zeta_end, p_end)``, elementwise over rays, so it runs on
     the whole batch with batch-level ``lax.cond`` inside)."""
@@ -733,8 +827,8 @@ def _start(env: Environment, source_depth_m, launch_angles_rad, ds_m, stop_range
     ds = jnp.asarray(ds_m, dtype=dt)
     stop = jnp.broadcast_to(jnp.asarray(jnp.inf if stop_range_m is None else stop_range_m, dtype=dt), (n_rays,))
 
-    def step3(st, tg):
-        return step_rays(env, ds, order, min_boundary_amplitude, tg, st)
+    def step3(st, tg, losses=None):
+        return step_rays(env, ds, order, min_boundary_amplitude, tg, st, straight, losses)
 
     return state, stop, step3
 
@@ -800,10 +894,10 @@ def trace_final(env: Environment, source_depth_m, launch_angles_rad, ds_m, n_ste
     return _finish(launch_angles_rad, final, stop)
 
 
-@partial(jax.jit, static_argnames=("n_steps", "order", "min_boundary_amplitude", "ray_chunk", "devices", "path_length"))
+@partial(jax.jit, static_argnames=("n_steps", "order", "min_boundary_amplitude", "ray_chunk", "devices", "path_length", "straight"))
 def trace_sampled(env: Environment, source_depth_m, launch_angles_rad, ds_m, n_steps: int, sample_ranges_m, *, stop_range_m=None,
                   min_boundary_amplitude: float = 0.0, order: int = 4, ray_chunk: int | None = None,
-                  devices: int | None = None, path_length: bool = True) -> RayFan:
+                  devices: int | None = None, path_length: bool = True, straight: bool = False) -> RayFan:
     """A fan of rays recorded exactly at ``sample_ranges_m`` (increasing [n_ranges]): ``RayFan.samples``
     [n_rays, n_ranges] (``active`` marks the samples a ray reached), with the final state and each
     ray's step count. Sample ranges cost no steps: dense output between the steps
@@ -821,9 +915,14 @@ def trace_sampled(env: Environment, source_depth_m, launch_angles_rad, ds_m, n_s
         path_length: static; False: the samples' ``length_m`` (arc length) may be left uncomputed
             (zeros), for a caller that never reads it (transmission loss without volume absorption).
             The final state's ``length_m`` is always exact.
+        straight: static; True only where the water is isovelocity over a flat bottom
+            (:func:`~acoustix.rays.eigenrays.isovelocity_flat` of the concrete ``env``): straight rays,
+            closed-form steps and samples (:func:`_straight_advance`), a smaller and faster program.
+            Under differentiation w.r.t. the environment leave it False (the tracer's derivative w.r.t.
+            the sound-speed gradient needs the curved rays).
         others: as :func:`trace_fan`.
     """
-    state, stop, step3 = _start(env, source_depth_m, launch_angles_rad, ds_m, stop_range_m, min_boundary_amplitude, order)
+    state, stop, step3 = _start(env, source_depth_m, launch_angles_rad, ds_m, stop_range_m, min_boundary_amplitude, order, straight)
     n_rays = state.range_m.shape[0]
     sr = jnp.asarray(sample_ranges_m, dtype=state.range_m.dtype)
     rows = n_steps + 1
@@ -834,6 +933,7 @@ def trace_sampled(env: Environment, source_depth_m, launch_angles_rad, ds_m, n_s
         # start, the rest zeros (ranges +inf); built with where over an iota, not full(...).at[0].set(...),
         # which XLA folds into a [rows, rays, F] constant baked into the executable (slow to store and load)
         row0 = pack_rays(st0, st0.zeta, st0.p)  # [F, rays]
+        losses = straight_losses(env, st0) if straight else None  # (each ray's, once: see straight_losses)
         fill = jnp.where(jnp.arange(row0.shape[0]) == _FIELDS.index("range_m"), jnp.asarray(jnp.inf, row0.dtype), 0.0)[:, None]
         first = (jnp.arange(rows) == 0)[:, None, None]
         knots = jnp.where(first, row0[None], fill)  # [rows, F, rays]
@@ -845,13 +945,13 @@ def trace_sampled(env: Environment, source_depth_m, launch_angles_rad, ds_m, n_s
             i, row, kn, taken = c
             st = unpack_rays(row, n_extra=_KNOT_EXTRA)[0]
             taken = taken + (st.active & (st.range_m < tg))
-            st, z1, p1 = step3(st, tg)
+            st, z1, p1 = step3(st, tg, losses)
             row = pack_rays(st, z1, p1)
             return i + 1, row, jax.lax.dynamic_update_slice_in_dim(kn, row[None], i + 1, axis=0), taken
 
         taken0 = jnp.zeros(st0.range_m.shape, jnp.int32)
         i, row, kn, taken = jax.lax.while_loop(cond, body, (jnp.asarray(0), row0, knots, taken0))
-        return unpack_rays(row, n_extra=_KNOT_EXTRA)[0], _sample_knots(env, kn, i + 1, sr, path_length), taken
+        return unpack_rays(row, n_extra=_KNOT_EXTRA)[0], _sample_knots(env, kn, i + 1, sr, path_length, straight), taken
 
     chunk = n_rays if ray_chunk is None else max(1, min(int(ray_chunk), n_rays))
     n_chunks = -(-n_rays // chunk)
