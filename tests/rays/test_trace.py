@@ -44,6 +44,51 @@ def test_isovelocity_fan_matches_unfolded_straight_lines(ds):
     np.testing.assert_allclose(np.asarray(fan.final.range_m), 200.0, atol=1e-12)
 
 
+def test_straight_mode_matches_unfolded_lines_and_rayleigh_losses():
+    """``trace_sampled(straight=True)`` (isovelocity water over a flat bottom: closed-form steps, each ray's
+    losses once) against the unfolded straight line and the Rayleigh coefficient at the ray's grazing angle,
+    on a three-node table of one sound speed (its nodes are no events), with the boundary-loss stop; and the
+    same samples as the general C-linear tracer."""
+    from acoustix.environment.boundaries import reflection_log_amp_phase
+
+    bottom = boundary("fluid", 1600.0, 1.8, 0.5)
+    env = make_environment(ssp_mod.tabulated([0.0, 40.0, 100.0], [1500.0] * 3), 100.0, bottom=bottom, frequency_hz=25e3)
+    ang = np.radians(np.linspace(-80.0, 80.0, 41))
+    ranges = np.array([37.0, 120.0, 333.0, 500.0])
+    smp = {}
+    for straight, ds, n in ((True, 2000.0, 64), (False, 5.0, 400)):
+        fan = trace_sampled(env, 30.0, jnp.asarray(ang), ds, n, jnp.asarray(ranges), stop_range_m=500.0,
+                            min_boundary_amplitude=0.05, straight=straight)
+        smp[straight] = fan.samples
+    s = smp[True]
+    zu = 30.0 + ranges[None, :] * np.tan(ang)[:, None]
+    length = np.hypot(ranges[None, :], zu - 30.0)
+    # the unfolded line crosses the surface's images at z = 200 k and the bottom's at 100 + 200 k
+    hits_s = np.where(zu < 0, np.floor((200.0 - zu) / 200.0), np.floor(zu / 200.0))
+    hits_b = np.where(zu < 0, np.floor((100.0 - zu) / 200.0), np.floor((zu + 100.0) / 200.0))
+    grazing = jnp.asarray(np.abs(ang))
+    la_t, ph_t = (np.asarray(v) for v in reflection_log_amp_phase(env.surface, grazing, 1500.0, 25e3))
+    la_b, ph_b = (np.asarray(v) for v in reflection_log_amp_phase(bottom, grazing, 1500.0, 25e3))
+    log_amp = hits_s * la_t[:, None] + hits_b * la_b[:, None]
+    reached = np.asarray(s.active)
+    # the boundary-loss stop: a ray ends at the hit where its product of |R| first falls below 0.05
+    np.testing.assert_array_equal(reached, log_amp >= np.log(0.05) - 1e-12)
+    assert reached.sum() > 40 and (~reached).sum() > 20
+    r = reached
+    np.testing.assert_allclose(np.asarray(s.depth_m)[r], _fold(zu, 100.0)[r], rtol=0, atol=1e-9)
+    np.testing.assert_allclose(np.asarray(s.time_s)[r], (length / 1500.0)[r], rtol=0, atol=1e-13)
+    np.testing.assert_allclose(np.asarray(s.length_m)[r], length[r], rtol=1e-13)
+    np.testing.assert_allclose(np.asarray(s.q)[r], length[r], rtol=1e-12)  # q = c p0 s, p0 = 1/c
+    np.testing.assert_array_equal(np.asarray(s.n_surface)[r], hits_s[r])
+    np.testing.assert_array_equal(np.asarray(s.n_bottom)[r], hits_b[r])
+    np.testing.assert_allclose(np.asarray(s.log_amp)[r], log_amp[r], rtol=1e-12, atol=1e-14)
+    np.testing.assert_allclose(np.asarray(s.phase_rad)[r], (hits_s * ph_t[:, None] + hits_b * ph_b[:, None])[r], rtol=1e-12, atol=1e-12)
+    g = smp[False]
+    np.testing.assert_array_equal(np.asarray(g.active), reached)
+    for f in ("depth_m", "time_s", "q", "zeta", "log_amp", "phase_rad"):
+        np.testing.assert_allclose(np.asarray(getattr(g, f))[r], np.asarray(getattr(s, f))[r], rtol=1e-10, atol=1e-11, err_msg=f)
+
+
 def test_trajectories_mode_shapes_and_image_method_eigenray():
     """A ray launched at the image method's S-path angle passes through the receiver."""
     env = isovelocity_waveguide(100.0, 1500.0)
