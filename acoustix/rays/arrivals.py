@@ -233,44 +233,44 @@ def _gather_receivers(eig: Eigenrays, m, n_slots: int, rx_column, rx_slot, n_max
     m = np.asarray(m)
     n_cols, n_entries = m.shape
     ok = f["valid"]
-    m = np.where(ok, m, n_slots)  # entries dropped on the way (failed re-solves) join the column's padding
     d = np.where(ok, f["delay_s"], np.nan).astype(np.float64)
     lo = np.nanmin(d) if ok.any() else 0.0
     span = (np.nanmax(d) - lo if ok.any() else 0.0) * 2.0 + 1.0
-    group = np.arange(n_cols)[:, None] * (n_slots + 1) + m  # receivers of a column, then columns; padding last
+    # receivers of a column, then columns; invalid entries (padding, failed re-solves) after each column's receivers
+    group = np.arange(n_cols)[:, None] * (n_slots + 1) + np.where(ok, m, n_slots)
     key = group * span + np.where(ok, d - lo, span * 0.999)
     order = np.argsort(key, axis=None, kind="stable")
+    order = order[ok.ravel()[order]]  # the valid entries, by receiver then delay
     # one physical eigenray found from two brackets (a fan pair and a mirrored pair beside it): the same
     # receiver, signature, delay (1 ns) and launch angle (1e-6 rad) -- the later copy is dropped
-    sk = {k: f[k].ravel()[order] for k in ("n_surface", "n_bottom", "n_caustic", "launch_angle_rad", "valid")}
-    sk["delay_s"] = np.where(ok, f["delay_s"], 0.0).ravel()[order]
     gk = group.ravel()[order]
-    dup = np.zeros(order.size, bool)
-    dup[1:] = (sk["valid"][1:] & sk["valid"][:-1] & (gk[1:] == gk[:-1]) & (sk["n_surface"][1:] == sk["n_surface"][:-1])
-               & (sk["n_bottom"][1:] == sk["n_bottom"][:-1]) & (sk["n_caustic"][1:] == sk["n_caustic"][:-1])
-               & (np.abs(sk["delay_s"][1:] - sk["delay_s"][:-1]) < 1e-9)
-               & (np.abs(sk["launch_angle_rad"][1:] - sk["launch_angle_rad"][:-1]) < 1e-6))
-    if dup.any():
-        ok = ok.copy()
-        ok.ravel()[order[dup]] = False
-        f["valid"] = ok
-        m = np.where(ok, m, n_slots)  # dropped copies join the column's padding
-        group = np.arange(n_cols)[:, None] * (n_slots + 1) + m
-        key = group * span + np.where(ok, d - lo, span * 0.999)
-        order = np.argsort(key, axis=None, kind="stable")
-    g_sorted = group.ravel()[order]
+    same = gk[1:] == gk[:-1]
+    for name, tol in (("n_surface", None), ("n_bottom", None), ("n_caustic", None), ("delay_s", 1e-9), ("launch_angle_rad", 1e-6)):
+        v = f[name].ravel()[order]
+        same &= (v[1:] == v[:-1]) if tol is None else (np.abs(v[1:] - v[:-1]) < tol)
+    if same.any():
+        keep = np.ones(order.size, bool)
+        keep[1:] = ~same
+        order, gk = order[keep], gk[keep]
     rx = np.asarray(rx_column, np.int64) * (n_slots + 1) + np.asarray(rx_slot, np.int64)
-    first = np.searchsorted(g_sorted, rx, side="left")
-    n_kept = np.searchsorted(g_sorted, rx, side="right") - first
+    first = np.searchsorted(gk, rx, side="left")
+    n_kept = np.searchsorted(gk, rx, side="right") - first
     k = np.arange(n_max)
     valid = k[None, :] < np.minimum(n_kept, n_max)[:, None]
-    src = order[np.minimum(first[:, None] + k[None, :], order.size - 1)]
-    out = {name: v.ravel()[src] for name, v in f.items()}
-    # padding: delay +inf, everything else zero
-    out = {name: np.where(valid, v, np.inf if name == "delay_s" else 0) for name, v in out.items()}
+    src = order[np.minimum(first[:, None] + k[None, :], max(order.size - 1, 0))] if order.size else np.zeros(valid.shape, np.int64)
+    pad = ~valid
+    out = {}
+    for name, v in f.items():
+        if name == "valid":
+            continue
+        o = v.ravel()[src]
+        o[pad] = np.inf if name == "delay_s" else 0  # padding: delay +inf, everything else zero
+        out[name] = o
     out["valid"] = valid
     # device_put, not jnp.asarray: a host array goes to the device without a compiled program of its own
-    return Eigenrays(**{name: jax.device_put(v) for name, v in out.items()}), jax.device_put(n_kept)
+    # (all in one call: one batched transfer, half the cost of one call per field)
+    out, n_kept = jax.device_put((out, n_kept))
+    return Eigenrays(**out), n_kept
 
 
 def column_layout(receiver_range_m, receiver_depth_m, sample_ranges_m=None):

@@ -30,6 +30,8 @@ Results are fixed-size, padded :class:`Eigenrays` with a ``valid`` mask, sorted 
 
 from __future__ import annotations
 
+import math
+
 from dataclasses import dataclass
 from functools import partial
 
@@ -81,8 +83,8 @@ def amplitude_of(env: Environment, source_depth_m, launch_angle_rad, st: RayStat
     c_s = _ssp.sound_speed(env.ssp, source_depth_m)
     c_r = _ssp.sound_speed(env.ssp, st.depth_m)
     spread = jnp.sqrt(jnp.abs(c_r * jnp.cos(launch_angle_rad) / (c_s * st.range_m * st.q)))
-    absorb = 10.0 ** (-env.absorption_db_per_km * st.length_m / 20000.0)
-    return jnp.exp(st.log_amp) * spread * absorb
+    # prod|R| and the absorption in one exp (a power of ten is an exp and a log of its own)
+    return jnp.exp(st.log_amp - (env.absorption_db_per_km * (math.log(10.0) / 20000.0)) * st.length_m) * spread
 
 
 def phase_of(st: RayState):
@@ -98,15 +100,20 @@ def depth_slope(env: Environment, st: RayState):
 
 
 def _hermite_root(z0, z1, m0, m1, target, iters=6):
-    """u in [0, 1] with H(u) = target for the cubic Hermite H(0)=z0, H(1)=z1, H'(0)=m0, H'(1)=m1."""
+    """u in [0, 1] with H(u) = target for the cubic Hermite H(0)=z0, H(1)=z1, H'(0)=m0, H'(1)=m1.
+
+    Newton's iterations are a compiled loop, not unrolled: unrolled, XLA fuses the whole chain into
+    every consumer of the root (each eigenray field), computing it once per field."""
     denom = z1 - z0
     u = jnp.clip(jnp.where(denom != 0, (target - z0) / jnp.where(denom != 0, denom, 1.0), 0.5), 0.0, 1.0)
-    for _ in range(iters):
+
+    def newton(_, u):
         u2, u3 = u * u, u * u * u
         h = (2 * u3 - 3 * u2 + 1) * z0 + (u3 - 2 * u2 + u) * m0 + (-2 * u3 + 3 * u2) * z1 + (u3 - u2) * m1
         dh = (6 * u2 - 6 * u) * z0 + (3 * u2 - 4 * u + 1) * m0 + (-6 * u2 + 6 * u) * z1 + (3 * u2 - 2 * u) * m1
-        u = jnp.clip(u - jnp.where(dh != 0, (h - target) / jnp.where(dh != 0, dh, 1.0), 0.0), 0.0, 1.0)
-    return u
+        return jnp.clip(u - jnp.where(dh != 0, (h - target) / jnp.where(dh != 0, dh, 1.0), 0.0), 0.0, 1.0)
+
+    return jax.lax.fori_loop(0, iters, newton, u)
 
 
 def _hermite_eval(u, y0, y1, m0, m1):
