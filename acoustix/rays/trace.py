@@ -214,8 +214,9 @@ def _first_event(events):
     pick = jnp.argmin(guess, axis=0).astype(jnp.int32)
     best = jnp.min(guess, axis=0)
     any_cross = best <= 1.0
-    at = lambda a, k: jnp.take_along_axis(a, k.reshape((1,) * (a.ndim - k.ndim) + k.shape), axis=0)[0]  # noqa: E731
-    at_c = lambda c, k: jnp.take_along_axis(c, k[None, None, :], axis=0)[0]  # noqa: E731
+    # (argmin indices: in bounds, so no out-of-bounds fill and its selects)
+    at = lambda a, k: jnp.take_along_axis(a, k.reshape((1,) * (a.ndim - k.ndim) + k.shape), axis=0, mode="promise_in_bounds")[0]  # noqa: E731
+    at_c = lambda c, k: jnp.take_along_axis(c, k[None, None, :], axis=0, mode="promise_in_bounds")[0]  # noqa: E731
     c_sel = tuple(at_c(cs, pick))
     g0_sel = at(g0s, pick)
     zero, one = jnp.zeros_like(best), jnp.ones_like(best)
@@ -433,7 +434,7 @@ def _arc_advance(env: Environment, ds, target, st: dict):
     pick = jnp.argmin(ws, axis=0)
     # the chosen event's w by a gather, not jnp.min: min's derivative weighs every tied entry, and an
     # event never reached (w = inf) must not lend its tangent
-    w = jnp.take_along_axis(ws, pick[None], axis=0)[0]
+    w = jnp.take_along_axis(ws, pick[None], axis=0, mode="promise_in_bounds")[0]
     new, sin1 = _arc_move(st, cos0, sin0, kap, w)
     ev_top, ev_bot, ev_rng, ev_na, ev_nb, ev_vtx = (pick == k for k in range(6))
     new["range_m"] = jnp.where(ev_rng, target, jnp.where(ev_vtx, r_vtx, new["range_m"]))
@@ -474,7 +475,7 @@ def _straight_advance(env: Environment, ds, target, st: dict):
     ])
     pick = jnp.argmin(ss, axis=0)
     # the chosen event's s by a gather, not jnp.min (see _arc_advance)
-    s = jnp.take_along_axis(ss, pick[None], axis=0)[0]
+    s = jnp.take_along_axis(ss, pick[None], axis=0, mode="promise_in_bounds")[0]
     ev_top, ev_bot, ev_rng = (pick == k for k in range(3))
     dr = s * cos0
     new = dict(st)
@@ -710,7 +711,8 @@ def pack_rays(st: RayState, *extra, axis: int = 0):
 def unpack_rays(rows, axis: int = 0, n_extra: int = 0):
     """(RayState, *extra) of rows packed by :func:`pack_rays` along ``axis`` with ``n_extra`` extra arrays
     (slices: XLA fuses each into its consumers, no copy)."""
-    return _unpacked(lambda k: jnp.take(rows, k, axis=axis), n_extra)
+    # (static slices: jnp.take would check each index against the bounds and fill, in every loop step)
+    return _unpacked(lambda k: jax.lax.index_in_dim(rows, k, axis, keepdims=False), n_extra)
 
 
 def _unpacked(col, n_extra: int):
