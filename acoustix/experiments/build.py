@@ -351,8 +351,9 @@ def bellhop_delay_model(case, box: SearchBox, max_bounces: int):
     if isovelocity_flat(env):
         depth_m, c_m_s = float(np.asarray(env.bathymetry.depth_m)[0]), float(np.asarray(env.ssp.coef)[0, 0])
         from acoustix.localisation.models import ImageDelayModel
-        return ImageDelayModel(source_depth_m=jnp.asarray(zs, dtype=float), water_depth_m=jnp.asarray(depth_m, dtype=float),
-                               sound_speed_m_s=jnp.asarray(c_m_s, dtype=float), max_bounces=max_bounces)
+        from acoustix.precision import as_float_array
+        return ImageDelayModel(source_depth_m=as_float_array(zs), water_depth_m=as_float_array(depth_m),
+                               sound_speed_m_s=as_float_array(c_m_s), max_bounces=max_bounces)
     span_deg = min(EIGENRAY_MODEL_SPAN_DEG, max(abs(case.angle_min_deg), abs(case.angle_max_deg)))
     span = math.radians(span_deg)
     if layered_applies(env) and jax.config.jax_enable_x64:  # (the closed forms need float64)

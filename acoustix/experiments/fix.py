@@ -81,6 +81,7 @@ def localise_delays(cfg, delays_s, *, method: str = "gradient", unsynchronised: 
 
     from acoustix.localisation import exhaustive as ex
     from acoustix.localisation import gradient as gr
+    from acoustix.precision import as_float_array
 
     if method not in ("gradient", "exhaustive"):
         raise AcoustixError(f"--method: expected 'gradient' or 'exhaustive', got {method!r}")
@@ -105,8 +106,9 @@ def localise_delays(cfg, delays_s, *, method: str = "gradient", unsynchronised: 
         box = build.bellhop_search_box(bellhop_case, loc.grid_step_m, ranges, depths)
         model = build.bellhop_delay_model(bellhop_case, box, cfg.arrivals.max_bounces)
         env, source_depth_m, source_range_m = bellhop_case.environment, float(bellhop_case.source_depths_m[0]), 0.0
-    obs = jnp.asarray(d)
-    mask = jnp.ones(d.shape, bool)
+    # host arrays put on the device (jnp.asarray / jnp.ones would each be a compiled program of their own)
+    obs = as_float_array(d)
+    mask = jax.device_put(np.ones(d.shape, bool))
     extra = {}
     if method == "gradient":
         # The observation count padded to a bucket (8, 12, 16, ...; padding masked out, which the
@@ -114,8 +116,8 @@ def localise_delays(cfg, delays_s, *, method: str = "gradient", unsynchronised: 
         from acoustix.experiments.buckets import bucket
 
         n_pad = bucket(len(d)) - len(d)
-        obs = jnp.asarray(np.concatenate([d, np.full(n_pad, d[-1])]))
-        mask = jnp.asarray(np.arange(len(d) + n_pad) < len(d))
+        obs = as_float_array(np.concatenate([d, np.full(n_pad, d[-1])]))
+        mask = jax.device_put(np.arange(len(d) + n_pad) < len(d))
         if hasattr(model, "grid_delays"):
             # One batched fan over the whole coarse grid (compilation included), in a second thread
             # while the localiser compiles: the compiled program needs only the grid's shape.

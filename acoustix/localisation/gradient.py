@@ -39,6 +39,7 @@ import numpy as np
 from acoustix.localisation.association import associate, unique_inliers
 from acoustix.localisation.batching import map_in_batches
 from acoustix.localisation.uncertainty import delay_jacobian, inv_small, position_covariance
+from acoustix.precision import as_float_array
 
 _static = dict(static=True)
 
@@ -71,8 +72,7 @@ def search_box(range_m: tuple[float, float], depth_m: tuple[float, float], step_
     (r0, r1), (z0, z1) = range_m, depth_m
     n_r = max(2, int(round((r1 - r0) / step_m)) + 1)
     n_z = max(2, int(round((z1 - z0) / step_m)) + 1)
-    f = lambda v: jnp.asarray(v, dtype=float)  # noqa: E731
-    return SearchBox(f(r0), f(r1), f(z0), f(z1), n_range=n_r, n_depth=n_z)
+    return SearchBox(*(as_float_array(v) for v in (r0, r1, z0, z1)), n_range=n_r, n_depth=n_z)
 
 
 @jax.tree_util.register_dataclass
