@@ -695,7 +695,13 @@ def count_sorted(table, values, *, strict: bool = False, sorted_axis: int = -1, 
 # [n_rows, n_rays] plane (:func:`_gather_knots`).
 _FIELDS = tuple(RayState.__dataclass_fields__)
 _INT_FIELDS = frozenset({"n_surface", "n_bottom", "n_caustic"})
-_KNOT_EXTRA = 2  # zeta_end, p_end
+_KNOT_EXTRA = 2  # zeta_end, p_end (read by the Hermite dense output only: arcs and straight rays keep none)
+
+
+def _knot_extra(env: Environment, like, straight: bool) -> int:
+    """How many extra rows the knots of a fan in ``env`` keep (static): none where a sample is its knot
+    moved along an exact arc or line (:func:`_sample_knots`), else zeta and p at each step's end."""
+    return 0 if straight or _arcs(env, like) else _KNOT_EXTRA
 
 
 def pack_rays(st: RayState, *extra, axis: int = 0):
@@ -738,7 +744,8 @@ def _sample_knots(env: Environment, knots, n_rows, sample_ranges_m, path_length:
     """Dense output of traced rays at exact ranges.
 
     ``knots`` [n_rows_max, F, n_rays]: the state after every step (:func:`pack_rays`, with zeta and p at
-    each step's end before the reflection or node kick there; row 0 the launch state, rows at and past
+    each step's end before the reflection or node kick there where the Hermite path reads them,
+    :func:`_knot_extra`; row 0 the launch state, rows at and past
     ``n_rows`` unused, their range +inf). Between two knots a ray is one smooth segment (every event --
     boundary, sound-speed node, stop range -- ends a step). In a C-linear table (float64) that segment is
     one arc of one layer, and the sample is the knot before the range moved along its arc; otherwise the
@@ -761,7 +768,8 @@ def _sample_knots(env: Environment, knots, n_rows, sample_ranges_m, path_length:
     k1 = jnp.clip(k1, 1, n_max - 1)
     k0 = k1 - 1
     ray = jnp.arange(n_rays)[:, None]
-    a, _, _ = _gather_knots(knots, k0, ray, n_extra=_KNOT_EXTRA)  # [n_rays, n_ranges]
+    n_extra = _knot_extra(env, knot_r, straight)
+    a = _gather_knots(knots, k0, ray, n_extra=n_extra)[0]  # [n_rays, n_ranges]
     if straight:
         # a straight line from the knot before the range: depth by the slope zeta / xi, time s / c
         reached = ok & a.active & (knot_r[k1, ray] >= sr)
@@ -934,26 +942,28 @@ def trace_sampled(env: Environment, source_depth_m, launch_angles_rad, ds_m, n_s
         # the carry and the knots are packed rows (:func:`pack_rays`): one row update a step. Row 0 holds the
         # start, the rest zeros (ranges +inf); built with where over an iota, not full(...).at[0].set(...),
         # which XLA folds into a [rows, rays, F] constant baked into the executable (slow to store and load)
-        row0 = pack_rays(st0, st0.zeta, st0.p)  # [F, rays]
+        n_extra = _knot_extra(env, st0.depth_m, straight)
+        ends = lambda st, z, p: (st, z, p)[1:1 + n_extra]  # noqa: E731  (the extra rows kept: zeta, p at the step's end)
+        row0 = pack_rays(st0, *ends(st0, st0.zeta, st0.p))  # [F, rays]
         losses = straight_losses(env, st0) if straight else None  # (each ray's, once: see straight_losses)
         fill = jnp.where(jnp.arange(row0.shape[0]) == _FIELDS.index("range_m"), jnp.asarray(jnp.inf, row0.dtype), 0.0)[:, None]
         first = (jnp.arange(rows) == 0)[:, None, None]
         knots = jnp.where(first, row0[None], fill)  # [rows, F, rays]
 
         def cond(c):
-            return (c[0] < n_steps) & _moving(unpack_rays(c[1], n_extra=_KNOT_EXTRA)[0], tg)
+            return (c[0] < n_steps) & _moving(unpack_rays(c[1], n_extra=n_extra)[0], tg)
 
         def body(c):
             i, row, kn, taken = c
-            st = unpack_rays(row, n_extra=_KNOT_EXTRA)[0]
+            st = unpack_rays(row, n_extra=n_extra)[0]
             taken = taken + (st.active & (st.range_m < tg))
             st, z1, p1 = step3(st, tg, losses)
-            row = pack_rays(st, z1, p1)
+            row = pack_rays(st, *ends(st, z1, p1))
             return i + 1, row, jax.lax.dynamic_update_slice_in_dim(kn, row[None], i + 1, axis=0), taken
 
         taken0 = jnp.zeros(st0.range_m.shape, jnp.int32)
         i, row, kn, taken = jax.lax.while_loop(cond, body, (jnp.asarray(0), row0, knots, taken0))
-        return unpack_rays(row, n_extra=_KNOT_EXTRA)[0], _sample_knots(env, kn, i + 1, sr, path_length, straight), taken
+        return unpack_rays(row, n_extra=n_extra)[0], _sample_knots(env, kn, i + 1, sr, path_length, straight), taken
 
     chunk = n_rays if ray_chunk is None else max(1, min(int(ray_chunk), n_rays))
     n_chunks = -(-n_rays // chunk)
