@@ -88,6 +88,21 @@ def map_over_devices(fn, xs, n_devices: int | None = None):
     return mapped(xs)
 
 
+def replicated(x, n_devices: int):
+    """``x`` (a pytree, inside ``jit``) gathered whole onto each of the first ``n_devices`` local devices,
+    e.g. the stacked results of :func:`map_over_devices` before work along their split axis: XLA
+    partitions such work as the results are split, and a running sum along the split axis (a cumsum)
+    becomes a window as long as the axis on each device (the thesis fan's bracket lists: 0.7 ms on one
+    device, 300 ms split over two). With one device ``x`` is returned as it is."""
+    n_dev = max(1, min(int(n_devices), jax.local_device_count()))
+    if n_dev == 1:
+        return x
+    from jax.sharding import Mesh, NamedSharding, PartitionSpec
+
+    mesh = Mesh(np.array(jax.local_devices()[:n_dev]), ("batch",))
+    return jax.lax.with_sharding_constraint(x, NamedSharding(mesh, PartitionSpec()))
+
+
 def devices_for(n_items: int, n_devices: int | None = None) -> int:
     """How many devices :func:`map_over_devices` would use for ``n_items`` (for padding)."""
     n_dev = jax.local_device_count() if n_devices is None else int(n_devices)

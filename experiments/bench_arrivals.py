@@ -25,7 +25,7 @@ MUNK_STEP_M = 500.0
 MUNK_REFERENCE_STEP_M = 100.0
 
 
-def _thesis_setup(dtype):
+def _thesis_setup(dtype, ray_chunk=None):
     def setup():
         import jax
 
@@ -43,7 +43,7 @@ def _thesis_setup(dtype):
         fan = jnp.radians(jnp.linspace(-89.0, 89.0, 2001, dtype=dt))
         ns = steps_for(env, 65.0, 200.0, THESIS_STEP_M, np.radians(89.0))
         fn = lambda: grid_arrivals(env, 65.0, ranges, depths, launch_angles_rad=fan, ds_m=THESIS_STEP_M, n_steps=ns, n_max=32,  # noqa: E731
-                                   min_boundary_amplitude=0.005, ray_chunk=None)
+                                   min_boundary_amplitude=0.005, ray_chunk=ray_chunk)
         return {"fn": fn, "ranges": ranges, "depths": depths, "n_steps": ns}
 
     return setup
@@ -211,6 +211,10 @@ CASES = [
     bench.Case("thesis_rays_float64", f"ray-traced arrivals, thesis case, 3116 receivers x 2001 rays, ds {THESIS_STEP_M:g} m, float64",
                _thesis_setup("float64"), _run, accuracy=_thesis_accuracy, bellhop=("iso_bin_2001", "iso_A_2001"),
                params={"n_rays": 2001, "n_receivers": 3116, "ds_m": THESIS_STEP_M, "precision": "float64"}, n_warm=7),
+    bench.Case("thesis_rays_float64_two_devices", "the same thesis case on two JAX devices (the fan in two chunks of 1024 rays, "
+               "one a core)", _thesis_setup("float64", ray_chunk=1024), _run, accuracy=_thesis_accuracy, bellhop=("iso_bin_2001", "iso_A_2001"),
+               params={"n_rays": 2001, "n_receivers": 3116, "ds_m": THESIS_STEP_M, "precision": "float64", "devices": "one per core"},
+               n_warm=7, host_devices=True),
     bench.Case("thesis_rays_float32", f"ray-traced arrivals, thesis case, 3116 receivers x 2001 rays, ds {THESIS_STEP_M:g} m, float32",
                _thesis_setup("float32"), _run, accuracy=_thesis_accuracy, bellhop=("iso_bin_2001", "iso_A_2001"),
                params={"n_rays": 2001, "n_receivers": 3116, "ds_m": THESIS_STEP_M, "precision": "float32"}, n_warm=7),

@@ -976,7 +976,8 @@ def trace_sampled(env: Environment, source_depth_m, launch_angles_rad, ds_m, n_s
         split = lambda a: jnp.concatenate([a, jnp.repeat(a[-1:], pad, axis=0)]).reshape((n_chunks, chunk) + a.shape[1:])  # noqa: E731
         fin_c, smp_c, tk_c = _parallel.map_over_devices(run_chunk, jax.tree_util.tree_map(split, (state, stop)), n_dev)
         join = lambda a: a.reshape((n_chunks * chunk,) + a.shape[2:])[:n_rays]  # noqa: E731
-        final, samples, steps_taken = jax.tree_util.tree_map(join, (fin_c, smp_c, tk_c))
+        # (whole on every device: the callers' work along the ray axis is not split, see parallel.replicated)
+        final, samples, steps_taken = _parallel.replicated(jax.tree_util.tree_map(join, (fin_c, smp_c, tk_c)), n_dev)
     return _finish(launch_angles_rad, final, stop, samples=samples, steps_taken=steps_taken)
 
 
