@@ -189,7 +189,7 @@ def _update_jax(settings: dict) -> None:
 # ---------------------------------------------------------------------------------------------
 # persistent_jit: executables under acoustix's own key, loaded without tracing or lowering
 
-_FORMAT = "1"  # bump when the key or file layout changes
+_FORMAT = "2"  # bump when the key or file layout changes (2: the devices a program runs on are stored)
 _SUFFIX = ".xla"
 
 
@@ -438,10 +438,15 @@ class _PersistentJit:
                 data = path.read_bytes()
                 if not data.startswith(_MAGIC):
                     raise ValueError("not an acoustix stored program")
-                in_tree, out_tree, compiled_in, compiled_out, payload = pickle.loads(zlib.decompress(data[len(_MAGIC):]))
+                in_tree, out_tree, compiled_in, compiled_out, payload, device_ids = pickle.loads(zlib.decompress(data[len(_MAGIC):]))
                 if in_tree != tree:
                     raise ValueError("its argument tree differs from the call's")
-                return _Checked(se.deserialize_and_load(payload, compiled_in, compiled_out), path, self._plain_leaves(tree, static)), out_tree
+                # on the devices it was compiled for: by default an executable is loaded onto every local
+                # device, and a one-device program then asks for one shard of each argument per device
+                by_id = {d.id: d for d in jax.local_devices()}
+                devices = [by_id[i] for i in device_ids]
+                loaded = se.deserialize_and_load(payload, compiled_in, compiled_out, execution_devices=devices)
+                return _Checked(loaded, path, self._plain_leaves(tree, static)), out_tree
             except Exception as exc:  # noqa: BLE001 - a damaged or foreign file: warn, remove, compile again
                 warnings.warn(f"acoustix: stored program {path} is unreadable ({type(exc).__name__}: {exc}); "
                               "removing it and compiling the program again", RuntimeWarning, stacklevel=3)
@@ -466,7 +471,9 @@ class _PersistentJit:
             else:
                 compiled = lowered.compile(compiler_options=self._options or None)
             payload, compiled_in, compiled_out = se.serialize(compiled)
-            data = _MAGIC + zlib.compress(pickle.dumps((tree, trees[-1], compiled_in, compiled_out, payload)), 1)
+            shardings = jax.tree_util.tree_leaves((compiled.input_shardings, compiled.output_shardings))
+            device_ids = sorted({d.id for sh in shardings for d in sh.device_set}) or [jax.local_devices()[0].id]
+            data = _MAGIC + zlib.compress(pickle.dumps((tree, trees[-1], compiled_in, compiled_out, payload, device_ids)), 1)
         except Exception:  # noqa: BLE001 - not serializable (e.g. captured constants, host callbacks): plain jit
             return None
         try:

@@ -46,9 +46,10 @@ print(json.dumps({"y": np.asarray(out["y"]).tolist(), "s": float(out["s"]), "aga
 '''
 
 
-def _run(script: Path, folder: Path) -> tuple[dict, str]:
+def _run(script: Path, folder: Path, **extra_env: str) -> tuple[dict, str]:
     env = {k: v for k, v in os.environ.items() if not k.startswith(("JAX_COMPILATION_CACHE", "ACOUSTIX_CACHE"))}
     env["JAX_PLATFORMS"] = "cpu"
+    env.update(extra_env)
     res = subprocess.run([sys.executable, str(script), str(folder)], capture_output=True, text=True, env=env, timeout=240)
     assert res.returncode == 0, res.stderr
     return json.loads(res.stdout.strip().splitlines()[-1]), res.stderr
@@ -79,6 +80,20 @@ def test_later_processes_load_the_program_without_tracing_and_a_damaged_file_is_
     fifth, _ = _run(script, folder)
     assert fifth["traces"] == 1 and len(fifth["files"]) == 2
     assert np.allclose(fifth["y"], first["y"], rtol=0, atol=1e-6)
+
+
+def test_a_one_device_program_of_a_process_with_several_devices_loads_onto_its_device(tmp_path):
+    """A process started with two host devices (acoustix.parallel.request_host_devices) stores a program
+    that runs on one of them: a later such process loads it onto that device, not onto every device (which
+    asked for one shard of each argument per device, failed, and compiled it again every other run)."""
+    script = tmp_path / "program.py"
+    script.write_text(_PROGRAM)
+    folder = tmp_path / "cache"
+    two = {"XLA_FLAGS": (os.environ.get("XLA_FLAGS", "") + " --xla_force_host_platform_device_count=2").strip()}
+    first, _ = _run(script, folder, **two)
+    second, err = _run(script, folder, **two)
+    assert "failed to run" not in err and "compiling the program again" not in err
+    assert second["traces"] == 0 and second["y"] == first["y"] and second["files"] == first["files"]
 
 
 def _g(x, w, *, k):
