@@ -28,26 +28,38 @@ help:
 	@echo "make bench  - run the benchmarks: bench-results/bench.json (printed), bench.md, CSVs and plots"
 	@echo "make clean  - remove caches and run folders; make distclean also removes .venv"
 
-$(BASE_STAMP): pyproject.toml
+# Each stamp's recipe creates the virtualenv if it is missing and builds acoustix (editable) once, with
+# its extras in the same pip call: `make test` on a fresh clone is one editable build and one
+# resolution, not two. The test and bench recipes install everything the base stamp stands for
+# (acoustix and its dependencies), so they renew it too: `make demo` after `make test` starts at once.
+# The virtualenv's own pip is used as it comes (Python >= 3.11 bundles pip >= 22.3, which builds the
+# PEP 660 editable install through setuptools >= 77 in an isolated build environment).
+define venv
 	@if [ -z "$(PYTHON)" ]; then echo "error: acoustix needs Python >= 3.11 (none of python3, python3.13, python3.12, python3.11 qualifies); set PYTHON=/path/to/python" >&2; exit 1; fi
 	@if [ ! -x $(BIN)/python ]; then echo "creating $(VENV) with $$($(PYTHON) --version)"; $(PYTHON) -m venv $(VENV); fi
-	$(BIN)/python -m pip install -q --disable-pip-version-check --upgrade pip
-	$(BIN)/python -m pip install -q --disable-pip-version-check -e .
+endef
+PIP := $(BIN)/python -m pip install -q --disable-pip-version-check
+
+$(BASE_STAMP): pyproject.toml
+	$(venv)
+	$(PIP) -e .
 	@touch $@
 
 # arlpy (for the test that runs it through the bellhop.exe shim) pins numpy<2, which acoustix's numpy 2
 # satisfies in practice: it goes in without its pins, its own dependencies come from the arlpy extra.
 ARLPY ?= arlpy==1.9.3
-$(TEST_STAMP): $(BASE_STAMP) pyproject.toml hdl/scripts/ensure-iverilog.sh
-	$(BIN)/python -m pip install -q --disable-pip-version-check -e '.[test,hdl,arlpy]'
-	$(BIN)/python -m pip install -q --disable-pip-version-check --no-deps '$(ARLPY)'
+$(TEST_STAMP): pyproject.toml hdl/scripts/ensure-iverilog.sh
+	$(venv)
+	$(PIP) -e '.[test,hdl,arlpy]'
+	$(PIP) --no-deps '$(ARLPY)'
 	@bash hdl/scripts/ensure-iverilog.sh
-	@touch $@
+	@touch $(BASE_STAMP) $@
 
 # The benchmarks need dask.distributed (the sweep on a LocalCluster), not the HDL tools.
-$(BENCH_STAMP): $(BASE_STAMP) pyproject.toml
-	$(BIN)/python -m pip install -q --disable-pip-version-check -e '.[dask]'
-	@touch $@
+$(BENCH_STAMP): pyproject.toml
+	$(venv)
+	$(PIP) -e '.[dask]'
+	@touch $(BASE_STAMP) $@
 
 setup: $(BASE_STAMP)
 setup-test: $(TEST_STAMP)
