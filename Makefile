@@ -38,11 +38,20 @@ define venv
 	@if [ -z "$(PYTHON)" ]; then echo "error: acoustix needs Python >= 3.11 (none of python3, python3.13, python3.12, python3.11 qualifies); set PYTHON=/path/to/python" >&2; exit 1; fi
 	@if [ ! -x $(BIN)/python ]; then echo "creating $(VENV) with $$($(PYTHON) --version)"; $(PYTHON) -m venv $(VENV); fi
 endef
-PIP := $(BIN)/python -m pip install -q --disable-pip-version-check
+# pip compiles every module it installs to bytecode, one file after the other (about 30 s of CPU for the
+# test tools' 7000 files, half the setup): it installs with --no-compile, and compileall then compiles the
+# virtualenv's packages on every core (what pip would have written; a file that does not compile is
+# skipped, as pip skips it).
+PIP := $(BIN)/python -m pip install -q --disable-pip-version-check --no-compile
+SITE_PACKAGES = $$($(BIN)/python -c 'import sysconfig; print(" ".join(sorted({sysconfig.get_path(k) for k in ("purelib", "platlib")})))')
+define compile
+	@$(BIN)/python -m compileall -qq -j 0 $(SITE_PACKAGES) >/dev/null 2>&1 || true
+endef
 
 $(BASE_STAMP): pyproject.toml
 	$(venv)
 	$(PIP) -e .
+	$(compile)
 	@touch $@
 
 # arlpy (for the test that runs it through the bellhop.exe shim) pins numpy<2, which acoustix's numpy 2
@@ -52,6 +61,7 @@ $(TEST_STAMP): pyproject.toml hdl/scripts/ensure-iverilog.sh
 	$(venv)
 	$(PIP) -e '.[test,hdl,arlpy]'
 	$(PIP) --no-deps '$(ARLPY)'
+	$(compile)
 	@bash hdl/scripts/ensure-iverilog.sh
 	@touch $(BASE_STAMP) $@
 
@@ -59,6 +69,7 @@ $(TEST_STAMP): pyproject.toml hdl/scripts/ensure-iverilog.sh
 $(BENCH_STAMP): pyproject.toml
 	$(venv)
 	$(PIP) -e '.[dask]'
+	$(compile)
 	@touch $(BASE_STAMP) $@
 
 setup: $(BASE_STAMP)
