@@ -39,13 +39,14 @@ define venv
 	@if [ ! -x $(BIN)/python ]; then echo "creating $(VENV) with $$($(PYTHON) --version)"; $(PYTHON) -m venv $(VENV); fi
 endef
 # pip compiles every module it installs to bytecode, one file after the other (about 30 s of CPU for the
-# test tools' 7000 files, half the setup): it installs with --no-compile, and compileall then compiles the
-# virtualenv's packages on every core (what pip would have written; a file that does not compile is
-# skipped, as pip skips it).
+# test tools' 7300 files, half the setup): it installs with --no-compile, and compileall then compiles the
+# virtualenv's packages on every core, less the packages' own test suites (2200 files nothing imports;
+# Python compiles a module without bytecode when it is imported). A file that does not compile is
+# skipped, as pip skips it.
 PIP := $(BIN)/python -m pip install -q --disable-pip-version-check --no-compile
 SITE_PACKAGES = $$($(BIN)/python -c 'import sysconfig; print(" ".join(sorted({sysconfig.get_path(k) for k in ("purelib", "platlib")})))')
 define compile
-	@$(BIN)/python -m compileall -qq -j 0 $(SITE_PACKAGES) >/dev/null 2>&1 || true
+	@$(BIN)/python -m compileall -qq -j 0 -x '/tests?/' $(SITE_PACKAGES) >/dev/null 2>&1 || true
 endef
 
 $(BASE_STAMP): pyproject.toml
