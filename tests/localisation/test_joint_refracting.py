@@ -57,7 +57,11 @@ def _delays(param, p, r, z):
     return jax.vmap(lambda pp, a, b: param.apply(pp)(a, b))(p, r, z)
 
 
-_fit = jax.jit(J.joint_refine_pings)
+# The fit runs five times (its Gauss-Newton loop through the tracer's forward-mode Jacobian), so it is the
+# one program of the suite compiled at LLVM -O1 whatever the suite's level (ACOUSTIX_TEST_XLA_OPT, -O0 in
+# make test): measured alone, -O0 compiles it in 18.5 s and runs each fit in 4.2-4.6 s, -O1 in 21.0 s
+# and 1.0-1.2 s (the whole test about 40 -> 27 s); the checks are the same at every level.
+_fit = jax.jit(J.joint_refine_pings, compiler_options={"xla_backend_optimization_level": 1})
 
 
 @pytest.mark.slow  # compiling the tracer's forward-mode Jacobian inside the fit: about a minute
