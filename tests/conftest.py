@@ -136,6 +136,47 @@ def run_cli(*args: str, cwd: Path | None = None, env: dict | None = None, timeou
     )
 
 
+def run_cli_here(*args: str, cwd: Path | None = None) -> subprocess.CompletedProcess:
+    """Run ``acoustix ARGS`` in this process (``acoustix.cli.main.main``), its exit code, stdout and
+    stderr captured as :func:`run_cli` returns them: for the checks of bad input (exit code 2, one line
+    naming the key), where a fresh interpreter adds only its start (importing JAX: about 1 s of CPU a
+    run). What only a whole process shows (output at import or exit, warnings, which pytest collects
+    in-process) is not seen here: each such check keeps one case through :func:`run_cli`. The process's
+    precision (``jax_enable_x64``) and working folder are restored afterwards."""
+    import contextlib
+    import io
+    import logging
+
+    import jax
+
+    from acoustix.cli.main import configure_logging, main
+
+    out, err = io.StringIO(), io.StringIO()
+    configure_logging()  # the command's logger writes to the captured stderr too
+    handlers = [h for h in logging.getLogger("acoustix").handlers if isinstance(h, logging.StreamHandler)]
+    streams = [h.setStream(err) for h in handlers]
+    x64, here = jax.config.jax_enable_x64, os.getcwd()
+    try:
+        if cwd is not None:
+            os.chdir(cwd)
+        with contextlib.redirect_stdout(out), contextlib.redirect_stderr(err):
+            try:
+                code = main(list(args))
+            except SystemExit as exc:  # argparse's usage errors
+                code = exc.code if isinstance(exc.code, int) else 1
+    finally:
+        os.chdir(here)
+        jax.config.update("jax_enable_x64", x64)
+        for h, stream in zip(handlers, streams):
+            h.setStream(stream)
+    return subprocess.CompletedProcess(["acoustix", *args], code, out.getvalue(), err.getvalue())
+
+
 @pytest.fixture
 def cli():
     return run_cli
+
+
+@pytest.fixture
+def cli_here():
+    return run_cli_here

@@ -74,18 +74,20 @@ def test_impossible_delays_report_non_convergence(tmp_path, cli, config):
     assert "explains" in data["message"]
 
 
-@pytest.mark.parametrize(
-    "payload, flags, expect",
-    [
-        ({"delay": [0.1]}, [], "expected an object"),
-        ({"delays_s": [0.1, "x", 0.2]}, [], "delays_s[1]"),
-        ({"delays_s": [0.1, 0.2]}, [], "at least 3"),
-        ({"delays_s": [0.1, -0.12, 0.13, 0.2]}, ["--method", "exhaustive"], "delay since emission >= 0"),
-    ],
-)
-def test_bad_input_is_one_line_and_exit_2(tmp_path, cli, config, payload, flags, expect):
+BAD_DELAYS = [
+    ({"delay": [0.1]}, [], "expected an object"),
+    ({"delays_s": [0.1, "x", 0.2]}, [], "delays_s[1]"),
+    ({"delays_s": [0.1, 0.2]}, [], "at least 3"),
+    ({"delays_s": [0.1, -0.12, 0.13, 0.2]}, ["--method", "exhaustive"], "delay since emission >= 0"),
+]
+
+
+@pytest.mark.parametrize("payload, flags, expect", BAD_DELAYS)
+def test_bad_input_is_one_line_and_exit_2(tmp_path, cli, cli_here, config, payload, flags, expect):
     p = write(tmp_path, "p.json", payload)
-    res = cli("localise", str(config), "--delays", str(p), *flags, cwd=tmp_path)
+    # the first case in a fresh process as a user runs it, the others in this one (same code and message)
+    run = cli if (payload, flags, expect) == BAD_DELAYS[0] else cli_here
+    res = run("localise", str(config), "--delays", str(p), *flags, cwd=tmp_path)
     assert res.returncode == 2
     assert expect in res.stderr and "Traceback" not in res.stderr
     assert len(res.stderr.strip().splitlines()) == 1

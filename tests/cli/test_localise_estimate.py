@@ -42,15 +42,24 @@ def test_estimate_sound_speed_and_depth_from_one_ping(tmp_path, cli, config):
     assert best["std_range_m"] >= best["std_range_known_environment_m"] > 0
 
 
-@pytest.mark.parametrize("payload, flags, expect", [
+BAD_ESTIMATES = [
     ({"pings": []}, ["--estimate", "sound_speed"], "pings: expected a non-empty list"),
     ({"pings": [{"delay": [0.1]}]}, ["--estimate", "sound_speed"], "pings[0]: expected an object"),
     ({"delays_s": [0.1, 0.2, 0.3]}, ["--estimate", "salinity"], "unknown parameter 'salinity'"),
     ({"delays_s": [0.1, 0.2, 0.3]}, ["--estimate", "sound_speed,water_depth", "--prior-std", "5"], "--prior-std: expected 2 values"),
-])
-def test_bad_estimate_input_is_one_line_and_exit_2(tmp_path, cli, config, payload, flags, expect):
+]
+
+
+@pytest.mark.parametrize("payload, flags, expect", BAD_ESTIMATES)
+def test_bad_estimate_input_is_one_line_and_exit_2(tmp_path, cli, cli_here, config, payload, flags, expect):
     (tmp_path / "d.json").write_text(json.dumps(payload))
-    res = cli("localise", str(config), "--delays", str(tmp_path / "d.json"), *flags, cwd=tmp_path, env={"ACOUSTIX_PROGRESS": "0"})
+    args = ("localise", str(config), "--delays", str(tmp_path / "d.json"), *flags)
+    # the first case in a fresh process as a user runs it, the others in this one (same code and message;
+    # the suite runs with ACOUSTIX_PROGRESS=0)
+    if (payload, flags, expect) == BAD_ESTIMATES[0]:
+        res = cli(*args, cwd=tmp_path, env={"ACOUSTIX_PROGRESS": "0"})
+    else:
+        res = cli_here(*args, cwd=tmp_path)
     assert res.returncode == 2, res.stderr
     assert expect in res.stderr and len(res.stderr.strip().splitlines()) == 1
 

@@ -85,7 +85,7 @@ def test_analyse_stereo_24bit_resampled(tmp_path, cli):
     np.testing.assert_allclose(np.sort(found[np.argsort(-amps)[:3]]), truth, atol=2e-6)
 
 
-def test_analyse_bad_files_one_line_errors(tmp_path, cli):
+def test_analyse_bad_files_one_line_errors(tmp_path, cli, cli_here):
     empty = tmp_path / "empty.wav"
     empty.write_bytes(b"")
     notwav = tmp_path / "x.wav"
@@ -94,8 +94,10 @@ def test_analyse_bad_files_one_line_errors(tmp_path, cli):
     good = write_wav(tmp_path / "g.wav", np.full(5000, 0.1), 101562)
     cut = tmp_path / "cut.wav"
     cut.write_bytes(good.read_bytes()[:4000])
-    for path, msg in [(empty, "empty file"), (notwav, "not a WAV file"), (silent, "silent"), (cut, "truncated")]:
-        res = cli("analyse", str(path), "--out", str(tmp_path / "o"))
+    # the first in a fresh process as a user runs it, the others in this one (same code and message)
+    for run, path, msg in [(cli, empty, "empty file"), (cli_here, notwav, "not a WAV file"), (cli_here, silent, "silent"),
+                           (cli_here, cut, "truncated")]:
+        res = run("analyse", str(path), "--out", str(tmp_path / "o"))
         assert res.returncode == 2, (path, res.stderr)
         lines = res.stderr.strip().splitlines()
         assert len(lines) == 1 and msg in lines[0] and lines[0].startswith("acoustix: error:"), res.stderr

@@ -105,20 +105,23 @@ def test_broken_toml_and_missing_file(tmp_path):
         load_config(binary)
 
 
-@pytest.mark.parametrize(
-    "text, key",
-    [
-        ("[source]\ndepht_m = 3.0\n", "source.depht_m"),
-        ("[environment]\nwater_depth_m = 'x'\n", "environment.water_depth_m"),
-        ("[source]\ndepth_m = -1.0\n", "source.depth_m"),
-        ("[receivers]\ndepths_m = [200.0]\n", "receivers.depths_m[0]"),
-        ("[source\n", "invalid TOML"),
-    ],
-)
-def test_cli_validate_exits_nonzero_without_traceback(tmp_path, cli, text, key):
+BAD_CONFIGS = [
+    ("[source]\ndepht_m = 3.0\n", "source.depht_m"),
+    ("[environment]\nwater_depth_m = 'x'\n", "environment.water_depth_m"),
+    ("[source]\ndepth_m = -1.0\n", "source.depth_m"),
+    ("[receivers]\ndepths_m = [200.0]\n", "receivers.depths_m[0]"),
+    ("[source\n", "invalid TOML"),
+]
+
+
+@pytest.mark.parametrize("text, key", BAD_CONFIGS)
+def test_cli_validate_exits_nonzero_without_traceback(tmp_path, cli, cli_here, text, key):
     path = write(tmp_path, text)
+    # the first case as a user runs it (a fresh process: nothing else on its stderr), the others in
+    # this process (the same exit code and message, without a JAX start each)
+    run = cli if (text, key) == BAD_CONFIGS[0] else cli_here
     for command in ("validate", "run"):
-        res = cli(command, str(path), cwd=tmp_path)
+        res = run(command, str(path), cwd=tmp_path)
         assert res.returncode == 2, res
         assert "Traceback" not in res.stderr
         assert key in res.stderr and str(path) in res.stderr, res.stderr
