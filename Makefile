@@ -76,10 +76,18 @@ $(BENCH_STAMP): pyproject.toml
 setup: $(BASE_STAMP)
 setup-test: $(TEST_STAMP)
 
+# Bytecode for acoustix's own modules and the suite's helpers, brought up to date before each run: an
+# editable install runs them from the checkout, and where $PYTHONDONTWRITEBYTECODE is set Python writes
+# none there, so every process that imports acoustix compiled its modules again (about 0.35 s of CPU a
+# process; the suite starts some hundred: CLI runs, Dask workers, cocotb simulations).
+BYTECODE = @$(BIN)/python -m compileall -qq -j 0 $(1) >/dev/null 2>&1 || true
+
 demo: $(BASE_STAMP)
+	$(call BYTECODE,acoustix)
 	$(BIN)/acoustix demo
 
 test: $(TEST_STAMP)
+	$(call BYTECODE,acoustix tests)
 	ACOUSTIX_TEST_XLA_OPT="$(ACOUSTIX_TEST_XLA_OPT)" PATH="$(VERILATOR_BIN):$(abspath $(BIN)):$$PATH" $(BIN)/python -m pytest $(PYTEST_ARGS)
 
 # Every experiments/bench_*.py writes BENCH_DIR/<module>.json (+ its CSVs/plots); the collector merges
@@ -87,6 +95,7 @@ test: $(TEST_STAMP)
 # until the end: the target fails if any case did.
 BENCH_DIR ?= bench-results
 bench: $(BENCH_STAMP)
+	$(call BYTECODE,acoustix)
 	@mkdir -p $(BENCH_DIR) && rm -f $(BENCH_DIR)/bench_*.json $(BENCH_DIR)/bench.json $(BENCH_DIR)/bench.md
 	@status=0; for b in experiments/bench_*.py; do [ -e "$$b" ] || continue; \
 	  $(BIN)/python "$$b" --out $(BENCH_DIR) > /dev/null || status=1; done; \

@@ -59,34 +59,42 @@ def _xla_opt_level(value: str) -> None:
         os.environ["XLA_FLAGS"] = f"{flags} {_XLA_OPT_FLAG}={value}".strip()
 
 
-# The costliest test files, about their seconds on a quiet core (measured, `--durations`): under
+# The costliest test files, their tests' summed seconds in a `make test` run (two workers sharing a
+# loaded machine: the order is what counts; junit durations of f6dd44c, less what s8 took out): under
 # pytest-xdist (`--dist loadfile`) they are handed out first, so no worker starts a long file while the
 # other runs out of work. Files not listed follow in collection order. A stale entry only costs
 # balance, never a test.
 HEAVY_FILES = {
-    "tests/rays/test_arrivals.py": 98,
-    "tests/rays/test_eigenrays.py": 91,
-    "tests/cli/test_localise.py": 71,
-    "tests/localisation/test_models.py": 50,
-    "tests/localisation/test_joint_refracting.py": 48,  # runs long: at -O0 (make test) 35 -> 55 s
-    "tests/io/test_bellhop_dropin.py": 47,
-    "tests/rays/test_exact_arcs.py": 45,
-    "tests/hdl/test_top.py": 40,
-    "tests/localisation/test_exhaustive.py": 37,
-    "tests/navigation/test_navigation.py": 30,
-    "tests/hdl/test_blocks.py": 29,
-    "tests/rays/test_trace.py": 29,
+    "tests/rays/test_arrivals.py": 93,
+    "tests/hdl/test_blocks.py": 81,
+    "tests/experiments/test_executors.py": 70,
+    "tests/cli/test_localise.py": 58,
+    "tests/rays/test_eigenrays.py": 54,
+    "tests/experiments/test_runner.py": 42,
+    "tests/tl/test_field.py": 40,
+    "tests/io/test_bellhop_dropin.py": 31,
     "tests/parallel/test_devices.py": 25,
-    "tests/experiments/test_executors.py": 25,
     "tests/experiments/test_localise_job.py": 25,
-    "tests/cli/test_main.py": 22,
-    "tests/cli/test_arrivals_rays.py": 21,
-    "tests/localisation/test_joint.py": 21,
-    "tests/tl/test_field.py": 17,
-    "tests/cli/test_signals_cli.py": 17,
-    "tests/hdl/test_end_to_end.py": 17,
-    "tests/signals/test_peaks.py": 16,
-    "tests/experiments/test_tl_job.py": 16,
+    "tests/hdl/test_top.py": 24,
+    "tests/hdl/test_gate_level.py": 24,
+    "tests/rays/test_exact_arcs.py": 22,
+    "tests/cli/test_localise_estimate.py": 20,
+    "tests/cli/test_signals_cli.py": 20,
+    "tests/cli/test_arrivals_rays.py": 19,
+    "tests/localisation/test_joint.py": 19,
+    "tests/cli/test_main.py": 19,
+    "tests/rays/test_trace.py": 18,
+    "tests/localisation/test_joint_refracting.py": 17,
+    "tests/experiments/test_tl_job.py": 17,
+    "tests/hdl/test_synthesis.py": 16,
+    "tests/hdl/test_end_to_end.py": 16,
+    "tests/localisation/test_exhaustive.py": 15,
+    "tests/navigation/test_navigation.py": 14,
+    "tests/experiments/test_config.py": 12,
+    "tests/hostile/test_localise_gate.py": 12,
+    "tests/localisation/test_models.py": 11,
+    "tests/localisation/test_layered.py": 11,
+    "tests/navigation/test_waveform.py": 10,
 }
 
 
