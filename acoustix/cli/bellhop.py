@@ -24,7 +24,9 @@ def add_parser(sub) -> None:
     p = sub.add_parser("bellhop", help="run a Bellhop 2-D .env like bellhop.exe FILEROOT (writes .arr/.ray/.shd and .prt)")
     p.add_argument("fileroot", nargs="?", type=str, help="FILEROOT (reads FILEROOT.env; FILEROOT.env is accepted too)")
     p.add_argument("--install-shim", type=Path, metavar="DIR", help="write DIR/bellhop.exe, which runs `acoustix bellhop`")
-    p.set_defaults(func=_main)
+    # only a FILEROOT computes: --install-shim and the bare call (arlpy runs `bellhop.exe` without
+    # arguments before every model run, to see that it exists) answer without starting JAX
+    p.set_defaults(func=_main, needs_jax=lambda args: bool(args.fileroot) and not args.install_shim)
 
 
 def install_shim(directory: Path) -> Path:

@@ -80,7 +80,9 @@ def main(argv: list[str] | None = None) -> int:
 
     enable_compilation_cache()
     try:
-        if args.command != "sequence":  # every other command computes with JAX: importing it takes 1-3 s
+        # every command but `sequence` computes with JAX (importing it takes 1-3 s), unless its parser's
+        # ``needs_jax(args)`` default says this call does not
+        if args.command != "sequence" and getattr(args, "needs_jax", lambda a: True)(args):
             from acoustix.progress import stage
 
             with stage("starting JAX"):

@@ -99,13 +99,20 @@ def _wait_for_chunks(chunks: Path, at_least: int, proc: subprocess.Popen, timeou
     raise AssertionError("no chunk appeared in time")
 
 
-@pytest.mark.parametrize("how", ["sigkill", "sigint"])
-def test_killed_run_resumes_to_identical_results(tmp_path, how):
-    config = _config(tmp_path)
-    reference = tmp_path / "reference"
-    proc = _start(config, reference, tmp_path, "0")
+@pytest.fixture(scope="module")
+def reference(tmp_path_factory) -> Path:
+    """The uninterrupted run of the same config in a fresh process: the bytes every resumed run must
+    reproduce (one run for both interruptions; nothing in results.csv or summary.json names a path)."""
+    where = tmp_path_factory.mktemp("reference")
+    proc = _start(_config(where), where / "reference", where, "0")
     out, err = proc.communicate(timeout=300)
     assert proc.returncode == 0, err
+    return where / "reference"
+
+
+@pytest.mark.parametrize("how", ["sigkill", "sigint"])
+def test_killed_run_resumes_to_identical_results(tmp_path, how, reference):
+    config = _config(tmp_path)
 
     # Without --out: the same command again must find the unfinished run and resume it.
     proc = _start(config, None, tmp_path, "0.15")

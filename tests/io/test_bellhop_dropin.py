@@ -259,6 +259,21 @@ def test_install_shim_writes_an_executable(tmp_path):
     assert exe.exists() and os.access(exe, os.X_OK) and "acoustix.cli.main bellhop" in exe.read_text()
 
 
+def test_bare_call_and_install_shim_do_not_start_jax(tmp_path):
+    """``bellhop.exe`` without arguments (arlpy's probe before every model run) and ``--install-shim``
+    answer without importing JAX: the probe is the usage error, exit 2."""
+    import subprocess
+    import sys
+
+    code = ("import sys; from acoustix.cli.main import main\n"
+            "code = main(sys.argv[1:])\n"
+            "print('CODE', code, 'JAX', 'jax' in sys.modules)")
+    for argv, want in ((["bellhop"], "CODE 2 JAX False"), (["bellhop", "--install-shim", str(tmp_path / "bin")], "CODE 0 JAX False")):
+        res = subprocess.run([sys.executable, "-c", code, *argv], capture_output=True, text=True, timeout=120)
+        assert res.stdout.strip().splitlines()[-1] == want, (argv, res.stdout, res.stderr)
+    assert (tmp_path / "bin" / "bellhop.exe").exists()
+
+
 def test_arlpy_runs_acoustix_through_the_shim(tmp_path, monkeypatch):
     pm = pytest.importorskip("arlpy.uwapm", reason="arlpy is not installed (pip install 'acoustix[arlpy]')")
     cli(["bellhop", "--install-shim", str(tmp_path / "bin")])
