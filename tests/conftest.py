@@ -21,6 +21,10 @@ _TEST_CACHE_ENV = "ACOUSTIX_TEST_CACHE_DIR"
 # program compiles about 40 % faster and runs about 3.5x slower.
 _TEST_XLA_OPT_ENV = "ACOUSTIX_TEST_XLA_OPT"
 _XLA_OPT_FLAG = "--xla_backend_optimization_level"
+# at level 0, LLVM's expensive passes off as well (the same kind of switch: code generation only, no
+# change to the HLO or to the float semantics): programs compile about 15 % faster again (the eigenray
+# gradient test's jacfwd program 2.8 -> 2.3 s), test_exact_arcs + test_models 36.3 -> 33.9 s CPU
+_XLA_CHEAP_LLVM_FLAG = "--xla_llvm_disable_expensive_passes"
 _OWNED_CACHE = "_acoustix_owned_cache_dir"
 
 
@@ -56,7 +60,10 @@ def _xla_opt_level(value: str) -> None:
         raise pytest.UsageError(f"${_TEST_XLA_OPT_ENV}: expected an XLA backend optimisation level 0..3, got {value!r}")
     flags = os.environ.get("XLA_FLAGS", "")
     if _XLA_OPT_FLAG not in flags:
-        os.environ["XLA_FLAGS"] = f"{flags} {_XLA_OPT_FLAG}={value}".strip()
+        flags = f"{flags} {_XLA_OPT_FLAG}={value}".strip()
+        if value == "0" and _XLA_CHEAP_LLVM_FLAG not in flags:
+            flags = f"{flags} {_XLA_CHEAP_LLVM_FLAG}=true"
+        os.environ["XLA_FLAGS"] = flags
 
 
 # The costliest test files, their tests' summed seconds in a `make test` run (two workers sharing a

@@ -58,9 +58,10 @@ SCRIPT = textwrap.dedent(
 def test_two_host_devices_equal_one(tmp_path):
     # the suite's other XLA flags stay (the same compile options as the rest of the run), less a device
     # count set from outside (it would override the script's request) and the suite's backend level
-    # (ACOUSTIX_TEST_XLA_OPT): bit-equality across device counts is a claim about XLA's default level,
-    # at -O0 the one- and two-device programs round differently
-    flags = re.sub(r"--xla_(force_host_platform_device_count|backend_optimization_level)=\d+", "", os.environ.get("XLA_FLAGS", ""))
+    # (ACOUSTIX_TEST_XLA_OPT, with the LLVM passes it turns off): bit-equality across device counts is a
+    # claim about XLA's default level, at -O0 the one- and two-device programs round differently
+    flags = re.sub(r"--xla_(force_host_platform_device_count=\d+|backend_optimization_level=\d+|llvm_disable_expensive_passes=\w+)",
+                   "", os.environ.get("XLA_FLAGS", ""))
     env = dict(os.environ, XLA_FLAGS=" ".join(flags.split()))
     proc = subprocess.run([sys.executable, "-c", SCRIPT], capture_output=True, text=True, env=env, timeout=600)
     assert proc.returncode == 0, proc.stderr[-3000:]
