@@ -169,7 +169,11 @@ def run_cli_here(*args: str, cwd: Path | None = None) -> subprocess.CompletedPro
     out, err = io.StringIO(), io.StringIO()
     configure_logging()  # the command's logger writes to the captured stderr too
     handlers = [h for h in logging.getLogger("acoustix").handlers if isinstance(h, logging.StreamHandler)]
-    streams = [h.setStream(err) for h in handlers]
+    # swapped without Handler.setStream, which flushes the old stream first: the handler may still hold
+    # the capture stream of an earlier test that called main in-process, closed since
+    streams = [h.stream for h in handlers]
+    for h in handlers:
+        h.stream = err
     x64, here = jax.config.jax_enable_x64, os.getcwd()
     try:
         if cwd is not None:
@@ -183,7 +187,7 @@ def run_cli_here(*args: str, cwd: Path | None = None) -> subprocess.CompletedPro
         os.chdir(here)
         jax.config.update("jax_enable_x64", x64)
         for h, stream in zip(handlers, streams):
-            h.setStream(stream)
+            h.stream = stream
     return subprocess.CompletedProcess(["acoustix", *args], code, out.getvalue(), err.getvalue())
 
 
