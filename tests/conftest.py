@@ -21,6 +21,10 @@ _TEST_CACHE_ENV = "ACOUSTIX_TEST_CACHE_DIR"
 # program compiles about 40 % faster and runs about 3.5x slower.
 _TEST_XLA_OPT_ENV = "ACOUSTIX_TEST_XLA_OPT"
 _XLA_OPT_FLAG = "--xla_backend_optimization_level"
+# at level 0, LLVM's expensive passes off as well (the same kind of switch: code generation only, no
+# change to the HLO or to the float semantics): programs compile about 15 % faster again (the eigenray
+# gradient test's jacfwd program 2.8 -> 2.3 s), test_exact_arcs + test_models 36.3 -> 33.9 s CPU
+_XLA_CHEAP_LLVM_FLAG = "--xla_llvm_disable_expensive_passes"
 _OWNED_CACHE = "_acoustix_owned_cache_dir"
 
 
@@ -56,37 +60,48 @@ def _xla_opt_level(value: str) -> None:
         raise pytest.UsageError(f"${_TEST_XLA_OPT_ENV}: expected an XLA backend optimisation level 0..3, got {value!r}")
     flags = os.environ.get("XLA_FLAGS", "")
     if _XLA_OPT_FLAG not in flags:
-        os.environ["XLA_FLAGS"] = f"{flags} {_XLA_OPT_FLAG}={value}".strip()
+        flags = f"{flags} {_XLA_OPT_FLAG}={value}".strip()
+        if value == "0" and _XLA_CHEAP_LLVM_FLAG not in flags:
+            flags = f"{flags} {_XLA_CHEAP_LLVM_FLAG}=true"
+        os.environ["XLA_FLAGS"] = flags
 
 
-# The costliest test files, about their seconds on a quiet core (measured, `--durations`): under
+# The costliest test files, their tests' summed seconds in a `make test` run (two workers sharing a
+# loaded machine: the order is what counts; junit durations of f6dd44c, less what s8 took out): under
 # pytest-xdist (`--dist loadfile`) they are handed out first, so no worker starts a long file while the
 # other runs out of work. Files not listed follow in collection order. A stale entry only costs
 # balance, never a test.
 HEAVY_FILES = {
-    "tests/rays/test_arrivals.py": 98,
-    "tests/rays/test_eigenrays.py": 91,
-    "tests/cli/test_localise.py": 71,
-    "tests/localisation/test_models.py": 50,
-    "tests/localisation/test_joint_refracting.py": 48,  # runs long: at -O0 (make test) 35 -> 55 s
-    "tests/io/test_bellhop_dropin.py": 47,
-    "tests/rays/test_exact_arcs.py": 45,
-    "tests/hdl/test_top.py": 40,
-    "tests/localisation/test_exhaustive.py": 37,
-    "tests/navigation/test_navigation.py": 30,
-    "tests/hdl/test_blocks.py": 29,
-    "tests/rays/test_trace.py": 29,
+    "tests/rays/test_arrivals.py": 93,
+    "tests/hdl/test_blocks.py": 81,
+    "tests/experiments/test_executors.py": 70,
+    "tests/cli/test_localise.py": 58,
+    "tests/rays/test_eigenrays.py": 54,
+    "tests/experiments/test_runner.py": 42,
+    "tests/tl/test_field.py": 40,
+    "tests/io/test_bellhop_dropin.py": 31,
     "tests/parallel/test_devices.py": 25,
-    "tests/experiments/test_executors.py": 25,
     "tests/experiments/test_localise_job.py": 25,
-    "tests/cli/test_main.py": 22,
-    "tests/cli/test_arrivals_rays.py": 21,
-    "tests/localisation/test_joint.py": 21,
-    "tests/tl/test_field.py": 17,
-    "tests/cli/test_signals_cli.py": 17,
-    "tests/hdl/test_end_to_end.py": 17,
-    "tests/signals/test_peaks.py": 16,
-    "tests/experiments/test_tl_job.py": 16,
+    "tests/hdl/test_top.py": 24,
+    "tests/hdl/test_gate_level.py": 24,
+    "tests/rays/test_exact_arcs.py": 22,
+    "tests/cli/test_localise_estimate.py": 20,
+    "tests/cli/test_signals_cli.py": 20,
+    "tests/cli/test_arrivals_rays.py": 19,
+    "tests/localisation/test_joint.py": 19,
+    "tests/cli/test_main.py": 19,
+    "tests/rays/test_trace.py": 18,
+    "tests/localisation/test_joint_refracting.py": 17,
+    "tests/experiments/test_tl_job.py": 17,
+    "tests/hdl/test_synthesis.py": 16,
+    "tests/hdl/test_end_to_end.py": 16,
+    "tests/localisation/test_exhaustive.py": 15,
+    "tests/navigation/test_navigation.py": 14,
+    "tests/experiments/test_config.py": 12,
+    "tests/hostile/test_localise_gate.py": 12,
+    "tests/localisation/test_models.py": 11,
+    "tests/localisation/test_layered.py": 11,
+    "tests/navigation/test_waveform.py": 10,
 }
 
 
@@ -136,6 +151,51 @@ def run_cli(*args: str, cwd: Path | None = None, env: dict | None = None, timeou
     )
 
 
+def run_cli_here(*args: str, cwd: Path | None = None) -> subprocess.CompletedProcess:
+    """Run ``acoustix ARGS`` in this process (``acoustix.cli.main.main``), its exit code, stdout and
+    stderr captured as :func:`run_cli` returns them: for the checks of bad input (exit code 2, one line
+    naming the key), where a fresh interpreter adds only its start (importing JAX: about 1 s of CPU a
+    run). What only a whole process shows (output at import or exit, warnings, which pytest collects
+    in-process) is not seen here: each such check keeps one case through :func:`run_cli`. The process's
+    precision (``jax_enable_x64``) and working folder are restored afterwards."""
+    import contextlib
+    import io
+    import logging
+
+    import jax
+
+    from acoustix.cli.main import configure_logging, main
+
+    out, err = io.StringIO(), io.StringIO()
+    configure_logging()  # the command's logger writes to the captured stderr too
+    handlers = [h for h in logging.getLogger("acoustix").handlers if isinstance(h, logging.StreamHandler)]
+    # swapped without Handler.setStream, which flushes the old stream first: the handler may still hold
+    # the capture stream of an earlier test that called main in-process, closed since
+    streams = [h.stream for h in handlers]
+    for h in handlers:
+        h.stream = err
+    x64, here = jax.config.jax_enable_x64, os.getcwd()
+    try:
+        if cwd is not None:
+            os.chdir(cwd)
+        with contextlib.redirect_stdout(out), contextlib.redirect_stderr(err):
+            try:
+                code = main(list(args))
+            except SystemExit as exc:  # argparse's usage errors
+                code = exc.code if isinstance(exc.code, int) else 1
+    finally:
+        os.chdir(here)
+        jax.config.update("jax_enable_x64", x64)
+        for h, stream in zip(handlers, streams):
+            h.stream = stream
+    return subprocess.CompletedProcess(["acoustix", *args], code, out.getvalue(), err.getvalue())
+
+
 @pytest.fixture
 def cli():
     return run_cli
+
+
+@pytest.fixture
+def cli_here():
+    return run_cli_here
