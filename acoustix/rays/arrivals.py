@@ -155,12 +155,12 @@ _fan_columns_for_run = persistent_jit(_fan_columns_impl, static_argnames=_FAN_ST
 FAST_RUN_RAY_STEPS = 1 << 21
 
 
-@partial(persistent_jit, static_argnames=("n_entries",))
-def _column_entries(env, source_depth_m, launch, s, column_depths, a, start, total, pair, *, n_entries):
+@partial(persistent_jit, static_argnames=("n_entries", "newton_iters"))
+def _column_entries(env, source_depth_m, launch, s, column_depths, a, start, total, pair, *, n_entries, newton_iters=6):
     """The covered (candidate, receiver) entries of each column, listed candidate by candidate (``n_entries``
     per column, padding marked invalid), each solved for its eigenray on the cubic Hermite interpolant in
-    launch angle. Returns (Eigenrays [J, E], receiver slot m [J, E], the brackets: dict of [J, E] arrays for
-    :func:`_refine_suspects`)."""
+    launch angle (``newton_iters`` Newton steps). Returns (Eigenrays [J, E], receiver slot m [J, E], the
+    brackets: dict of [J, E] arrays for :func:`_refine_suspects`)."""
     n_cols, n_slots = column_depths.shape
     e = jnp.arange(n_entries, dtype=jnp.int32)
     cand = jnp.maximum(count_sorted(start, jnp.broadcast_to(e, (n_cols, n_entries)), sorted_axis=0) - 1, 0)  # [J, E]
@@ -171,7 +171,7 @@ def _column_entries(env, source_depth_m, launch, s, column_depths, a, start, tot
     zr = jnp.take_along_axis(column_depths, jnp.minimum(m, n_slots - 1), axis=1)
     st0, st1, i, kind = _candidate_states(env, s, cand, pair, col)
     zr = jnp.where(ok, zr, 0.0)
-    eig = interpolate_brackets(env, source_depth_m, (launch[i], launch[i + 1]), st0, st1, zr, ok)
+    eig = interpolate_brackets(env, source_depth_m, (launch[i], launch[i + 1]), st0, st1, zr, ok, newton_iters=newton_iters)
     # Brackets where the cubic Hermite may be poor: mirrored pairs, and pairs whose end slopes disagree
     # with each other by more than a fraction of the depth step (a wavefront folding or turning between
     # the two rays, a grazing ray beside them). Their eigenrays are re-solved on real rays.
@@ -228,7 +228,9 @@ def _refine_suspects(env, source_depth_m, cols, eig: Eigenrays, br, ds_m, n_step
 def _gather_receivers(eig: Eigenrays, m, n_slots: int, rx_column, rx_slot, n_max: int):
     """Group the entries by receiver, each receiver's sorted by delay, drop copies of one eigenray, and keep
     the earliest ``n_max`` (host-side NumPy: one float64 argsort whatever JAX's precision, far cheaper
-    than XLA's CPU sort). Returns (Eigenrays [n, n_max], n_found [n]: eigenrays found before the cut)."""
+    than XLA's CPU sort). Returns (Eigenrays [n, n_max], n_found [n]: eigenrays found before the cut), as
+    NumPy arrays (host results: putting them on the device cost more than the sort, and a JAX function
+    takes them as they are)."""
     f = {k: np.asarray(getattr(eig, k)) for k in Eigenrays.__dataclass_fields__}
     m = np.asarray(m)
     n_cols, n_entries = m.shape
@@ -267,9 +269,6 @@ def _gather_receivers(eig: Eigenrays, m, n_slots: int, rx_column, rx_slot, n_max
         o[pad] = np.inf if name == "delay_s" else 0  # padding: delay +inf, everything else zero
         out[name] = o
     out["valid"] = valid
-    # device_put, not jnp.asarray: a host array goes to the device without a compiled program of its own
-    # (all in one call: one batched transfer, half the cost of one call per field)
-    out, n_kept = jax.device_put((out, n_kept))
     return Eigenrays(**out), n_kept
 
 
@@ -396,8 +395,9 @@ def receiver_arrivals(env: Environment, source_depth_m, receiver_range_m, receiv
             1 GiB); a step budget that cannot fit even one ray per device is an AcoustixError.
 
     Returns:
-        (:class:`Eigenrays` [n, n_max] sorted by delay, n_found [n]); ``n_found > n_max`` means slots
-        were too few and the latest eigenrays were dropped.
+        (:class:`Eigenrays` [n, n_max] sorted by delay, n_found [n]), NumPy arrays (the grouping by
+        receiver is host-side); ``n_found > n_max`` means slots were too few and the latest eigenrays
+        were dropped.
     """
     cols, depths, col, slot = column_layout(receiver_range_m, receiver_depth_m, sample_ranges_m)
     launch = jnp.asarray(launch_angles_rad)
@@ -447,7 +447,10 @@ def receiver_arrivals(env: Environment, source_depth_m, receiver_range_m, receiv
     need = max(int(np.max(np.asarray(total))), 1)
     n_entries = min(64 * -(-need // 64) if need <= 1024 else 1 << (need - 1).bit_length(), depths.shape[1] * n_max)
     n_entries = max(n_entries, 1)
-    eig, m, br = _column_entries(env, source_depth_m, launch, s, depths, a, start, total, pair, n_entries=n_entries)
+    # straight rays: z(theta) at a range is tan-shaped, nearly linear over a fan pair, so three Newton steps
+    # from the chord's root converge to rounding; elsewhere the root may sit near a turn of z(theta)
+    eig, m, br = _column_entries(env, source_depth_m, launch, s, depths, a, start, total, pair, n_entries=n_entries,
+                                 newton_iters=3 if plain else 6)
     if refine and not plain:
         if refine != "suspect":
             br = {**br, "suspect": np.asarray(eig.valid)}  # every eigenray, in one batch (one compiled program)

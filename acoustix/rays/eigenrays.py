@@ -247,17 +247,19 @@ def mirror_pairs(env: Environment, st0: RayState, st1: RayState):
     return ok, _mirror_state(st0, st1, top, d), _mirror_state(st1, st0, top, d)
 
 
-def interpolate_brackets(env: Environment, source_depth_m, launch_rad, st0: RayState, st1: RayState, receiver_depth_m, valid):
+def interpolate_brackets(env: Environment, source_depth_m, launch_rad, st0: RayState, st1: RayState, receiver_depth_m, valid,
+                         newton_iters: int = 6):
     """Eigenrays from bracketing pairs by the root of the Hermite interpolant in launch angle.
 
     st0, st1: states of rays i and i+1 at the receiver range (any shape ``[...]``); launch_rad: (theta_i,
-    theta_i+1). Returns :class:`Eigenrays` of shape ``[...]`` (unsorted).
+    theta_i+1); ``newton_iters`` (static): Newton steps from the chord's root (the error squares each step).
+    Returns :class:`Eigenrays` of shape ``[...]`` (unsorted).
     """
     th0, th1 = launch_rad
     dth = th1 - th0
     m0 = depth_slope(env, st0) * dth
     m1 = depth_slope(env, st1) * dth
-    u = _hermite_root(st0.depth_m, st1.depth_m, m0, m1, receiver_depth_m)
+    u = _hermite_root(st0.depth_m, st1.depth_m, m0, m1, receiver_depth_m, iters=newton_iters)
     # dt/dtheta = zeta dz/dtheta along a constant range (the travel-time gradient is the slowness)
     t = _hermite_eval(u, st0.time_s, st1.time_s, st0.zeta * m0, st1.zeta * m1)
     lin = lambda a, b: a + u * (b - a)  # noqa: E731
