@@ -42,7 +42,7 @@ import numpy as np
 from acoustix.environment import bathymetry as _bathy
 from acoustix.environment import ssp as _ssp
 from acoustix.environment.environment import Environment
-from acoustix.rays.trace import RayState, trace_final
+from acoustix.rays.trace import RayState, straight_rays, trace_final
 
 
 @jax.tree_util.register_dataclass
@@ -178,12 +178,7 @@ def critical_launch_angles(env: Environment, source_depth_m):
 def isovelocity_flat(env: Environment) -> bool:
     """Constant sound speed over a flat bottom (concrete values; False when traced): no ray grazes a
     boundary and the rays are straight, so neither grazing seeds nor re-solving add anything there."""
-    try:
-        coef = np.asarray(env.ssp.coef)
-        depth = np.asarray(env.bathymetry.depth_m)
-    except (TypeError, jax.errors.ConcretizationTypeError, jax.errors.TracerArrayConversionError):
-        return False
-    return env.ssp.kind != "munk" and bool(np.all(coef[:, 1:] == 0) and np.ptp(coef[:, 0]) == 0 and np.ptp(depth) == 0)
+    return straight_rays(env) is True
 
 
 def seeded_fan(env: Environment, source_depth_m, launch_angles_rad, n_per_side: int = 8, width_rad: float = 1e-3,

@@ -34,6 +34,7 @@ from functools import partial
 
 import jax
 import jax.numpy as jnp
+import numpy as np
 
 from acoustix import parallel as _parallel
 from acoustix.cache import persistent_jit
@@ -904,7 +905,17 @@ def trace_final(env: Environment, source_depth_m, launch_angles_rad, ds_m, n_ste
     return _finish(launch_angles_rad, final, stop)
 
 
-@partial(jax.jit, static_argnames=("n_steps", "order", "min_boundary_amplitude", "ray_chunk", "devices", "path_length", "straight"))
+def straight_rays(env: Environment) -> bool | None:
+    """Whether every ray in ``env`` is a straight line between boundary hits (one sound speed, a flat
+    bottom; not Munk's formula), from its concrete values; None when they are traced (not known)."""
+    try:
+        coef = np.asarray(env.ssp.coef)
+        depth = np.asarray(env.bathymetry.depth_m)
+    except (TypeError, jax.errors.ConcretizationTypeError, jax.errors.TracerArrayConversionError):
+        return None
+    return env.ssp.kind != "munk" and bool(np.all(coef[:, 1:] == 0) and np.ptp(coef[:, 0]) == 0 and np.ptp(depth) == 0)
+
+
 def trace_sampled(env: Environment, source_depth_m, launch_angles_rad, ds_m, n_steps: int, sample_ranges_m, *, stop_range_m=None,
                   min_boundary_amplitude: float = 0.0, order: int = 4, ray_chunk: int | None = None,
                   devices: int | None = None, path_length: bool = True, straight: bool = False) -> RayFan:
@@ -926,12 +937,25 @@ def trace_sampled(env: Environment, source_depth_m, launch_angles_rad, ds_m, n_s
             (zeros), for a caller that never reads it (transmission loss without volume absorption).
             The final state's ``length_m`` is always exact.
         straight: static; True only where the water is isovelocity over a flat bottom
-            (:func:`~acoustix.rays.eigenrays.isovelocity_flat` of the concrete ``env``): straight rays,
-            closed-form steps and samples (:func:`_straight_advance`), a smaller and faster program.
-            Under differentiation w.r.t. the environment leave it False (the tracer's derivative w.r.t.
-            the sound-speed gradient needs the curved rays).
+            (:func:`straight_rays` of the concrete ``env``; a concrete ``env`` that is not is a
+            ValueError): straight rays, closed-form steps and samples (:func:`_straight_advance`), a
+            smaller and faster program. Under differentiation w.r.t. the environment leave it False (the
+            tracer's derivative w.r.t. the sound-speed gradient needs the curved rays).
         others: as :func:`trace_fan`.
     """
+    if straight and straight_rays(env) is False:
+        raise ValueError("trace_sampled(straight=True): the rays are straight lines only in water of one sound speed over a flat "
+                         "bottom; this environment's sound speed varies or its bottom slopes (leave straight=False)")
+    return _trace_sampled(env, source_depth_m, launch_angles_rad, ds_m, n_steps, sample_ranges_m, stop_range_m=stop_range_m,
+                          min_boundary_amplitude=min_boundary_amplitude, order=order, ray_chunk=ray_chunk, devices=devices,
+                          path_length=path_length, straight=straight)
+
+
+@partial(jax.jit, static_argnames=("n_steps", "order", "min_boundary_amplitude", "ray_chunk", "devices", "path_length", "straight"))
+def _trace_sampled(env: Environment, source_depth_m, launch_angles_rad, ds_m, n_steps: int, sample_ranges_m, *, stop_range_m=None,
+                   min_boundary_amplitude: float = 0.0, order: int = 4, ray_chunk: int | None = None,
+                   devices: int | None = None, path_length: bool = True, straight: bool = False) -> RayFan:
+    """The traced body of :func:`trace_sampled` (its arguments)."""
     state, stop, step3 = _start(env, source_depth_m, launch_angles_rad, ds_m, stop_range_m, min_boundary_amplitude, order, straight)
     n_rays = state.range_m.shape[0]
     sr = jnp.asarray(sample_ranges_m, dtype=state.range_m.dtype)

@@ -85,6 +85,10 @@ def test_straight_mode_matches_unfolded_lines_and_rayleigh_losses():
     np.testing.assert_allclose(np.asarray(s.phase_rad)[r], (hits_s * ph_t[:, None] + hits_b * ph_b[:, None])[r], rtol=1e-12, atol=1e-12)
     g = smp[False]
     np.testing.assert_array_equal(np.asarray(g.active), reached)
+    # straight=True where the rays curve is refused, not silently wrong
+    curved = make_environment(ssp_mod.tabulated([0.0, 100.0], [1500.0, 1510.0]), 100.0, bottom=bottom, frequency_hz=25e3)
+    with pytest.raises(ValueError, match="straight"):
+        trace_sampled(curved, 30.0, jnp.asarray(ang), ds, n, jnp.asarray(ranges), straight=True)
     for f in ("depth_m", "time_s", "q", "zeta", "log_amp", "phase_rad"):
         np.testing.assert_allclose(np.asarray(getattr(g, f))[r], np.asarray(getattr(s, f))[r], rtol=1e-10, atol=1e-11, err_msg=f)
 
