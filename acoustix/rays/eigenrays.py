@@ -37,7 +37,6 @@ from functools import partial
 
 import jax
 import jax.numpy as jnp
-import numpy as np
 
 from acoustix.environment import bathymetry as _bathy
 from acoustix.environment import ssp as _ssp
