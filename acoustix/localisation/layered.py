@@ -42,7 +42,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from acoustix.navigation.shoot import second_order_delays
+from acoustix.navigation.shoot import second_order_delays, second_order_slowness
 
 __all__ = ["ANGLE_FLOOR_RAD", "LayeredDelayModel", "family", "layered_applies", "layered_delay_model", "layered_eigenrays",
            "layered_profile"]
@@ -424,9 +424,7 @@ class LayeredField:
         return _select(self.valid, second_order_delays(self, range_m, depth_m), 0.0), self.valid
 
     def slowness(self, range_m, depth_m):
-        dr, dz = range_m - self.range_m, depth_m - self.depth_m
-        g = jnp.stack([self.xi + self.t_rr * dr + self.t_rz * dz, self.zeta + self.t_rz * dr + self.t_zz * dz], axis=-1)
-        return _select(self.valid[..., None], g, 0.0)
+        return _select(self.valid[..., None], second_order_slowness(self, range_m, depth_m), 0.0)
 
 
 @jax.tree_util.register_dataclass

@@ -50,6 +50,13 @@ def second_order_delays(f, range_m, depth_m):
     return f.delay_s + f.xi * dr + f.zeta * dz + 0.5 * (f.t_rr * dr**2 + 2.0 * f.t_rz * dr * dz + f.t_zz * dz**2)
 
 
+def second_order_slowness(f, range_m, depth_m):
+    """The gradient ``(d tau/d range, d tau/d depth)`` [n, 2] of :func:`second_order_delays`' expansion
+    at a nearby point (unmasked)."""
+    dr, dz = range_m - f.range_m, depth_m - f.depth_m
+    return jnp.stack([f.xi + f.t_rr * dr + f.t_rz * dz, f.zeta + f.t_rz * dr + f.t_zz * dz], axis=-1)
+
+
 @jax.tree_util.register_dataclass
 @dataclass(frozen=True)
 class ReceiverRays:
@@ -96,9 +103,7 @@ class ReceiverRays:
 
     def slowness(self, range_m, depth_m):
         """The expansion's gradient ``(d tau/d range, d tau/d depth)`` [n, 2] at a nearby point."""
-        dr, dz = range_m - self.range_m, depth_m - self.depth_m
-        g = jnp.stack([self.xi + self.t_rr * dr + self.t_rz * dz, self.zeta + self.t_rz * dr + self.t_zz * dz], axis=-1)
-        return jnp.where(self.valid[..., None], g, 0.0)
+        return jnp.where(self.valid[..., None], second_order_slowness(self, range_m, depth_m), 0.0)
 
     @property
     def arrival_angle_rad(self):
