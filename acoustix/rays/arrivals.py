@@ -24,13 +24,12 @@ import numpy as np
 
 from acoustix.cache import persistent_jit
 from acoustix.environment import bathymetry as _bathy
-from acoustix.environment.boundaries import reflection_log_amp_phase
 from acoustix.environment import ssp as _ssp
 from acoustix.environment.environment import Environment
 from acoustix.errors import AcoustixError
 from acoustix.rays.eigenrays import (Eigenrays, depth_slope, interpolate_brackets, isovelocity_flat, mirror_pairs, mirror_test,
                                      pair_signature, refine_eigenrays, seeded_fan)
-from acoustix.rays.trace import RayState, count_sorted, trace_sampled
+from acoustix.rays.trace import RayState, count_sorted, straight_losses, trace_sampled
 
 
 def _split(s: RayState):
@@ -325,20 +324,15 @@ def straight_ray_step(env: Environment, max_range_m: float, ds_m: float, launch_
     th = np.minimum(th, 0.5 * np.pi - 1e-9)
     hits = np.floor(rng * np.tan(th) / depth) + 1.0  # boundary hits before the last range (at most)
     if min_boundary_amplitude > 0:
-        la_top, la_bot = (np.asarray(v, dtype=float) for v in _boundary_log_amps(env, jax.device_put(th)))
+        la = np.asarray(_straight_losses(env, jax.device_put(th)), dtype=float)  # the tracer's own (ln|R|, arg R)
+        la_top, la_bot = la[0], la[2]
         hits = np.minimum(hits, _hits_to_stop(la_top, la_bot, math.log(min_boundary_amplitude)))
     need = float(np.max(hits)) + 3.0  # + the last range, slack
     return step, min(int(n_steps), 1 << max(int(need) - 1, 1).bit_length())
 
 
-@persistent_jit
-def _boundary_log_amps(env: Environment, grazing_rad):
-    """ln|R| of the surface and the bottom at grazing angles ``grazing_rad`` (isovelocity water: the
-    source's sound speed everywhere), as the tracer's reflections compute them."""
-    c = _ssp.sound_speed(env.ssp, jnp.zeros((), grazing_rad.dtype))
-    top = reflection_log_amp_phase(env.surface, grazing_rad, c, env.frequency_hz, env.water_density_g_cm3)[0]
-    bot = reflection_log_amp_phase(env.bottom, grazing_rad, c, env.frequency_hz, env.water_density_g_cm3)[0]
-    return top, bot
+# a stored program: the budget of a straight fan reads the losses its tracer stops rays by
+_straight_losses = persistent_jit(straight_losses)
 
 
 def _hits_to_stop(la_top, la_bot, log_min):

@@ -293,7 +293,7 @@ def step_rays(env: Environment, ds, order, min_amp, target, state: RayState, str
     st = {k: getattr(state, k) for k in RayState.__dataclass_fields__}
     if straight:
         new, hit, slope_hit = _straight_advance(env, ds, target, st)
-        losses = straight_losses(env, state) if losses is None else losses
+        losses = straight_losses(env, _straight_grazing(env, state.zeta)) if losses is None else losses
         return _finish_step(env, min_amp, target, st, new, hit, None, slope_hit, None, straight=True, losses=losses)
     if _arcs(env, st["depth_m"]):
         new, hit, z_node, slope_hit, z1, seg = _arc_advance(env, ds, target, st)
@@ -489,16 +489,23 @@ def _straight_advance(env: Environment, ds, target, st: dict):
     return new, hit, zero
 
 
-def straight_losses(env: Environment, state: RayState):
-    """(ln|R|, arg R) at the surface and at the bottom, ``[4, ...]``, of rays in isovelocity water over a
-    flat bottom (``straight``, :func:`_straight_advance`): there a ray meets both boundaries at its one
-    grazing angle ``asin(c |zeta|)`` every time, so its losses are computed once (the tracer's own
-    :func:`~acoustix.environment.boundaries.reflection_log_amp_phase`), not at every step."""
+def straight_losses(env: Environment, grazing_rad):
+    """(ln|R|, arg R) at the surface and at the bottom, ``[4, ...]``, at grazing angles ``grazing_rad`` in
+    isovelocity water over a flat bottom (``straight``, :func:`_straight_advance`): there a ray meets both
+    boundaries at its one grazing angle (:func:`_straight_grazing`) every time, so its losses are computed
+    once (the tracer's own :func:`~acoustix.environment.boundaries.reflection_log_amp_phase`), not at every
+    step; the step budget of such a fan reads the same losses
+    (:func:`acoustix.rays.arrivals.straight_ray_step`)."""
     c = env.ssp.coef[0, 0]
-    grazing = jnp.arcsin(jnp.clip(c * jnp.abs(state.zeta), 0.0, 1.0))
+    grazing = jnp.asarray(grazing_rad)
     la_top, ph_top = _bnd.reflection_log_amp_phase(env.surface, grazing, c, env.frequency_hz, env.water_density_g_cm3)
     la_bot, ph_bot = _bnd.reflection_log_amp_phase(env.bottom, grazing, c, env.frequency_hz, env.water_density_g_cm3)
     return jnp.stack(jnp.broadcast_arrays(la_top, ph_top, la_bot, ph_bot))
+
+
+def _straight_grazing(env: Environment, zeta):
+    """The grazing angle ``asin(c |zeta|)`` of straight rays (the table's one sound speed ``c``)."""
+    return jnp.arcsin(jnp.clip(env.ssp.coef[0, 0] * jnp.abs(zeta), 0.0, 1.0))
 
 
 def _next_vertex(bathy, range_m):
@@ -969,7 +976,7 @@ def _trace_sampled(env: Environment, source_depth_m, launch_angles_rad, ds_m, n_
         n_extra = _knot_extra(env, st0.depth_m, straight)
         ends = lambda st, z, p: (st, z, p)[1:1 + n_extra]  # noqa: E731  (the extra rows kept: zeta, p at the step's end)
         row0 = pack_rays(st0, *ends(st0, st0.zeta, st0.p))  # [F, rays]
-        losses = straight_losses(env, st0) if straight else None  # (each ray's, once: see straight_losses)
+        losses = straight_losses(env, _straight_grazing(env, st0.zeta)) if straight else None  # (each ray's, once)
         fill = jnp.where(jnp.arange(row0.shape[0]) == _FIELDS.index("range_m"), jnp.asarray(jnp.inf, row0.dtype), 0.0)[:, None]
         first = (jnp.arange(rows) == 0)[:, None, None]
         knots = jnp.where(first, row0[None], fill)  # [rows, F, rays]
